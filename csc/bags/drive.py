@@ -1,0 +1,335 @@
+"""A recorded drive read in one pass: the interface every bag adapter implements.
+
+`RosbagDrive` reads ROS1 `.bag` and ROS2 sqlite3 / MCAP bags through rosbags' AnyReader.
+It resolves the config's topics against the bag (`TopicPlan`), then yields records of
+all the planned topics in bag-time order from a single pass over the file.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Callable, Collection, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol, Self
+
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from csc.bags import convert
+from csc.bags.records import Record, Role
+from csc.config import Config
+from csc.errors import BagError, FrameDecodeError, MessageTypeError, MissingTopicError
+
+log = logging.getLogger(__name__)
+
+ODOMETRY_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/TwistStamped")
+GPS_TYPES = ("sensor_msgs/msg/NavSatFix",)
+LIDAR_TYPES = ("sensor_msgs/msg/PointCloud2",)
+TF_TYPES = ("tf2_msgs/msg/TFMessage",)
+CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
+RAW_IMAGE_TYPE = "sensor_msgs/msg/Image"
+FRAME_INFO_TYPE = "gmsl_frame_msg/msg/FrameInfo"
+
+Handler = Callable[[Any, float], Iterable[Record]]
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a bag."""
+
+    topic: str
+    msgtype: str
+    count: int
+
+
+@dataclass(frozen=True)
+class CameraSource:
+    """Where one camera's frames come from.
+
+    `kind` is `compressed` or `raw` (an image topic), or `video` (the USyd layout: a video
+    file beside the bag, indexed by `<ns>/frame_info`).
+    """
+
+    camera: str
+    namespace: str
+    info_topic: str | None
+    kind: str
+    image_topic: str
+    video_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class TopicPlan:
+    """The config's topics resolved against one bag; None where the bag lacks a role."""
+
+    odometry: str | None
+    gps: str | None
+    lidar: str | None
+    tf_static: str | None
+    cameras: tuple[CameraSource, ...]
+
+    def topics(self) -> list[str]:
+        """Every topic the one pass reads."""
+        out = [t for t in (self.odometry, self.gps, self.lidar, self.tf_static) if t]
+        for cam in self.cameras:
+            out += [t for t in (cam.info_topic, cam.image_topic) if t]
+        return out
+
+
+@dataclass
+class ReadStats:
+    """What one pass read and what it skipped (with the reason), for manifests and summaries."""
+
+    messages: Counter[str] = field(default_factory=Counter)
+    skipped: Counter[str] = field(default_factory=Counter)
+    notes: list[str] = field(default_factory=list)
+
+    def skip(self, topic: str, reason: str, n: int = 1) -> None:
+        self.skipped[f"{topic}: {reason}"] += n
+
+
+class Drive(Protocol):
+    """A drive (bag, plus videos for the USyd layout) that yields records in one pass."""
+
+    path: Path
+    layout: str
+    name: str
+    topics: dict[str, TopicInfo]
+    plan: TopicPlan
+    stats: ReadStats
+
+    def records(self) -> Iterator[Record]: ...
+
+    def close(self) -> None: ...
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+def drive_name(path: Path) -> str:
+    """The drive's name: the bag's stem (or the ROS2 bag folder's name)."""
+    return path.name if path.is_dir() else path.stem
+
+
+def _require_type(path: Path, topic: str, info: TopicInfo, allowed: tuple[str, ...]) -> None:
+    if info.msgtype not in allowed:
+        raise MessageTypeError(
+            f"{path}: topic {topic} is {info.msgtype}, csc expects {' or '.join(allowed)}; "
+            "point the config at the right topic"
+        )
+
+
+def _short(msgtype: str) -> str:
+    return msgtype.replace("/msg/", "/")
+
+
+class RosbagDrive:
+    """ROS1 `.bag` or ROS2 (sqlite3, MCAP) bag with image topics in the bag."""
+
+    layout = "ros1"
+
+    def __init__(
+        self,
+        path: Path,
+        config: Config,
+        *,
+        required: Collection[Role] = (Role.ODOMETRY,),
+    ) -> None:
+        self.path = path
+        self.name = drive_name(path)
+        self.config = config
+        self.stats = ReadStats()
+        self.is_ros1 = path.suffix == ".bag"
+        if not self.is_ros1:
+            self.layout = "ros2-mcap" if _ros2_storage(path) == "mcap" else "ros2-sqlite3"
+        store = Stores.ROS1_NOETIC if self.is_ros1 else Stores.LATEST
+        self._reader = AnyReader([path], default_typestore=get_typestore(store))
+        try:
+            self._reader.open()
+        except Exception as err:  # rosbags raises several types for damaged files
+            raise BagError(_open_error(path, err)) from None
+        self.topics = {
+            topic: TopicInfo(topic, info.msgtype or "?", info.msgcount)
+            for topic, info in self._reader.topics.items()
+        }
+        self.plan = self._resolve(required)
+        typestore = self._reader.typestore
+        self._deserialize = (
+            typestore.deserialize_ros1 if self.is_ros1 else typestore.deserialize_cdr
+        )
+
+    # -- topic plan --------------------------------------------------------------------
+    def _missing(self, role: str, topic: str) -> MissingTopicError:
+        have = ", ".join(f"{t} ({_short(i.msgtype)})" for t, i in sorted(self.topics.items()))
+        return MissingTopicError(
+            f"{self.path}: topic {topic} ({role}) not found; set [topics] {role} in the "
+            f"config to one of the bag's topics: {have or 'none'}"
+        )
+
+    def _role_topic(
+        self, role: Role, topic: str, allowed: tuple[str, ...], required: Collection[Role]
+    ) -> str | None:
+        info = self.topics.get(topic)
+        if info is None:
+            if role in required:
+                raise self._missing(role.value, topic)
+            self.stats.notes.append(f"no {role.value} topic {topic}")
+            return None
+        _require_type(self.path, topic, info, allowed)
+        return topic
+
+    def _image_source(self, camera: str, ns: str, info_topic: str | None) -> CameraSource | None:
+        """The camera's image topic under `ns`: compressed preferred, then raw Image."""
+        under = [i for t, i in sorted(self.topics.items()) if t.startswith(ns + "/")]
+        compressed = [i.topic for i in under if i.msgtype == COMPRESSED_TYPE]
+        raw = [i.topic for i in under if i.msgtype == RAW_IMAGE_TYPE]
+        if compressed:
+            return CameraSource(camera, ns, info_topic, "compressed", compressed[0])
+        if raw:
+            return CameraSource(camera, ns, info_topic, "raw", raw[0])
+        if f"{ns}/frame_info" in self.topics:
+            expected = f"{self.name}-{camera}{self.config.reader.video_suffix}"
+            raise BagError(
+                f"{self.path}: {ns}/frame_info indexes a video, but {expected} is not beside "
+                "the bag; copy the camera videos next to it"
+            )
+        return None
+
+    def _resolve(self, required: Collection[Role]) -> TopicPlan:
+        cfg = self.config.topics
+        cameras = []
+        for ns in cfg.cameras:
+            ns = ns.rstrip("/")
+            camera = ns.rsplit("/", 1)[-1]
+            infos = [
+                t
+                for t, i in sorted(self.topics.items())
+                if t.startswith(ns + "/") and i.msgtype == CAMERA_INFO_TYPE
+            ]
+            source = self._image_source(camera, ns, infos[0] if infos else None)
+            if source is None:
+                if Role.IMAGE in required:
+                    raise self._missing("cameras", f"{ns}/<image topic>")
+                self.stats.notes.append(f"camera {ns}: no image source")
+                continue
+            if source.info_topic is None:
+                self.stats.notes.append(f"camera {ns}: no CameraInfo topic")
+            cameras.append(source)
+        return TopicPlan(
+            odometry=self._role_topic(Role.ODOMETRY, cfg.odometry, ODOMETRY_TYPES, required),
+            gps=self._role_topic(Role.GPS, cfg.gps, GPS_TYPES, required),
+            lidar=self._role_topic(Role.LIDAR, cfg.lidar, LIDAR_TYPES, required),
+            tf_static=self._role_topic(Role.TF_STATIC, cfg.tf_static, TF_TYPES, required),
+            cameras=tuple(cameras),
+        )
+
+    # -- handlers ------------------------------------------------------------------------
+    def _camera_handlers(self, cam: CameraSource) -> dict[str, Handler]:
+        handlers: dict[str, Handler] = {}
+        if cam.info_topic:
+            info_topic = cam.info_topic
+            handlers[info_topic] = lambda m, t: (
+                convert.camera_info(m, t, info_topic, cam.camera),
+            )
+        convert_image = convert.compressed_image if cam.kind == "compressed" else convert.raw_image
+        count = iter(range(1 << 62))
+        handlers[cam.image_topic] = lambda m, t: (
+            convert_image(m, t, cam.image_topic, cam.camera, next(count)),
+        )
+        return handlers
+
+    def _handlers(self) -> dict[str, Handler]:
+        plan = self.plan
+        handlers: dict[str, Handler] = {}
+        if plan.odometry:
+            topic = plan.odometry
+            fn = (
+                convert.odometry
+                if self.topics[topic].msgtype == ODOMETRY_TYPES[0]
+                else convert.twist_stamped
+            )
+            handlers[topic] = lambda m, t: (fn(m, t, topic),)
+        if plan.gps:
+            gps = plan.gps
+            handlers[gps] = lambda m, t: (convert.nav_sat_fix(m, t, gps),)
+        if plan.lidar:
+            lidar = plan.lidar
+            handlers[lidar] = lambda m, t: (convert.point_cloud2(m, t, lidar),)
+        if plan.tf_static:
+            tf = plan.tf_static
+            handlers[tf] = lambda m, t: convert.tf_message(m, t, tf)
+        for cam in plan.cameras:
+            handlers.update(self._camera_handlers(cam))
+        return handlers
+
+    # -- the one pass ---------------------------------------------------------------------
+    def _raw_messages(self, topics: Collection[str]) -> Iterator[tuple[str, str, int, Any]]:
+        conns = [c for c in self._reader.connections if c.topic in topics]
+        if not conns:
+            return
+        it = self._reader.messages(connections=conns)
+        while True:
+            try:
+                conn, t_ns, raw = next(it)
+            except StopIteration:
+                return
+            except Exception as err:  # corrupt chunk, truncated file, bad compression
+                raise BagError(
+                    f"{self.path}: corrupt or truncated bag ({type(err).__name__}: {err}); "
+                    "re-copy the file or leave this drive out"
+                ) from None
+            yield conn.topic, conn.msgtype, t_ns, raw
+
+    def records(self) -> Iterator[Record]:
+        """Every record of the planned topics, in bag-time order, from one pass."""
+        handlers = self._handlers()
+        yield from self._dispatch(handlers, self._raw_messages(handlers))
+
+    def _dispatch(
+        self, handlers: dict[str, Handler], raw: Iterator[tuple[str, str, int, Any]]
+    ) -> Iterator[Record]:
+        stats, deserialize = self.stats, self._deserialize
+        for topic, msgtype, t_ns, data in raw:
+            stats.messages[topic] += 1
+            try:
+                msg = deserialize(data, msgtype)
+            except Exception:  # a damaged message: skip it, keep the drive
+                stats.skip(topic, "undeserialisable message")
+                continue
+            try:
+                out = handlers[topic](msg, t_ns * 1e-9)
+            except FrameDecodeError as err:
+                stats.skip(topic, str(err))
+                continue
+            except (AttributeError, ValueError, TypeError, IndexError) as err:
+                stats.skip(topic, f"malformed message ({type(err).__name__})")
+                continue
+            yield from out
+
+    def close(self) -> None:
+        if self._reader.stack is not None:
+            self._reader.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _ros2_storage(path: Path) -> str:
+    if path.is_dir():
+        return "mcap" if any(path.glob("*.mcap")) else "sqlite3"
+    return "mcap" if path.suffix == ".mcap" else "sqlite3"
+
+
+def _open_error(path: Path, err: Exception) -> str:
+    text = str(err) or type(err).__name__
+    hint = "re-copy the file or leave this drive out"
+    if path.suffix == ".bag":
+        hint = "it may be truncated or unindexed: re-copy it, or run `rosbag reindex` on a copy"
+    return f"{path}: cannot open bag ({text}); {hint}"

@@ -1,0 +1,272 @@
+"""One typed config, loaded once from TOML and passed explicitly.
+
+Every key has a default (the USyd Campus Dataset's topic names and the paper's
+parameters) and a one-line doc that `csc config dump` prints as a comment. Unknown keys,
+wrong types and out-of-range values are `ConfigError`s that name the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+import types
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from csc.errors import ConfigError
+
+T = TypeVar("T")
+Check = Callable[[Any], str | None]
+
+
+def _key(default: Any, doc: str, check: Check | None = None) -> Any:
+    """A config key: its default, the comment `config dump` prints, an optional range check."""
+    meta = {"doc": doc, "check": check}
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _positive(value: float) -> str | None:
+    return None if value > 0 else "must be > 0"
+
+
+def _non_negative(value: float) -> str | None:
+    return None if value >= 0 else "must be >= 0"
+
+
+def _unit_interval(value: float) -> str | None:
+    return None if 0 <= value <= 1 else "must be between 0 and 1"
+
+
+def _one_of(*choices: str) -> Check:
+    def check(value: str) -> str | None:
+        return None if value in choices else f"must be one of {', '.join(choices)}"
+
+    return check
+
+
+def _topic(value: str) -> str | None:
+    return None if value.startswith("/") else "must be a topic name starting with '/'"
+
+
+def _topics(value: list[str]) -> str | None:
+    bad = [v for v in value if not v.startswith("/")]
+    return f"topic names must start with '/': {bad}" if bad else None
+
+
+def _density_bins(value: list[int]) -> str | None:
+    if not value:
+        return "must hold at least one lower edge"
+    if value[0] != 0:
+        return "must start at 0"
+    if any(b <= a for a, b in zip(value, value[1:], strict=False)):
+        return "must be strictly increasing"
+    return None
+
+
+@dataclass(frozen=True)
+class TopicsConfig:
+    """Which topics carry which sensor. Defaults: the USyd Campus Dataset."""
+
+    odometry: str = _key(
+        "/zio/odometry/rear",
+        "nav_msgs/Odometry or geometry_msgs/TwistStamped; speed = twist.linear.x",
+        _topic,
+    )
+    gps: str = _key("/ublox_gps/fix", "sensor_msgs/NavSatFix; optional", _topic)
+    lidar: str = _key("/velodyne/front/points", "sensor_msgs/PointCloud2; optional", _topic)
+    tf_static: str = _key("/tf_static", "tf2_msgs/TFMessage with the sensor extrinsics", _topic)
+    cameras: list[str] = _key(
+        ["/gmsl/A0"],
+        "camera namespaces: under each, a CameraInfo topic and one image source "
+        "(CompressedImage or Image topic, or <ns>/frame_info + a video beside the bag)",
+        _topics,
+    )
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """The 2D person detector (YOLOv3 in torch)."""
+
+    model: str = _key("yolov3-tiny", "yolov3-tiny (fetched) or yolov3 (your own weights)")
+    score_threshold: float = _key(0.25, "minimum person score kept", _unit_interval)
+    nms_threshold: float = _key(0.45, "IoU above which overlapping boxes are merged", _unit_interval)
+    input_size: int = _key(416, "network input width and height in pixels", _positive)
+    camera_hz: float = _key(5.0, "frames per second fed to the detector", _positive)
+    batch_size: int = _key(8, "frames per detector batch", _positive)
+    device: str = _key("cpu", "cpu or cuda", _one_of("cpu", "cuda"))
+
+
+@dataclass(frozen=True)
+class ReaderConfig:
+    """How bags and the USyd videos beside them are read."""
+
+    video_suffix: str = _key(".h264", "extension of the per-camera videos of the USyd layout")
+    camera_time_bias_s: float = _key(
+        0.5,
+        "USyd frame_info: if header.stamp - camera_timestamp of a camera's first frame "
+        "exceeds this, that bias is added to every camera timestamp (as the dataset's own "
+        "playback tool does)",
+        _non_negative,
+    )
+
+
+@dataclass(frozen=True)
+class ProfileConfig:
+    """The context layer's lookup table (speed profile)."""
+
+    density_bins: list[int] = _key(
+        [0, 3, 6, 9], "lower edges of the density bins: 0-2, 3-5, 6-8, 9+", _density_bins
+    )
+    speed_bin_kph: float = _key(5.0, "width of the speed bins of the stacked bars", _positive)
+    min_samples: int = _key(30, "bins with fewer samples are flagged and drawn hatched", _positive)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The 3-layer controller: legal limit, context, proximity."""
+
+    scale: float = _key(3.0, "lateral scaling factor k in r = s + k*d", _positive)
+    method: str = _key(
+        "braking",
+        "proximity speed: braking (allowable braking distance) or ttc (time to collision)",
+        _one_of("braking", "ttc"),
+    )
+    decel_mps2: float = _key(1.5, "comfortable deceleration a (Autoware: 1.0-2.5)", _positive)
+    reaction_time_s: float = _key(0.3, "reaction time t_r (Autoware: 0.3)", _non_negative)
+    stop_margin_m: float = _key(2.0, "distance m kept to a pedestrian when stopped", _non_negative)
+    ttc_s: float = _key(3.0, "time to collision for --method ttc", _positive)
+    wheelbase_m: float = _key(2.7, "wheelbase L of the bicycle model", _positive)
+    half_width_m: float = _key(0.9, "half the vehicle's width", _positive)
+    max_range_m: float = _key(30.0, "pedestrians farther along the path are ignored", _positive)
+    default_limit_kph: float = _key(
+        25.0, "legal limit where no zone of the segments file applies", _positive
+    )
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole config: one section per TOML table."""
+
+    topics: TopicsConfig = field(default_factory=TopicsConfig)
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    reader: ReaderConfig = field(default_factory=ReaderConfig)
+    profile: ProfileConfig = field(default_factory=ProfileConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+
+def _section_types() -> dict[str, type[Any]]:
+    hints = typing.get_type_hints(Config)
+    return {f.name: hints[f.name] for f in dataclasses.fields(Config)}
+
+
+def _coerce(where: str, value: Any, hint: Any) -> Any:
+    """Check `value` against a field's type; int is accepted for float."""
+    origin = typing.get_origin(hint)
+    if origin is list:
+        (item,) = typing.get_args(hint)
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        return [_coerce(f"{where}[{i}]", v, item) for i, v in enumerate(value)]
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    if isinstance(hint, types.UnionType):  # pragma: no cover - no such keys yet
+        raise ConfigError(f"{where}: unsupported type {hint}")
+    raise ConfigError(f"{where}: unsupported type {hint}")  # pragma: no cover
+
+
+def _build_section(source: str, name: str, cls: type[T], values: Mapping[str, Any]) -> T:
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    hints = typing.get_type_hints(cls)
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown key [{name}] {unknown[0]}; known keys: {', '.join(fields)}"
+        )
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        where = f"{source}: [{name}] {key}"
+        coerced = _coerce(where, value, hints[key])
+        check: Check | None = fields[key].metadata.get("check")
+        if check is not None and (problem := check(coerced)) is not None:
+            raise ConfigError(f"{where} = {json.dumps(coerced)} {problem}")
+        kwargs[key] = coerced
+    return cls(**kwargs)
+
+
+def from_mapping(data: Mapping[str, Any], *, source: str = "config") -> Config:
+    """Build a Config from parsed TOML, validating every key."""
+    sections = _section_types()
+    unknown = sorted(set(data) - set(sections))
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown section [{unknown[0]}]; known sections: {', '.join(sections)}"
+        )
+    built: dict[str, Any] = {}
+    for name, values in data.items():
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"{source}: [{name}] must be a table of keys, got {values!r}")
+        built[name] = _build_section(source, name, sections[name], values)
+    return Config(**built)
+
+
+def load(path: Path | None) -> Config:
+    """Load a TOML config file; None gives the defaults."""
+    if path is None:
+        return Config()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(
+            f"{path}: config file not found; `csc config dump > {path.name}` writes one"
+        ) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: cannot read config file ({err})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML ({err})") from None
+    return from_mapping(data, source=str(path))
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):  # pragma: no cover - no bool keys yet
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return json.dumps(value)
+
+
+def dump(config: Config | None = None) -> str:
+    """The config as commented TOML that `load` reads back unchanged."""
+    config = config or Config()
+    lines = [
+        "# csc config. Every key is optional; the values below are the defaults.",
+        "# Use it with: csc <command> --config csc.toml",
+    ]
+    for section in dataclasses.fields(config):
+        obj = getattr(config, section.name)
+        lines += ["", f"[{section.name}]  # {(type(obj).__doc__ or '').strip()}"]
+        for f in dataclasses.fields(obj):
+            lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}  # {f.metadata['doc']}")
+    return "\n".join(lines) + "\n"
+
+
+def as_dict(config: Config) -> dict[str, Any]:
+    """Plain nested dict (for manifests)."""
+    return dataclasses.asdict(config)
