@@ -8,6 +8,7 @@ wrong types and out-of-range values are `ConfigError`s that name the key.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import tomllib
 import types
@@ -64,7 +65,7 @@ def _density_bins(value: list[int]) -> str | None:
         return "must hold at least one lower edge"
     if value[0] != 0:
         return "must start at 0"
-    if any(b <= a for a, b in zip(value, value[1:], strict=False)):
+    if any(b <= a for a, b in itertools.pairwise(value)):
         return "must be strictly increasing"
     return None
 
@@ -95,7 +96,9 @@ class DetectorConfig:
 
     model: str = _key("yolov3-tiny", "yolov3-tiny (fetched) or yolov3 (your own weights)")
     score_threshold: float = _key(0.25, "minimum person score kept", _unit_interval)
-    nms_threshold: float = _key(0.45, "IoU above which overlapping boxes are merged", _unit_interval)
+    nms_threshold: float = _key(
+        0.45, "IoU above which overlapping boxes are merged", _unit_interval
+    )
     input_size: int = _key(416, "network input width and height in pixels", _positive)
     camera_hz: float = _key(5.0, "frames per second fed to the detector", _positive)
     batch_size: int = _key(8, "frames per detector batch", _positive)
@@ -261,9 +264,10 @@ def dump(config: Config | None = None) -> str:
     ]
     for section in dataclasses.fields(config):
         obj = getattr(config, section.name)
-        lines += ["", f"[{section.name}]  # {(type(obj).__doc__ or '').strip()}"]
+        lines += ["", f"# {(type(obj).__doc__ or '').strip()}", f"[{section.name}]"]
         for f in dataclasses.fields(obj):
-            lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}  # {f.metadata['doc']}")
+            lines.append(f"# {f.metadata['doc']}")
+            lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}")
     return "\n".join(lines) + "\n"
 
 

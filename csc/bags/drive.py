@@ -202,8 +202,8 @@ class RosbagDrive:
     def _resolve(self, required: Collection[Role]) -> TopicPlan:
         cfg = self.config.topics
         cameras = []
-        for ns in cfg.cameras:
-            ns = ns.rstrip("/")
+        for namespace in cfg.cameras:
+            ns = namespace.rstrip("/")
             camera = ns.rsplit("/", 1)[-1]
             infos = [
                 t
@@ -232,9 +232,7 @@ class RosbagDrive:
         handlers: dict[str, Handler] = {}
         if cam.info_topic:
             info_topic = cam.info_topic
-            handlers[info_topic] = lambda m, t: (
-                convert.camera_info(m, t, info_topic, cam.camera),
-            )
+            handlers[info_topic] = lambda m, t: (convert.camera_info(m, t, info_topic, cam.camera),)
         convert_image = convert.compressed_image if cam.kind == "compressed" else convert.raw_image
         count = iter(range(1 << 62))
         handlers[cam.image_topic] = lambda m, t: (
@@ -279,7 +277,7 @@ class RosbagDrive:
                 return
             except Exception as err:  # corrupt chunk, truncated file, bad compression
                 raise BagError(
-                    f"{self.path}: corrupt or truncated bag ({type(err).__name__}: {err}); "
+                    f"{self.path}: corrupt or truncated bag ({_first_line(err, named=True)}); "
                     "re-copy the file or leave this drive out"
                 ) from None
             yield conn.topic, conn.msgtype, t_ns, raw
@@ -327,8 +325,19 @@ def _ros2_storage(path: Path) -> str:
     return "mcap" if path.suffix == ".mcap" else "sqlite3"
 
 
+def _first_line(err: Exception, *, named: bool = False, limit: int = 200) -> str:
+    """An exception's text cut to one short line (rosbags quotes whole message definitions)."""
+    lines = str(err).strip().splitlines()
+    text = lines[0].strip() if lines else ""
+    if len(text) > limit:
+        text = text[: limit - 3] + "..."
+    if not text:
+        return type(err).__name__
+    return f"{type(err).__name__}: {text}" if named else text
+
+
 def _open_error(path: Path, err: Exception) -> str:
-    text = str(err) or type(err).__name__
+    text = _first_line(err)
     hint = "re-copy the file or leave this drive out"
     if path.suffix == ".bag":
         hint = "it may be truncated or unindexed: re-copy it, or run `rosbag reindex` on a copy"

@@ -84,7 +84,8 @@ class RawPayload:
         enc = self.encoding.lower()
         if enc not in _CHANNELS and enc not in _BAYER_CODES:
             raise FrameDecodeError(
-                f"unsupported Image encoding {self.encoding!r}; csc reads {', '.join(RAW_ENCODINGS)}"
+                f"unsupported Image encoding {self.encoding!r}; "
+                f"csc reads {', '.join(RAW_ENCODINGS)}"
             )
         if self.height <= 0 or self.width <= 0:
             raise FrameDecodeError(f"zero-size Image ({self.width}x{self.height})")

@@ -8,7 +8,7 @@ measured it (the message header, or for USyd videos the corrected camera clock).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Protocol
 
 import numpy as np
@@ -17,7 +17,7 @@ import numpy.typing as npt
 F64 = npt.NDArray[np.float64]
 
 
-class Role(str, Enum):
+class Role(StrEnum):
     """What a topic is used for."""
 
     ODOMETRY = "odometry"
@@ -167,10 +167,5 @@ class PointCloudRecord:
 
 
 Record = (
-    OdometryRecord
-    | GpsRecord
-    | TransformRecord
-    | CameraInfoRecord
-    | ImageRecord
-    | PointCloudRecord
+    OdometryRecord | GpsRecord | TransformRecord | CameraInfoRecord | ImageRecord | PointCloudRecord
 )

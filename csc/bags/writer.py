@@ -14,6 +14,7 @@ from typing import Any, Self
 import av
 import numpy as np
 import numpy.typing as npt
+from av.video.stream import VideoStream
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
@@ -59,6 +60,7 @@ class BagWriter:
         if storage not in STORAGES:
             raise ValueError(f"storage must be one of {STORAGES}, not {storage!r}")
         self.path, self.storage = path, storage
+        path.parent.mkdir(parents=True, exist_ok=True)
         self.ros1 = storage == "ros1"
         self.store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.LATEST)
         self.store.register(get_types_from_msg(FRAME_INFO_MSGDEF, FRAME_INFO_TYPE))
@@ -87,7 +89,9 @@ class BagWriter:
     # -- building blocks ----------------------------------------------------------------
     def _time(self, t_s: float) -> Any:
         ns = round(t_s * 1e9)
-        return self.t["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return self.t["builtin_interfaces/msg/Time"](
+            sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
+        )
 
     def _header(self, stamp_s: float, frame_id: str) -> Any:
         header = self.t["std_msgs/msg/Header"]
@@ -148,9 +152,7 @@ class BagWriter:
         msg = self.t["nav_msgs/msg/Odometry"](
             header=self._header(r.stamp_s, r.frame_id),
             child_frame_id=r.child_frame_id,
-            pose=self.t["geometry_msgs/msg/PoseWithCovariance"](
-                pose=pose, covariance=np.zeros(36)
-            ),
+            pose=self.t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
             twist=self.t["geometry_msgs/msg/TwistWithCovariance"](
                 twist=twist, covariance=np.zeros(36)
             ),
@@ -288,7 +290,9 @@ class H264Writer:
         self.path = path
         self._container = av.open(str(path), mode="w", format="h264")
         codec = "libx264" if "libx264" in av.codecs_available else "h264"
-        self._stream = self._container.add_stream(codec, rate=Fraction(fps).limit_denominator(1000))
+        stream = self._container.add_stream(codec, rate=Fraction(fps).limit_denominator(1000))
+        assert isinstance(stream, VideoStream)
+        self._stream = stream
         self._stream.width, self._stream.height = width, height
         self._stream.pix_fmt = "yuv420p"
         if codec == "libx264":

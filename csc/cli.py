@@ -1,0 +1,115 @@
+"""The `csc` command line: thin commands over the library.
+
+A `CscError` raised anywhere below becomes one line on stderr and exit status 1; bad usage
+is exit status 2 (typer's own). Heavy imports happen inside the commands so `csc --help`
+stays instant.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, ParamSpec, TypeVar
+
+import typer
+
+from csc import __version__
+from csc import config as config_mod
+from csc.errors import CscError
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+app = typer.Typer(
+    help="Pedestrian Aware Contextual Speed Controller: recorded drives to speed profiles, "
+    "controller replays and figures.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+config_app = typer.Typer(help="Show and check the config file.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option("--config", "-c", help="TOML config file (see `csc config dump`)."),
+]
+
+
+def user_errors(fn: Callable[P, R]) -> Callable[P, R]:
+    """Turn a CscError into one stderr line and exit status 1."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        try:
+            return fn(*args, **kwargs)
+        except CscError as err:
+            typer.echo(f"csc: error: {err}", err=True)
+            raise typer.Exit(1) from None
+
+    return wrapper
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"csc {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log progress details.")] = False,
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Show version.")
+    ] = False,
+) -> None:
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(message)s"
+    )
+
+
+@config_app.command("dump")
+@user_errors
+def config_dump(config: ConfigOption = None) -> None:
+    """Print the full config, every key commented (the defaults, or FILE's values)."""
+    typer.echo(config_mod.dump(config_mod.load(config)), nl=False)
+
+
+@config_app.command("check")
+@user_errors
+def config_check(path: Annotated[Path, typer.Argument(help="TOML config file.")]) -> None:
+    """Validate a config file: unknown keys and bad values are reported by name."""
+    config_mod.load(path)
+    typer.echo(f"{path}: ok")
+
+
+@app.command()
+@user_errors
+def inspect(
+    paths: Annotated[list[Path], typer.Argument(help="Bags or folders (searched recursively).")],
+    config: ConfigOption = None,
+) -> None:
+    """List the drives found, their layout, topics and what csc will read from each."""
+    from csc.bags import find_drives, open_drive
+
+    cfg = config_mod.load(config)
+    for path in find_drives(paths):
+        with open_drive(path, cfg, required=()) as drive:
+            typer.echo(f"{drive.path}  layout={drive.layout}  drive={drive.name}")
+            for info in sorted(drive.topics.values(), key=lambda i: i.topic):
+                typer.echo(f"  {info.topic:<45} {info.msgtype:<36} {info.count:>8}")
+            plan = drive.plan
+            for role in ("odometry", "gps", "lidar", "tf_static"):
+                typer.echo(f"  {role:<10} {getattr(plan, role) or '(none)'}")
+            for cam in plan.cameras:
+                source = cam.video_path or cam.image_topic
+                typer.echo(f"  camera {cam.camera}: {cam.kind} {source} info={cam.info_topic}")
+            for note in drive.stats.notes:
+                typer.echo(f"  note: {note}")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
