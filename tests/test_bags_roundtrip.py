@@ -166,3 +166,10 @@ def test_find_drives_searches_folders_recursively(tmp_path: Path) -> None:
     found = find_drives([tmp_path])
     assert found == [a.resolve(), c.resolve(), b.resolve()]
     assert find_drives([a, tmp_path / "week1"]) == [a.resolve()]
+
+
+def test_find_drives_survives_symlink_loops(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "week1" / "a", sample_records(0.2, with_camera=False))
+    (tmp_path / "week1" / "loop").symlink_to(tmp_path, target_is_directory=True)
+    (tmp_path / "again").symlink_to(tmp_path / "week1", target_is_directory=True)
+    assert find_drives([tmp_path]) == [bag.resolve()]

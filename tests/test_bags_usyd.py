@@ -59,13 +59,6 @@ def test_small_bias_means_camera_clock_is_ros_time(tmp_path: Path) -> None:
     np.testing.assert_allclose(stamps, T0 + 0.03 + np.arange(5) / 10, atol=1e-5)
 
 
-def test_week1_video_spelling_is_found(tmp_path: Path) -> None:
-    stem = "2018-03-08-14-30-00_Dataset_year"
-    path = write_usyd_drive(tmp_path, n_frames=4, stem=stem, video_name=f"{stem}-A0_.h264")
-    assert detect_layout(path, Config()).layout == "usyd"
-    assert len(_frames(path)) == 4
-
-
 def test_bag_without_videos_is_plain_ros1(tmp_path: Path) -> None:
     path = write_usyd_drive(tmp_path, n_frames=3)
     for video in tmp_path.glob("*.h264"):

@@ -35,17 +35,22 @@ def _quat(q: Any) -> np.ndarray:
 
 
 def odometry(msg: Any, t_s: float, topic: str) -> OdometryRecord:
-    """nav_msgs/Odometry."""
+    """nav_msgs/Odometry (one array of 13 floats, sliced: this runs at 50 Hz)."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    v, w = msg.twist.twist.linear, msg.twist.twist.angular
+    values = np.array(
+        [p.x, p.y, p.z, q.x, q.y, q.z, q.w, v.x, v.y, v.z, w.x, w.y, w.z], dtype=np.float64
+    )
     return OdometryRecord(
         t_s=t_s,
         stamp_s=stamp_s(msg.header.stamp),
         topic=topic,
         frame_id=msg.header.frame_id,
         child_frame_id=msg.child_frame_id,
-        position_m=_vec3(msg.pose.pose.position),
-        orientation_xyzw=_quat(msg.pose.pose.orientation),
-        linear_mps=_vec3(msg.twist.twist.linear),
-        angular_radps=_vec3(msg.twist.twist.angular),
+        position_m=values[0:3],
+        orientation_xyzw=values[3:7],
+        linear_mps=values[7:10],
+        angular_radps=values[10:13],
     )
 
 
@@ -158,7 +163,7 @@ def raw_image(msg: Any, t_s: float, topic: str, camera: str, frame_index: int) -
 
 def point_cloud2(msg: Any, t_s: float, topic: str) -> PointCloudRecord:
     """sensor_msgs/PointCloud2 → structured array over the message buffer."""
-    fields = [(f.name, int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields]
+    fields = tuple((f.name, int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields)
     points = cloud_to_array(
         np.asarray(msg.data, dtype=np.uint8),
         fields=fields,

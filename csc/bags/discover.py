@@ -68,15 +68,24 @@ def open_drive(
     return detect_layout(path, config).open(path, config, required=required)
 
 
-def _walk(folder: Path) -> Iterable[Path]:
+def _walk(folder: Path, seen: set[Path]) -> Iterable[Path]:
+    """Bags under `folder`; symlinked folders are followed once (`seen` breaks loops)."""
+    real = folder.resolve()
+    if real in seen:
+        return
+    seen.add(real)
     if _is_ros2_folder(folder):
         yield folder
         return
-    for child in sorted(folder.iterdir()):
+    try:
+        children = sorted(folder.iterdir())
+    except OSError as err:
+        raise BagError(f"{folder}: cannot list folder ({err.strerror})") from None
+    for child in children:
         if child.name.startswith("."):
             continue
         if child.is_dir():
-            yield from _walk(child)
+            yield from _walk(child, seen)
         elif child.suffix in BAG_SUFFIXES and child.is_file():
             yield child
 
@@ -88,7 +97,7 @@ def find_drives(paths: Iterable[Path]) -> list[Path]:
         if not path.exists():
             raise BagError(f"{path}: no such file or folder")
         if path.is_dir():
-            bags = list(_walk(path))
+            bags = list(_walk(path, set()))
             if not bags:
                 raise BagError(
                     f"{path}: no bags found (looked for *.bag, *.mcap, *.db3 and ROS2 bag "

@@ -156,7 +156,11 @@ class RosbagDrive:
             topic: TopicInfo(topic, info.msgtype or "?", info.msgcount)
             for topic, info in self._reader.topics.items()
         }
-        self.plan = self._resolve(required)
+        try:
+            self.plan = self._resolve(required)
+        except BagError:  # no Drive is returned, so nobody else can close the reader
+            self._reader.close()
+            raise
         typestore = self._reader.typestore
         self._deserialize = (
             typestore.deserialize_ros1 if self.is_ros1 else typestore.deserialize_cdr
@@ -265,48 +269,38 @@ class RosbagDrive:
         return handlers
 
     # -- the one pass ---------------------------------------------------------------------
-    def _raw_messages(self, topics: Collection[str]) -> Iterator[tuple[str, str, int, Any]]:
-        conns = [c for c in self._reader.connections if c.topic in topics]
-        if not conns:
-            return
-        it = self._reader.messages(connections=conns)
-        while True:
-            try:
-                conn, t_ns, raw = next(it)
-            except StopIteration:
-                return
-            except Exception as err:  # corrupt chunk, truncated file, bad compression
-                raise BagError(
-                    f"{self.path}: corrupt or truncated bag ({_first_line(err, named=True)}); "
-                    "re-copy the file or leave this drive out"
-                ) from None
-            yield conn.topic, conn.msgtype, t_ns, raw
-
     def records(self) -> Iterator[Record]:
         """Every record of the planned topics, in bag-time order, from one pass."""
         handlers = self._handlers()
-        yield from self._dispatch(handlers, self._raw_messages(handlers))
-
-    def _dispatch(
-        self, handlers: dict[str, Handler], raw: Iterator[tuple[str, str, int, Any]]
-    ) -> Iterator[Record]:
+        conns = [c for c in self._reader.connections if c.topic in handlers]
+        if not conns:
+            return
         stats, deserialize = self.stats, self._deserialize
-        for topic, msgtype, t_ns, data in raw:
-            stats.messages[topic] += 1
-            try:
-                msg = deserialize(data, msgtype)
-            except Exception:  # a damaged message: skip it, keep the drive
-                stats.skip(topic, "undeserialisable message")
-                continue
-            try:
-                out = handlers[topic](msg, t_ns * 1e-9)
-            except FrameDecodeError as err:
-                stats.skip(topic, str(err))
-                continue
-            except (AttributeError, ValueError, TypeError, IndexError) as err:
-                stats.skip(topic, f"malformed message ({type(err).__name__})")
-                continue
-            yield from out
+        try:
+            for conn, t_ns, data in self._reader.messages(connections=conns):
+                topic = conn.topic
+                stats.messages[topic] += 1
+                try:
+                    msg = deserialize(data, conn.msgtype)
+                except Exception:  # a damaged message: skip it, keep the drive
+                    stats.skip(topic, "undeserialisable message")
+                    continue
+                try:
+                    out = handlers[topic](msg, t_ns * 1e-9)
+                except FrameDecodeError as err:
+                    stats.skip(topic, str(err))
+                    continue
+                except (AttributeError, ValueError, TypeError, IndexError) as err:
+                    stats.skip(topic, f"malformed message ({type(err).__name__})")
+                    continue
+                yield from out
+        except BagError:
+            raise
+        except Exception as err:  # rosbags: corrupt chunk, truncated file, bad compression
+            raise BagError(
+                f"{self.path}: corrupt or truncated bag ({_one_line(err, named=True)}); "
+                "re-copy the file or leave this drive out"
+            ) from None
 
     def close(self) -> None:
         if self._reader.stack is not None:
@@ -325,10 +319,9 @@ def _ros2_storage(path: Path) -> str:
     return "mcap" if path.suffix == ".mcap" else "sqlite3"
 
 
-def _first_line(err: Exception, *, named: bool = False, limit: int = 200) -> str:
-    """An exception's text cut to one short line (rosbags quotes whole message definitions)."""
-    lines = str(err).strip().splitlines()
-    text = lines[0].strip() if lines else ""
+def _one_line(err: Exception, *, named: bool = False, limit: int = 200) -> str:
+    """An exception's text on one short line (rosbags quotes whole message definitions)."""
+    text = " ".join(str(err).split())
     if len(text) > limit:
         text = text[: limit - 3] + "..."
     if not text:
@@ -337,7 +330,7 @@ def _first_line(err: Exception, *, named: bool = False, limit: int = 200) -> str
 
 
 def _open_error(path: Path, err: Exception) -> str:
-    text = _first_line(err)
+    text = _one_line(err)
     hint = "re-copy the file or leave this drive out"
     if path.suffix == ".bag":
         hint = "it may be truncated or unindexed: re-copy it, or run `rosbag reindex` on a copy"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import numpy.typing as npt
 
@@ -20,8 +22,9 @@ _DATATYPES: dict[int, str] = {
 }
 
 
+@functools.lru_cache(maxsize=64)
 def cloud_dtype(
-    fields: list[tuple[str, int, int, int]], *, point_step: int, big_endian: bool
+    fields: tuple[tuple[str, int, int, int], ...], *, point_step: int, big_endian: bool
 ) -> np.dtype[np.void]:
     """The structured dtype of one point: fields are (name, offset, datatype, count)."""
     order = ">" if big_endian else "<"
@@ -41,7 +44,7 @@ def cloud_dtype(
 def cloud_to_array(
     data: npt.NDArray[np.uint8],
     *,
-    fields: list[tuple[str, int, int, int]],
+    fields: tuple[tuple[str, int, int, int], ...],
     width: int,
     height: int,
     point_step: int,
@@ -53,6 +56,11 @@ def cloud_to_array(
     n_points = width * height
     if n_points == 0:
         return np.empty(0, dtype=dtype)
+    if height > 1 and row_step < width * point_step:
+        raise FrameDecodeError(
+            f"PointCloud2 row_step {row_step} is shorter than width {width} x point_step "
+            f"{point_step}"
+        )
     if height > 1 and row_step != width * point_step:
         if data.size < row_step * height:
             raise FrameDecodeError(
