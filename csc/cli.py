@@ -97,7 +97,11 @@ def inspect(
     cfg = config_mod.load(config)
     for path in find_drives(paths):
         with open_drive(path, cfg, required=()) as drive:
-            typer.echo(f"{drive.path}  layout={drive.layout}  drive={drive.name}")
+            duration_s = drive.end_s - drive.start_s
+            typer.echo(
+                f"{drive.path}  layout={drive.layout}  drive={drive.name}  "
+                f"duration={duration_s:.1f} s"
+            )
             for info in sorted(drive.topics.values(), key=lambda i: i.topic):
                 typer.echo(f"  {info.topic:<45} {info.msgtype:<36} {info.count:>8}")
             plan = drive.plan

@@ -11,7 +11,9 @@ import pytest
 from csc.bags import find_drives, open_drive
 from csc.bags.image import RawPayload
 from csc.bags.records import ImageRecord, OdometryRecord, PointCloudRecord, Role
+from csc.bags.writer import BagWriter
 from csc.config import Config, TopicsConfig
+from csc.errors import MissingTopicError
 from tests.factory import assert_records_equal, sample_records, write_bag
 
 STORAGES = ["ros1", "mcap", "sqlite3"]
@@ -173,3 +175,19 @@ def test_find_drives_survives_symlink_loops(tmp_path: Path) -> None:
     (tmp_path / "week1" / "loop").symlink_to(tmp_path, target_is_directory=True)
     (tmp_path / "again").symlink_to(tmp_path / "week1", target_is_directory=True)
     assert find_drives([tmp_path]) == [bag.resolve()]
+
+
+def test_required_topic_without_messages_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "empty.bag"
+    with BagWriter(path) as writer:
+        writer._writer.add_connection(
+            "/zio/odometry/rear", "nav_msgs/msg/Odometry", typestore=writer.store
+        )
+        writer.write(sample_records(0.1, with_camera=False)[0])  # one tf_static message
+    with pytest.raises(
+        MissingTopicError, match=r"empty.bag: topic /zio/odometry/rear .* no messages"
+    ):
+        open_drive(path, Config())
+    with open_drive(path, Config(), required=()) as drive:
+        assert "odometry topic /zio/odometry/rear has no messages" in drive.stats.notes
+        assert drive.end_s >= drive.start_s > 0

@@ -100,6 +100,8 @@ class Drive(Protocol):
     topics: dict[str, TopicInfo]
     plan: TopicPlan
     stats: ReadStats
+    start_s: float
+    end_s: float
 
     def records(self) -> Iterator[Record]: ...
 
@@ -156,6 +158,9 @@ class RosbagDrive:
             topic: TopicInfo(topic, info.msgtype or "?", info.msgcount)
             for topic, info in self._reader.topics.items()
         }
+        empty = not any(i.count for i in self.topics.values())
+        self.start_s = 0.0 if empty else self._reader.start_time * 1e-9
+        self.end_s = 0.0 if empty else self._reader.end_time * 1e-9
         try:
             self.plan = self._resolve(required)
         except BagError:  # no Drive is returned, so nobody else can close the reader
@@ -184,6 +189,13 @@ class RosbagDrive:
             self.stats.notes.append(f"no {role.value} topic {topic}")
             return None
         _require_type(self.path, topic, info, allowed)
+        if info.count == 0:
+            if role in required:
+                raise MissingTopicError(
+                    f"{self.path}: topic {topic} ({role.value}) has no messages; "
+                    "this drive cannot be used"
+                )
+            self.stats.notes.append(f"{role.value} topic {topic} has no messages")
         return topic
 
     def _image_source(self, camera: str, ns: str, info_topic: str | None) -> CameraSource | None:
