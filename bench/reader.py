@@ -43,6 +43,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from csc.bags import open_drive
 from csc.bags.image import CompressedPayload
+from csc.bags.pointcloud import VELODYNE_POINT_DTYPE
 from csc.bags.records import (
     CameraInfoRecord,
     GpsRecord,
@@ -74,15 +75,7 @@ IMAGE_W, IMAGE_H = 1920, 1208
 RINGS, AZIMUTHS = 16, 1800  # VLP-16 at 10 Hz: 0.2 degree azimuth steps
 N_CLOUDS = 8  # distinct clouds, cycled
 SPEED_MPS, TURN_RADIUS_M = 5.0, 40.0
-# velodyne_pointcloud's PointXYZIRT layout: 32-byte points with padding after z and time.
-CLOUD_DTYPE = np.dtype(
-    {
-        "names": ["x", "y", "z", "intensity", "ring", "time"],
-        "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"],
-        "offsets": [0, 4, 8, 16, 20, 24],
-        "itemsize": 32,
-    }
-)
+CLOUD_DTYPE = VELODYNE_POINT_DTYPE
 SMALL_BYTES_PER_S = ODOM_HZ * 760 + GPS_HZ * 200 + INFO_HZ * 480  # serialised + record header
 
 U8 = npt.NDArray[np.uint8]

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from csc.bags.image import CompressedPayload, RawPayload
+from csc.bags.pointcloud import VELODYNE_POINT_DTYPE
 from csc.bags.records import (
     CameraInfoRecord,
     GpsRecord,
@@ -22,19 +23,11 @@ from csc.bags.records import (
 from csc.bags.writer import BagWriter, H264Writer, bag_path
 
 T0 = 1_530_000_000.0  # a 2018 epoch, like the USyd drives
-VELODYNE_DTYPE = np.dtype(
-    {
-        "names": ["x", "y", "z", "intensity", "ring", "time"],
-        "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"],
-        "offsets": [0, 4, 8, 16, 20, 24],
-        "itemsize": 32,
-    }
-)
 
 
 def velodyne_points(n: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    pts = np.zeros(n, dtype=VELODYNE_DTYPE)
+    pts = np.zeros(n, dtype=VELODYNE_POINT_DTYPE)
     for name in ("x", "y", "z", "intensity", "time"):
         pts[name] = rng.normal(size=n).astype(np.float32)
     pts["ring"] = rng.integers(0, 16, n)

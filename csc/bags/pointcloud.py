@@ -9,6 +9,17 @@ import numpy.typing as npt
 
 from csc.errors import FrameDecodeError
 
+# velodyne_pointcloud's PointXYZIRT, as the USyd VLP-16 records it: 32-byte points with
+# padding after z and after time.
+VELODYNE_POINT_DTYPE: np.dtype[np.void] = np.dtype(
+    {
+        "names": ["x", "y", "z", "intensity", "ring", "time"],
+        "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "<f4"],
+        "offsets": [0, 4, 8, 16, 20, 24],
+        "itemsize": 32,
+    }
+)
+
 # sensor_msgs/PointField datatypes.
 _DATATYPES: dict[int, str] = {
     1: "i1",
