@@ -91,27 +91,43 @@ def inspect(
     paths: Annotated[list[Path], typer.Argument(help="Bags or folders (searched recursively).")],
     config: ConfigOption = None,
 ) -> None:
-    """List the drives found, their layout, topics and what csc will read from each."""
-    from csc.bags import find_drives, open_drive
+    """List the drives found, their layout, topics and what csc will read from each.
+
+    A drive that cannot be opened is reported and the others are still listed; the exit
+    status is then 1.
+    """
+    from csc.bags import find_drives
 
     cfg = config_mod.load(config)
+    failed = 0
     for path in find_drives(paths):
-        with open_drive(path, cfg, required=()) as drive:
-            duration_s = drive.end_s - drive.start_s
-            typer.echo(
-                f"{drive.path}  layout={drive.layout}  drive={drive.name}  "
-                f"duration={duration_s:.1f} s"
-            )
-            for info in sorted(drive.topics.values(), key=lambda i: i.topic):
-                typer.echo(f"  {info.topic:<45} {info.msgtype:<36} {info.count:>8}")
-            plan = drive.plan
-            for role in ("odometry", "gps", "lidar", "tf_static"):
-                typer.echo(f"  {role:<10} {getattr(plan, role) or '(none)'}")
-            for cam in plan.cameras:
-                source = cam.video_path or cam.image_topic
-                typer.echo(f"  camera {cam.camera}: {cam.kind} {source} info={cam.info_topic}")
-            for note in drive.stats.notes:
-                typer.echo(f"  note: {note}")
+        try:
+            _inspect_drive(path, cfg)
+        except CscError as err:
+            typer.echo(f"csc: error: {err}", err=True)
+            failed += 1
+    if failed:
+        raise typer.Exit(1)
+
+
+def _inspect_drive(path: Path, cfg: config_mod.Config) -> None:
+    from csc.bags import open_drive
+
+    with open_drive(path, cfg, required=()) as drive:
+        duration_s = drive.end_s - drive.start_s
+        typer.echo(
+            f"{drive.path}  layout={drive.layout}  drive={drive.name}  duration={duration_s:.1f} s"
+        )
+        for info in sorted(drive.topics.values(), key=lambda i: i.topic):
+            typer.echo(f"  {info.topic:<45} {info.msgtype:<36} {info.count:>8}")
+        plan = drive.plan
+        for role in ("odometry", "gps", "lidar", "tf_static"):
+            typer.echo(f"  {role:<10} {getattr(plan, role) or '(none)'}")
+        for cam in plan.cameras:
+            source = cam.video_path or cam.image_topic
+            typer.echo(f"  camera {cam.camera}: {cam.kind} {source} info={cam.info_topic}")
+        for note in drive.stats.notes:
+            typer.echo(f"  note: {note}")
 
 
 def main() -> None:

@@ -57,14 +57,16 @@ def tf_static(t_s: float = T0) -> list[TransformRecord]:
     ]
 
 
-def camera_info(t_s: float, width: int = 64, height: int = 48) -> CameraInfoRecord:
+def camera_info(
+    t_s: float, width: int = 64, height: int = 48, camera: str = "A0"
+) -> CameraInfoRecord:
     k = np.array([[40.0, 0, width / 2], [0, 40.0, height / 2], [0, 0, 1]])
     p = np.hstack([k, np.zeros((3, 1))])
     return CameraInfoRecord(
         t_s,
         t_s,
-        "/gmsl/A0/camera_info",
-        "A0",
+        f"/gmsl/{camera}/camera_info",
+        camera,
         "gmsl_centre_link",
         width,
         height,
@@ -154,9 +156,9 @@ def write_bag(stem: Path, records: list[Record], storage: str = "ros1") -> Path:
     return path
 
 
-def level(frame_index: int) -> int:
+def level(frame_index: int, camera_index: int = 0) -> int:
     """The flat grey level of frame k of a test video: far apart, so lossy H.264 keeps them."""
-    return 12 + (frame_index * 23) % 230
+    return 12 + (frame_index * 23 + camera_index * 97) % 230
 
 
 def write_usyd_drive(
@@ -169,11 +171,13 @@ def write_usyd_drive(
     stem: str = "2018-03-08-14-30-00_Dataset_year",
     storage: str = "ros1",
     video_name: str | None = None,
+    cameras: tuple[str, ...] = ("A0",),
 ) -> Path:
-    """A USyd-layout drive: bag with odometry, camera_info and frame_info + A0 video beside it.
+    """A USyd-layout drive: bag with odometry, camera_info and frame_info + one video per camera.
 
     frame_info k (bag time T0 + k/10, header stamp jittered by up to 30 ms) names video
-    frame `counters[k]`; the camera clock runs `camera_offset_s` from ROS time.
+    frame `counters[k]`; the camera clock runs `camera_offset_s` from ROS time. Frame k of
+    camera j is a flat grey `level(k, j)`; `video_name` renames the first camera's video.
     """
     folder.mkdir(parents=True, exist_ok=True)
     counters = list(range(n_frames)) if counters is None else counters
@@ -181,7 +185,8 @@ def write_usyd_drive(
     path = bag_path(folder / stem, storage)
     with BagWriter(path, storage=storage) as writer:
         writer.write_tf_static("/tf_static", tf_static(T0), t_s=T0)
-        writer.write(camera_info(T0 + 0.001))
+        for camera in cameras:
+            writer.write(camera_info(T0 + 0.001, camera=camera))
         for i in range(len(counters) * 5):
             t = T0 + 0.002 + i / 50
             writer.write(
@@ -200,20 +205,22 @@ def write_usyd_drive(
         for k, counter in enumerate(counters):
             capture_s = T0 + 0.01 + k / 10
             header_s = capture_s + float(rng.uniform(0.0, 0.03)) if k else capture_s + 0.02
-            writer.write_frame_info(
-                "/gmsl/A0/frame_info",
-                t_s=header_s + 0.001,
-                stamp_s=header_s,
-                frame_id="gmsl_centre_link",
-                camera_timestamp_us=round((capture_s + camera_offset_s) * 1e6),
-                frame_counter=counter,
-                global_counter=counter,
-            )
+            for j, camera in enumerate(cameras):
+                writer.write_frame_info(
+                    f"/gmsl/{camera}/frame_info",
+                    t_s=header_s + 0.001 + j * 1e-4,
+                    stamp_s=header_s,
+                    frame_id="gmsl_centre_link",
+                    camera_timestamp_us=round((capture_s + camera_offset_s) * 1e6),
+                    frame_counter=counter,
+                    global_counter=counter * len(cameras) + j,
+                )
     n_video = video_frames if video_frames is not None else max(counters) + 1
-    video = folder / (video_name or f"{stem}-A0.h264")
-    with H264Writer(video, width=64, height=48, fps=10) as vw:
-        for k in range(n_video):
-            vw.write(np.full((48, 64, 3), level(k), np.uint8))
+    for j, camera in enumerate(cameras):
+        name = video_name if video_name and j == 0 else f"{stem}-{camera}.h264"
+        with H264Writer(folder / name, width=64, height=48, fps=10) as vw:
+            for k in range(n_video):
+                vw.write(np.full((48, 64, 3), level(k, j), np.uint8))
     return path
 
 

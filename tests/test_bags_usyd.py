@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from csc.bags import detect_layout, open_drive
-from csc.bags.records import ImageRecord
-from csc.config import Config, ReaderConfig
+from csc.bags.records import CameraInfoRecord, ImageRecord
+from csc.config import Config, ReaderConfig, TopicsConfig
 from tests.factory import T0, level, write_usyd_drive
 
 
@@ -64,3 +64,21 @@ def test_bag_without_videos_is_plain_ros1(tmp_path: Path) -> None:
     for video in tmp_path.glob("*.h264"):
         video.rename(video.with_suffix(".bak"))
     assert detect_layout(path, Config()).layout == "ros1"
+
+
+def test_several_cameras_are_read_in_the_same_pass(tmp_path: Path) -> None:
+    path = write_usyd_drive(tmp_path, n_frames=6, cameras=("A0", "A1", "B0"))
+    cfg = Config(topics=TopicsConfig(cameras=["/gmsl/A0", "/gmsl/A1", "/gmsl/B0"]))
+    with open_drive(path, cfg) as drive:
+        assert [c.camera for c in drive.plan.cameras] == ["A0", "A1", "B0"]
+        assert all(c.kind == "video" for c in drive.plan.cameras)
+        records = list(drive.records())
+    infos = [r for r in records if isinstance(r, CameraInfoRecord)]
+    assert sorted(r.camera for r in infos) == ["A0", "A1", "B0"]
+    frames = [r for r in records if isinstance(r, ImageRecord)]
+    assert len(frames) == 18
+    for j, camera in enumerate(("A0", "A1", "B0")):
+        mine = [f for f in frames if f.camera == camera]
+        assert [f.frame_index for f in mine] == list(range(6))
+        for f in mine:
+            assert abs(float(f.decode().mean()) - level(f.frame_index, j)) < 4

@@ -66,3 +66,12 @@ def test_console_script_runs_without_traceback(tmp_path: Path) -> None:
     assert proc.returncode == 1
     assert proc.stderr.startswith(f"csc: error: {bad}: cannot open bag")
     assert "Traceback" not in proc.stderr
+
+
+def test_inspect_reports_a_bad_drive_and_lists_the_rest(tmp_path: Path) -> None:
+    write_bag(tmp_path / "good", sample_records(0.2), "ros1")
+    (tmp_path / "broken.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\0" * 10)
+    result = runner.invoke(app, ["inspect", str(tmp_path)])
+    assert result.exit_code == 1
+    assert "broken.bag: cannot open bag" in result.stderr
+    assert "layout=ros1  drive=good" in result.stdout

@@ -88,6 +88,7 @@ class ReadStats:
     notes: list[str] = field(default_factory=list)
 
     def skip(self, topic: str, reason: str, n: int = 1) -> None:
+        log.debug("skipped %d on %s: %s", n, topic, reason)
         self.skipped[f"{topic}: {reason}"] += n
 
 
@@ -285,6 +286,7 @@ class RosbagDrive:
         """Every record of the planned topics, in bag-time order, from one pass."""
         handlers = self._handlers()
         conns = [c for c in self._reader.connections if c.topic in handlers]
+        log.info("%s: %s layout, reading %s", self.path, self.layout, ", ".join(sorted(handlers)))
         if not conns:
             return
         stats, deserialize = self.stats, self._deserialize
