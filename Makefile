@@ -4,17 +4,17 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 SRC    := csc tests bench
+# The CPU torch pin. With your own (CUDA) torch already in .venv: make setup CONSTRAINTS=
+CONSTRAINTS ?= -c constraints.txt
 
 .PHONY: setup test lint bench demo figures fuzz clean
 
 setup: $(STAMP)
 
-# torch is pinned to the CPU build by constraints.txt; users with a GPU install their own
-# torch into .venv first and then run `make setup`.
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -c constraints.txt -e '.[dev]'
+	$(BIN)/python -m pip install -q $(CONSTRAINTS) -e '.[dev]'
 	touch $(STAMP)
 
 test: setup
