@@ -11,7 +11,6 @@ import dataclasses
 import itertools
 import json
 import tomllib
-import types
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -188,8 +187,6 @@ def _coerce(where: str, value: Any, hint: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         return value
-    if isinstance(hint, types.UnionType):  # pragma: no cover - no such keys yet
-        raise ConfigError(f"{where}: unsupported type {hint}")
     raise ConfigError(f"{where}: unsupported type {hint}")  # pragma: no cover
 
 

@@ -18,15 +18,13 @@ F64 = npt.NDArray[np.float64]
 
 
 class Role(StrEnum):
-    """What a topic is used for."""
+    """What a topic is used for; `open_drive(required=...)` names the roles a drive must have."""
 
     ODOMETRY = "odometry"
     GPS = "gps"
     LIDAR = "lidar"
     TF_STATIC = "tf_static"
-    CAMERA_INFO = "camera_info"
     IMAGE = "image"
-    FRAME_INFO = "frame_info"
 
 
 @dataclass(frozen=True, slots=True)
