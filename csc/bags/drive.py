@@ -155,16 +155,9 @@ class RosbagDrive:
             self._reader.open()
         except Exception as err:  # rosbags raises several types for damaged files
             raise BagError(_open_error(path, err)) from None
-        self.topics = {
-            topic: TopicInfo(topic, info.msgtype or "?", info.msgcount)
-            for topic, info in self._reader.topics.items()
-        }
-        empty = not any(i.count for i in self.topics.values())
-        self.start_s = 0.0 if empty else self._reader.start_time * 1e-9
-        self.end_s = 0.0 if empty else self._reader.end_time * 1e-9
         try:
-            self.plan = self._resolve(required)
-        except BagError:  # no Drive is returned, so nobody else can close the reader
+            self._survey(required)
+        except BaseException:  # no Drive is returned, so nobody else can close the reader
             self._reader.close()
             raise
         typestore = self._reader.typestore
@@ -173,6 +166,17 @@ class RosbagDrive:
         )
 
     # -- topic plan --------------------------------------------------------------------
+    def _survey(self, required: Collection[Role]) -> None:
+        """Topics, time span and the topic plan of the open bag."""
+        self.topics = {
+            topic: TopicInfo(topic, info.msgtype or "?", info.msgcount)
+            for topic, info in self._reader.topics.items()
+        }
+        empty = not any(i.count for i in self.topics.values())
+        self.start_s = 0.0 if empty else self._reader.start_time * 1e-9
+        self.end_s = 0.0 if empty else self._reader.end_time * 1e-9
+        self.plan = self._resolve(required)
+
     def _missing(self, role: str, topic: str) -> MissingTopicError:
         have = ", ".join(f"{t} ({_short(i.msgtype)})" for t, i in sorted(self.topics.items()))
         return MissingTopicError(
