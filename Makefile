@@ -11,10 +11,11 @@ CONSTRAINTS ?= -c constraints.txt
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt
+$(STAMP): pyproject.toml constraints.txt csc/assets.py
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q $(CONSTRAINTS) -e '.[dev]'
+	$(BIN)/python -m csc.assets
 	touch $(STAMP)
 
 test: setup
@@ -26,7 +27,7 @@ lint: setup
 	$(BIN)/mypy
 
 bench: setup
-	$(BIN)/python -m bench.reader
+	$(BIN)/python -m bench
 
 demo: setup
 	@echo "make demo: not built yet (it needs csc synth, extract, profile and replay)"

@@ -130,6 +130,15 @@ def _inspect_drive(path: Path, cfg: config_mod.Config) -> None:
             typer.echo(f"  note: {note}")
 
 
+# --- models (issue 4: detector) -------------------------------------------------------------
+
+# --- end models -------------------------------------------------------------------------------
+
+# --- synth (issue 3: synthetic drives) --------------------------------------------------------
+
+# --- end synth --------------------------------------------------------------------------------
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

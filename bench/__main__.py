@@ -1,0 +1,33 @@
+"""`make bench`: run every benchmark of the project in turn, each printing its own figures.
+
+Each `bench/<name>.py` has a `main(argv)`; `python -m bench NAME...` runs only those.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# In pipeline order; a module is skipped (with a line saying so) until it exists.
+BENCHMARKS = ("reader", "synth", "detect", "extract", "fusion", "profile", "replay")
+
+
+def main(argv: list[str]) -> int:
+    chosen = [a for a in argv if not a.startswith("-")] or list(BENCHMARKS)
+    for name in chosen:
+        if name not in BENCHMARKS:
+            print(f"bench: unknown benchmark {name!r}; known: {', '.join(BENCHMARKS)}")
+            return 2
+        try:
+            module = importlib.import_module(f"bench.{name}")
+        except ModuleNotFoundError as err:
+            if err.name != f"bench.{name}":
+                raise
+            continue
+        print(f"\n=== bench.{name} ===", flush=True)
+        module.main([])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
