@@ -254,8 +254,7 @@ def copy_to(name: str, dest: Path) -> Path:
 
 def main() -> None:
     """`python -m csc.assets`: fetch every asset (what `make setup` runs)."""
-    for group in GROUPS:
-        fetch_group(group, say=lambda m: print(f"csc: {m}", file=sys.stderr))
+    fetch(ASSETS, say=lambda m: print(f"csc: {m}", file=sys.stderr))
 
 
 if __name__ == "__main__":

@@ -152,6 +152,16 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True)
+class ExtractConfig:
+    """`csc extract`: how drives are read into tables (issue 5 adds its keys here)."""
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """3D pedestrians: lidar clustering, projection, classifyPolygons, sanity check."""
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole config: one section per TOML table."""
 
@@ -160,6 +170,8 @@ class Config:
     reader: ReaderConfig = field(default_factory=ReaderConfig)
     profile: ProfileConfig = field(default_factory=ProfileConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    extract: ExtractConfig = field(default_factory=ExtractConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
 
 
 def _section_types() -> dict[str, type[Any]]:
@@ -175,6 +187,10 @@ def _coerce(where: str, value: Any, hint: Any) -> Any:
         if not isinstance(value, list):
             raise ConfigError(f"{where}: expected a list, got {value!r}")
         return [_coerce(f"{where}[{i}]", v, item) for i, v in enumerate(value)]
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
@@ -245,7 +261,7 @@ def load(path: Path | None) -> Config:
 
 
 def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):  # pragma: no cover - no bool keys yet
+    if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -34,7 +35,7 @@ def test_dump_comments_every_key_and_loads_back(tmp_path: Path) -> None:
     path = tmp_path / "csc.toml"
     path.write_text(text)
     assert cfg.load(path) == cfg.Config()
-    assert set(tomllib.loads(text)) == {"topics", "detector", "reader", "profile", "controller"}
+    assert set(tomllib.loads(text)) == {f.name for f in dataclasses.fields(cfg.Config)}
 
 
 def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
