@@ -1,0 +1,120 @@
+"""Profiles on disk: read extracted drives' tables, write `profiles/<road>.*` atomically."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from csc.atomic import write_csv, write_parquet
+from csc.config import Config
+from csc.errors import CscError
+from csc.profile.plot import profile_figure
+from csc.profile.samples import drive_samples
+from csc.profile.table import Profile, build_profile
+from csc.segments import PROFILE_ROADS, UNLABELLED, Segments
+from csc.style import save
+
+FRAMES = "frames.parquet"
+ODOMETRY = "odometry.parquet"
+
+
+class ProfileError(CscError):
+    """A profile cannot be built from the data given."""
+
+
+@dataclass(frozen=True, slots=True)
+class ProfileFiles:
+    table_parquet: Path
+    table_csv: Path
+    tallies_csv: Path
+    figure_png: Path
+
+
+def extracted_drives(data_dir: Path) -> list[Path]:
+    """The drive folders under DATA_DIR that hold frames and odometry tables."""
+    if not data_dir.is_dir():
+        raise ProfileError(
+            f"{data_dir}: no such data folder; run `csc extract BAGS --out {data_dir}`"
+        )
+    drives = sorted(
+        p.parent for p in data_dir.glob(f"*/{FRAMES}") if (p.parent / ODOMETRY).is_file()
+    )
+    if not drives:
+        raise ProfileError(
+            f"{data_dir}: no extracted drives (no <drive>/{FRAMES} and {ODOMETRY}); "
+            f"run `csc extract BAGS --out {data_dir}` first"
+        )
+    return drives
+
+
+def _read(path: Path, columns: Sequence[str]) -> pd.DataFrame:
+    try:
+        table = pd.read_parquet(path)
+    except (OSError, ValueError) as err:
+        raise ProfileError(
+            f"{path}: unreadable table ({err}); re-run `csc extract --force`"
+        ) from None
+    missing = [c for c in columns if c not in table]
+    if missing:
+        raise ProfileError(f"{path}: missing column(s) {', '.join(missing)}; re-run csc extract")
+    return table
+
+
+def front_camera(config: Config) -> str:
+    """The camera whose person count is the density: the first configured namespace."""
+    return config.topics.cameras[0].rstrip("/").rsplit("/", 1)[-1]
+
+
+def load_samples(data_dir: Path, segments: Segments | None, config: Config) -> pd.DataFrame:
+    """Every extracted drive's samples, labelled with road types."""
+    camera = front_camera(config)
+    parts = []
+    for folder in extracted_drives(data_dir):
+        frames = _read(folder / FRAMES, ("t", "n_persons"))
+        odometry = _read(folder / ODOMETRY, ("t", "speed_kph"))
+        parts.append(drive_samples(folder.name, frames, odometry, segments, camera))
+    return pd.concat(parts, ignore_index=True)
+
+
+def group_name(roads: Sequence[str]) -> str:
+    return "+".join(dict.fromkeys(roads))
+
+
+def profile_for(
+    samples: pd.DataFrame, roads: Sequence[str], config: Config, data_dir: Path
+) -> Profile:
+    """The profile of the samples labelled with any of ROADS."""
+    for road in roads:
+        if road not in PROFILE_ROADS:
+            raise ProfileError(f"--road {road}: use one of {', '.join(PROFILE_ROADS)}")
+    chosen = samples[samples["road_type"].isin(list(roads))]
+    name = group_name(roads)
+    if chosen.empty:
+        labelled = samples[samples["road_type"] != UNLABELLED]["road_type"].value_counts()
+        have = ", ".join(f"{k} {v}" for k, v in labelled.items()) or "none"
+        raise ProfileError(
+            f"{data_dir}: no samples of road type {name} in {samples['drive'].nunique()} "
+            f"drive(s) (samples per road type: {have}); check the segments file's zones"
+        )
+    return build_profile(
+        chosen["n_persons"].to_numpy(), chosen["speed_kph"].to_numpy(), config.profile, name
+    )
+
+
+def write_profile(profile: Profile, out_dir: Path, *, pdf: bool = False) -> ProfileFiles:
+    """Write the table (parquet + csv), the tallies (csv) and the stacked-bar figure."""
+    stem = out_dir / profile.road_type
+    files = ProfileFiles(
+        stem.with_suffix(".parquet"),
+        stem.with_suffix(".csv"),
+        stem.with_name(f"{profile.road_type}.tallies.csv"),
+        stem.with_suffix(".png"),
+    )
+    write_parquet(files.table_parquet, profile.table)
+    write_csv(files.table_csv, profile.table)
+    write_csv(files.tallies_csv, profile.tallies)
+    save(profile_figure(profile), files.figure_png, pdf=pdf)
+    return files
