@@ -143,6 +143,107 @@ def _inspect_drive(path: Path, cfg: config_mod.Config) -> None:
 # --- end synth --------------------------------------------------------------------------------
 
 
+# --- profile (issue 6: road types and speed profiles) ------------------------------------------
+
+segments_app = typer.Typer(help="Road-type zones (GeoJSON) of a route.", no_args_is_help=True)
+app.add_typer(segments_app, name="segments")
+
+DataOption = Annotated[
+    Path, typer.Option("--data", "-d", help="Folder of extracted drives (csc extract --out).")
+]
+SegmentsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--segments",
+        "-s",
+        help="GeoJSON road-type zones (default: DATA/segments.geojson if it exists).",
+    ),
+]
+
+
+def _segments_file(segments: Path | None, data: Path) -> Path:
+    if segments is not None:
+        return segments
+    default = data / "segments.geojson"
+    if default.is_file():
+        return default
+    raise CscError(
+        f"no segments file: give --segments FILE (GeoJSON road-type zones; see the README), "
+        f"or put one at {default}"
+    )
+
+
+@app.command()
+@user_errors
+def profile(
+    road: Annotated[
+        list[str],
+        typer.Option(
+            "--road",
+            "-r",
+            help="shared, semi-shared or regular; repeat to group (the paper: "
+            "--road shared --road semi-shared).",
+        ),
+    ],
+    data: DataOption = Path("data"),
+    segments: SegmentsOption = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("profiles"),
+    config: ConfigOption = None,
+    pdf: Annotated[bool, typer.Option(help="Also write the figure as PDF.")] = False,
+) -> None:
+    """Build the context layer's speed profile for a road type from extracted drives."""
+    from csc.profile.store import load_samples, profile_for, write_profile
+    from csc.segments import load_segments
+
+    cfg = config_mod.load(config)
+    zones = load_segments(_segments_file(segments, data))
+    samples = load_samples(data, zones, cfg)
+    prof = profile_for(samples, road, cfg, data)
+    files = write_profile(prof, out, pdf=pdf)
+    typer.echo(f"profile {prof.road_type}: {samples['drive'].nunique()} drive(s)")
+    typer.echo(f"  {'density':<8} {'n':>7} {'mean_kph':>9} {'std_kph':>8}  95% CI")
+    for row in prof.table.itertuples():
+        flag = "  (few samples)" if row.low_samples else ""
+        typer.echo(
+            f"  {row.density_bin:<8} {row.n_samples:>7} {row.mean_kph:>9.1f} {row.std_kph:>8.1f}"
+            f"  {row.ci95_low_kph:.1f}-{row.ci95_high_kph:.1f}{flag}"
+        )
+    typer.echo(
+        f"wrote {files.table_parquet}, {files.table_csv}, {files.tallies_csv}, {files.figure_png}"
+    )
+
+
+@segments_app.command("show")
+@user_errors
+def segments_show(
+    segments: SegmentsOption = None,
+    data: DataOption = Path("data"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="PNG to write.")] = Path(
+        "figures/segments.png"
+    ),
+) -> None:
+    """Draw the zones over the extracted drives' GPS tracks, to check them by eye."""
+    import pandas as pd
+
+    from csc.profile.plot import zones_figure
+    from csc.profile.store import ODOMETRY, extracted_drives
+    from csc.segments import load_segments
+    from csc.style import save
+
+    zones = load_segments(_segments_file(segments, data))
+    tracks = {}
+    if data.is_dir():
+        for folder in extracted_drives(data):
+            odo = pd.read_parquet(folder / ODOMETRY)
+            if {"lat", "lon"} <= set(odo.columns):
+                tracks[folder.name] = odo[["lon", "lat"]]
+    save(zones_figure(zones, tracks), out)
+    typer.echo(f"wrote {out} ({len(zones.zones)} zones, {len(tracks)} GPS tracks)")
+
+
+# --- end profile ------------------------------------------------------------------------------
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

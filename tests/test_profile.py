@@ -204,3 +204,33 @@ def test_segments_json_round_trip_of_the_fixture(tmp_path: Path) -> None:
     from csc.segments import load_segments
 
     assert load_segments(path).zones[0].name == "all"
+
+
+def test_cli_profile_and_segments_show(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from csc.cli import app
+
+    runner = CliRunner()
+    data = tmp_path / "data"
+    counts = np.arange(200) % 12
+    _write_drive(data, "w1", counts, 14.0 - 0.5 * counts)
+    zones = tmp_path / "zones.geojson"
+    zones.write_text(json.dumps(SHARED_EVERYWHERE))
+    out = tmp_path / "profiles"
+    args = ["profile", "--road", "shared", "--data", str(data), "--segments", str(zones)]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "0-2" in result.stdout and (out / "shared.png").is_file()
+    shown = runner.invoke(
+        app, ["segments", "show", "-s", str(zones), "-d", str(data), "-o", str(tmp_path / "z.png")]
+    )
+    assert shown.exit_code == 0, shown.output
+    assert (tmp_path / "z.png").stat().st_size > 10_000
+    # no segments file given and none in data/: one line, exit 1
+    bad = runner.invoke(app, ["profile", "--road", "shared", "--data", str(data)])
+    assert bad.exit_code == 1 and "give --segments" in bad.stderr
+    zones.write_text("{")
+    bad = runner.invoke(app, [*args])
+    assert bad.exit_code == 1 and "not valid GeoJSON" in bad.stderr
+    assert "Traceback" not in bad.output

@@ -6,6 +6,8 @@ is labelled with its sample count; bars with too few samples are hatched.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 from matplotlib import colormaps
@@ -98,7 +100,7 @@ def zones_figure(segments: Segments, tracks: dict[str, pd.DataFrame]) -> Figure:
     ax.set_ylabel("latitude (°)")
     ax.set_aspect(1.0 / np.cos(np.deg2rad(_mid_latitude(segments, tracks))))
     ax.ticklabel_format(useOffset=False, style="plain")
-    ax.set_title(f"Road-type zones: {segments.source}")
+    ax.set_title(f"Road-type zones: {Path(segments.source).name}")
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
     return fig
 
