@@ -50,6 +50,14 @@ def _one_of(*choices: str) -> Check:
     return check
 
 
+def _multiple_of_32(value: int) -> str | None:
+    return None if value > 0 and value % 32 == 0 else "must be a positive multiple of 32"
+
+
+def _non_empty(value: list[str]) -> str | None:
+    return None if value else "must name at least one class"
+
+
 def _topic(value: str) -> str | None:
     return None if value.startswith("/") else "must be a topic name starting with '/'"
 
@@ -93,15 +101,30 @@ class TopicsConfig:
 class DetectorConfig:
     """The 2D person detector (YOLOv3 in torch)."""
 
-    model: str = _key("yolov3-tiny", "yolov3-tiny (fetched) or yolov3 (your own weights)")
+    model: str = _key(
+        "yolov3-tiny",
+        "yolov3-tiny (fetched) or yolov3 (your own weights)",
+        _one_of("yolov3-tiny", "yolov3"),
+    )
     score_threshold: float = _key(0.25, "minimum person score kept", _unit_interval)
     nms_threshold: float = _key(
         0.45, "IoU above which overlapping boxes are merged", _unit_interval
     )
-    input_size: int = _key(416, "network input width and height in pixels", _positive)
+    input_size: int = _key(
+        416, "network input width and height in pixels (a multiple of 32)", _multiple_of_32
+    )
     camera_hz: float = _key(5.0, "frames per second fed to the detector", _positive)
     batch_size: int = _key(8, "frames per detector batch", _positive)
     device: str = _key("cpu", "cpu or cuda", _one_of("cpu", "cuda"))
+    classes: list[str] = _key(
+        ["person"], "class names kept (from the model's names file, coco.names)", _non_empty
+    )
+    letterbox: bool = _key(
+        False,
+        "keep the aspect ratio (pad to a square) instead of OpenCV's plain resize",
+    )
+    bf16: bool = _key(False, "run the network under bfloat16 autocast (fast on AMX/GPU)")
+    channels_last: bool = _key(True, "NHWC memory layout (faster convolutions on CPU)")
 
 
 @dataclass(frozen=True)
@@ -149,16 +172,164 @@ class ControllerConfig:
     default_limit_kph: float = _key(
         25.0, "legal limit where no zone of the segments file applies", _positive
     )
+    step_s: float = _key(0.1, "time step of the replay's timeline", _positive)
+    max_decel_mps2: float = _key(
+        0.0,
+        "limit on the final speed's deceleration, 0 = off (the paper has none; Autoware's "
+        "slow-down modules use about 2)",
+        _non_negative,
+    )
+    max_jerk_mps3: float = _key(
+        0.0, "limit on the final speed's jerk, 0 = off (Autoware: about 1)", _non_negative
+    )
+    min_detection_steps: int = _key(
+        1,
+        "a 3D pedestrian must be present this many consecutive steps to count (1 = every "
+        "detection counts; higher filters momentary detections)",
+        _positive,
+    )
+    profile_fallback: bool = _key(
+        False,
+        "a road type the built profiles lack falls back to the paper's table (else an error)",
+    )
+
+
+def _decode_reduce(value: int) -> str | None:
+    return None if value in (0, 1, 2, 4, 8) else "must be 0 (auto), 1, 2, 4 or 8"
 
 
 @dataclass(frozen=True)
 class ExtractConfig:
-    """`csc extract`: how drives are read into tables (issue 5 adds its keys here)."""
+    """`csc extract`: how drives are read into tables."""
+
+    detect: bool = _key(
+        True, "run the detector on the frames; false lists the frames only (n_persons empty)"
+    )
+    decode_reduce: int = _key(
+        0,
+        "decode frames at 1/N size (1, 2, 4 or 8); 0 picks the largest N that keeps the "
+        "image's longer side >= [detector] input_size",
+        _decode_reduce,
+    )
+    curvature_min_speed_mps: float = _key(
+        0.5, "curvature = yaw_rate / speed is NaN below this speed", _positive
+    )
+    gps_max_gap_s: float = _key(
+        2.0,
+        "lat/lon are interpolated between GPS fixes at most this far apart, else NaN",
+        _positive,
+    )
+    queue_frames: int = _key(
+        32, "frames buffered between the reader and the detector (bounds memory)", _positive
+    )
+
+
+def _xyz(value: list[float]) -> str | None:
+    return None if len(value) == 3 else "must hold three numbers [x, y, z]"
+
+
+def _odd(value: int) -> str | None:
+    return None if value >= 1 and value % 2 == 1 else "must be an odd number >= 1"
 
 
 @dataclass(frozen=True)
 class FusionConfig:
     """3D pedestrians: lidar clustering, projection, classifyPolygons, sanity check."""
+
+    self_box_min_m: list[float] = _key(
+        [-1.0, -1.2, -1.0],
+        "self-returns: points inside this box of base_link (lower corner x, y, z) are dropped",
+        _xyz,
+    )
+    self_box_max_m: list[float] = _key(
+        [3.2, 1.2, 2.5], "self-returns: the box's upper corner x, y, z in base_link", _xyz
+    )
+    max_range_m: float = _key(
+        40.0, "points farther from base_link (horizontally) are dropped", _positive
+    )
+    ground_cell_m: float = _key(1.0, "ground: cell size of the lowest-point grid", _positive)
+    ground_window_cells: int = _key(
+        3, "ground: a cell's ground is at most the lowest point of this many cells around", _odd
+    )
+    ground_max_slope: float = _key(
+        0.15,
+        "ground: a cell's own lowest point is its ground unless it lies higher above the "
+        "window's lowest than this slope allows (then that lowest point is)",
+        _non_negative,
+    )
+    ground_height_m: float = _key(
+        0.25, "points less than this above the local ground are ground", _non_negative
+    )
+    max_height_m: float = _key(
+        2.5, "points more than this above the local ground (canopy, ceilings) are dropped",
+        _positive,
+    )
+    cluster_cell_m: float = _key(
+        0.2,
+        "clustering: ground-plane cell; touching occupied cells (8-neighbours) form one object, "
+        "so objects closer than one cell always merge and farther than 2.83 cells never do",
+        _positive,
+    )
+    cluster_min_points: int = _key(5, "clusters with fewer points are dropped", _positive)
+    hull_ratio: float = _key(
+        0.3, "concave hull ratio of shapely.concave_hull (1: convex hull)", _unit_interval
+    )
+    all_hulls: bool = _key(
+        False, "compute the hull of every cluster; false: only of the clusters that match a box"
+    )
+    camera_frame_optical: bool = _key(
+        True,
+        "the camera's /tf_static frame is an optical frame (z forward, x right, y down), as in "
+        "the USyd bags; false: a body frame (x forward, y left, z up), rotated to optical",
+    )
+    min_depth_m: float = _key(
+        0.2, "points closer than this in front of the camera are not projected", _positive
+    )
+    cluster_overlap: float = _key(
+        0.8, "a box takes the whole cluster when more than this fraction of it is inside",
+        _unit_interval,
+    )
+    points_overlap: float = _key(
+        0.3, "a box takes only its points of a cluster when more than this fraction is inside",
+        _unit_interval,
+    )
+    group_boxes: bool = _key(
+        True,
+        "a cluster that is more than cluster_overlap inside the person boxes together is a "
+        "group: each of those boxes takes its points of it, whatever its own fraction",
+    )
+    min_box_points: int = _key(3, "a box needs at least this many points of its cluster", _positive)
+    person_min_height_m: float = _key(
+        1.0, "in-bounds check: the shortest person expected", _positive
+    )
+    person_max_height_m: float = _key(
+        2.2, "in-bounds check: the tallest person expected", _positive
+    )
+    box_height_tolerance: float = _key(
+        1.3,
+        "in-bounds check: a box may be this factor shorter or taller than a person of the "
+        "expected heights would look at the match's position",
+        _positive,
+    )
+    max_camera_offset_s: float = _key(
+        0.1,
+        "extraction fuses a scan with the person boxes of the nearest camera frame no farther "
+        "away in time than this",
+        _positive,
+    )
+    sanity_fit: str = _key(
+        "loglog",
+        "sanity check: loglog (log h = c + p log r) or inverse (h = a / r + b), box height h "
+        "in pixels against range r from the camera",
+        _one_of("loglog", "inverse"),
+    )
+    sanity_z_limit: float = _key(
+        2.0, "sanity check: matches whose residual z-score exceeds this are rejected", _positive
+    )
+    sanity_iterations: int = _key(
+        2, "sanity check: fits, each on the matches the previous one kept (1: the paper's)",
+        _positive,
+    )
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,88 @@
+"""The proximity layer: a speed from the allowable braking distance to each pedestrian.
+
+A pedestrian at distance s along the intended path and d beyond its half-width has the
+effective range r = s + k·d (k: the lateral scaling factor; higher k counts people beside
+the path as farther away, so the controller is less conservative). With deceleration a,
+reaction time t_r and stop margin m:
+
+    braking:  v = -a·t_r + sqrt((a·t_r)² + 2·a·max(0, r - m))
+    ttc:      v = max(0, r - m) / TTC
+
+Only pedestrians ahead (s > 0) with s within `max_range_m` count; with none, the layer is
+undefined (NaN).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from csc.config import ControllerConfig
+
+F64 = npt.NDArray[np.float64]
+MPS_TO_KPH = 3.6
+
+
+@dataclass(frozen=True, slots=True)
+class SpeedLaw:
+    """The parameters of the proximity speed; `speed_mps(r)` is the formula."""
+
+    method: str
+    decel_mps2: float
+    reaction_time_s: float
+    stop_margin_m: float
+    ttc_s: float
+
+    @classmethod
+    def of(cls, config: ControllerConfig) -> SpeedLaw:
+        return cls(
+            config.method,
+            config.decel_mps2,
+            config.reaction_time_s,
+            config.stop_margin_m,
+            config.ttc_s,
+        )
+
+    def speed_mps(self, range_m: npt.ArrayLike) -> F64:
+        room = np.maximum(0.0, np.asarray(range_m, dtype=np.float64) - self.stop_margin_m)
+        if self.method == "ttc":
+            return room / self.ttc_s
+        at = self.decel_mps2 * self.reaction_time_s
+        return -at + np.sqrt(at * at + 2.0 * self.decel_mps2 * room)
+
+
+def effective_range_m(s_m: npt.ArrayLike, d_m: npt.ArrayLike, scale: float) -> F64:
+    """r = s + k·d."""
+    if not scale > 0:
+        raise ValueError(f"the lateral scaling factor must be > 0, got {scale}")
+    return np.asarray(s_m, dtype=np.float64) + scale * np.asarray(d_m, dtype=np.float64)
+
+
+def relevant(s_m: npt.ArrayLike, max_range_m: float) -> npt.NDArray[np.bool_]:
+    """Pedestrians ahead of the vehicle and within range along the path."""
+    s = np.asarray(s_m, dtype=np.float64)
+    return (s > 0.0) & (s <= max_range_m)
+
+
+def proximity_kph(
+    step: npt.NDArray[np.intp],
+    s_m: F64,
+    d_m: F64,
+    *,
+    n_steps: int,
+    scale: float,
+    law: SpeedLaw,
+    max_range_m: float,
+) -> F64:
+    """Per time step, the lowest proximity speed over its pedestrians (NaN: none relevant).
+
+    STEP gives each pedestrian row its time step; s and d are the rows' path coordinates.
+    """
+    out = np.full(n_steps, np.inf)
+    keep = relevant(s_m, max_range_m)
+    v = law.speed_mps(effective_range_m(s_m[keep], d_m[keep], scale)) * MPS_TO_KPH
+    np.minimum.at(out, step[keep], v)
+    out[np.isinf(out)] = np.nan
+    return out

@@ -1,0 +1,229 @@
+"""A drive's replay timeline: the three layers and the final speed at every time step.
+
+Time steps are a uniform grid (`[controller] step_s`) over the odometry's span. At each
+step:
+
+* `driver_kph`: the odometry speed, interpolated;
+* `n_2d`: the person count of the front camera's latest frame (held for at most 1.5
+  frame periods, else undefined);
+* `n_3d` and the proximity input: the 3D pedestrians of the latest lidar scan, held for
+  at most `SCAN_HOLD_S`, in the vehicle frame (base_link, x forward, y left);
+* the path's curvature from yaw rate / speed (no steering topic in the USyd bags);
+* `road_type` and the zone's limit from the segments file (by GPS, or by time range).
+
+Every scale of a sweep reuses everything but the proximity speed, which is the only
+thing the lateral scaling factor changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from csc.config import Config
+from csc.controller.context import ContextTable
+from csc.controller.final import binding_layer, limit_decrease, minimum_of_layers
+from csc.controller.legal import legal_kph
+from csc.controller.path import along_path, curvature_from_yaw_rate
+from csc.controller.proximity import SpeedLaw, proximity_kph
+from csc.profile.samples import interpolate_at
+from csc.segments import Segments, label_rows
+
+F64 = npt.NDArray[np.float64]
+SCAN_HOLD_S = 0.15  # a VLP-16 scan (10 Hz) stands for the steps until the next one
+TIMELINE_COLUMNS = (
+    "t",
+    "scale",
+    "road_type",
+    "driver_kph",
+    "legal_kph",
+    "context_kph",
+    "proximity_kph",
+    "final_kph",
+    "n_2d",
+    "n_3d",
+    "binding",
+    "curvature",
+)
+
+
+@dataclass(frozen=True)
+class DriveInputs:
+    """What the replay needs of one extracted drive (its tables, already loaded)."""
+
+    name: str
+    odometry: pd.DataFrame  # t, speed_kph, yaw_rate; lat, lon where GPS exists
+    frames: pd.DataFrame  # t, camera, n_persons
+    pedestrians: pd.DataFrame  # t, x, y (vehicle frame); may be empty
+
+
+@dataclass(frozen=True)
+class Steps:
+    """The scale-independent part of a timeline."""
+
+    t: F64
+    driver_kph: F64
+    curvature: F64
+    road_type: npt.NDArray[np.str_]
+    legal_kph: F64
+    context_kph: F64
+    n_2d: F64
+    n_3d: npt.NDArray[np.int64]
+    ped_step: npt.NDArray[np.intp]  # per pedestrian row used: its step
+    ped_s_m: F64
+    ped_d_m: F64
+
+
+def step_grid(odometry: pd.DataFrame, step_s: float) -> F64:
+    t = odometry["t"].to_numpy(np.float64)
+    t = t[np.isfinite(t)]
+    if t.size < 2:
+        return np.empty(0)
+    return np.arange(t.min(), t.max() + 1e-9, step_s)
+
+
+def latest_within(t_steps: F64, t_events: F64, hold_s: float) -> npt.NDArray[np.intp]:
+    """For each step, the index of the latest event at or before it within HOLD_S, or -1."""
+    if t_events.size == 0:
+        return np.full(t_steps.shape, -1, dtype=np.intp)
+    j = np.searchsorted(t_events, t_steps, side="right") - 1
+    ok = (j >= 0) & (t_steps - t_events[np.clip(j, 0, None)] <= hold_s)
+    return np.where(ok, j, -1).astype(np.intp)
+
+
+def front_counts(frames: pd.DataFrame, camera: str, t_steps: F64) -> F64:
+    f = frames[frames["camera"] == camera] if "camera" in frames else frames
+    f = f.sort_values("t")
+    t_f = f["t"].to_numpy(np.float64)
+    if t_f.size == 0:
+        return np.full(t_steps.shape, np.nan)
+    period = float(np.median(np.diff(t_f))) if t_f.size > 1 else 0.2
+    j = latest_within(t_steps, t_f, 1.5 * period)
+    counts = f["n_persons"].to_numpy(np.float64)
+    return np.where(j >= 0, counts[np.clip(j, 0, None)], np.nan)
+
+
+def pedestrians_per_step(
+    pedestrians: pd.DataFrame, t_steps: F64
+) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """(step, row) pairs: each step gets the pedestrian rows of its latest scan."""
+    if pedestrians.empty:
+        empty = np.empty(0, dtype=np.intp)
+        return empty, empty
+    t_rows = pedestrians["t"].to_numpy(np.float64)
+    order = np.argsort(t_rows, kind="stable")
+    scan_t, first, count = np.unique(t_rows[order], return_index=True, return_counts=True)
+    j = latest_within(t_steps, scan_t, SCAN_HOLD_S)
+    steps = np.flatnonzero(j >= 0)
+    n = count[j[steps]]
+    step_of_row = np.repeat(steps, n)
+    starts = np.repeat(first[j[steps]], n)
+    offsets = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    return step_of_row.astype(np.intp), order[starts + offsets].astype(np.intp)
+
+
+def prepare(
+    drive: DriveInputs,
+    segments: Segments | None,
+    context: ContextTable,
+    config: Config,
+    camera: str,
+) -> Steps:
+    cfg = config.controller
+    odo = drive.odometry.sort_values("t")
+    t = step_grid(odo, cfg.step_s)
+    t_o = odo["t"].to_numpy(np.float64)
+    driver = interpolate_at(t, t_o, odo["speed_kph"].to_numpy(np.float64))
+    yaw = interpolate_at(t, t_o, odo["yaw_rate"].to_numpy(np.float64))
+    curvature = curvature_from_yaw_rate(np.nan_to_num(yaw), np.nan_to_num(driver) / 3.6)
+    lat = _column(odo, "lat", t)
+    lon = _column(odo, "lon", t)
+    if segments is not None:
+        labels = label_rows(segments, lon, lat, t, drive.name)
+        road, zone_limit = labels.road_type, labels.speed_limit_kph
+    else:
+        road, zone_limit = np.full(t.shape, "").astype(str), np.full(t.shape, np.nan)
+    n_2d = front_counts(drive.frames, camera, t)
+    context_kph = context.lookup_kph(road, n_2d)
+    step, rows = pedestrians_per_step(drive.pedestrians, t)
+    peds = drive.pedestrians
+    x = peds["x"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
+    y = peds["y"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
+    s, d = along_path(x, y, curvature[step], cfg.half_width_m)
+    return Steps(
+        t=t,
+        driver_kph=driver,
+        curvature=curvature,
+        road_type=road,
+        legal_kph=legal_kph(zone_limit, cfg.default_limit_kph),
+        context_kph=context_kph,
+        n_2d=n_2d,
+        n_3d=np.bincount(step, minlength=t.size).astype(np.int64),
+        ped_step=step,
+        ped_s_m=s,
+        ped_d_m=d,
+    )
+
+
+def drop_short_runs(values: F64, min_steps: int) -> F64:
+    """VALUES with defined runs shorter than MIN_STEPS set undefined (momentary detections)."""
+    if min_steps <= 1:
+        return values
+    defined = np.isfinite(values).astype(np.int8)
+    edges = np.diff(np.concatenate(([0], defined, [0])))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    out = values.copy()
+    for a, b in zip(starts, ends, strict=True):  # one iteration per run, not per step
+        if b - a < min_steps:
+            out[a:b] = np.nan
+    return out
+
+
+def timeline(steps: Steps, scales: Sequence[float], config: Config) -> pd.DataFrame:
+    """One row per time step per scale."""
+    cfg = config.controller
+    law = SpeedLaw.of(cfg)
+    parts = []
+    for scale in scales:
+        prox = proximity_kph(
+            steps.ped_step,
+            steps.ped_s_m,
+            steps.ped_d_m,
+            n_steps=steps.t.size,
+            scale=scale,
+            law=law,
+            max_range_m=cfg.max_range_m,
+        )
+        prox = drop_short_runs(prox, cfg.min_detection_steps)
+        final = minimum_of_layers(steps.legal_kph, steps.context_kph, prox)
+        final = limit_decrease(final, cfg.step_s, cfg.max_decel_mps2, cfg.max_jerk_mps3)
+        parts.append(
+            pd.DataFrame(
+                {
+                    "t": steps.t,
+                    "scale": float(scale),
+                    "road_type": steps.road_type,
+                    "driver_kph": steps.driver_kph,
+                    "legal_kph": steps.legal_kph,
+                    "context_kph": steps.context_kph,
+                    "proximity_kph": prox,
+                    "final_kph": final,
+                    "n_2d": steps.n_2d,
+                    "n_3d": steps.n_3d,
+                    "binding": binding_layer(steps.legal_kph, steps.context_kph, prox),
+                    "curvature": steps.curvature,
+                },
+                columns=list(TIMELINE_COLUMNS),
+            )
+        )
+    return pd.concat(parts, ignore_index=True)
+
+
+def _column(table: pd.DataFrame, name: str, t: F64) -> F64:
+    if name not in table:
+        return np.full(t.shape, np.nan)
+    return interpolate_at(t, table["t"].to_numpy(np.float64), table[name].to_numpy(np.float64))

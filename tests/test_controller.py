@@ -1,0 +1,197 @@
+"""The 3-layer controller: known answers for each layer and the final speed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from csc.config import Config, ControllerConfig
+from csc.controller.context import ContextError, context_from_profiles, paper_context
+from csc.controller.final import binding_layer, limit_decrease, minimum_of_layers
+from csc.controller.legal import legal_kph
+from csc.controller.path import along_path, curvature_from_steering, curvature_from_yaw_rate
+from csc.controller.proximity import SpeedLaw, effective_range_m, proximity_kph
+from csc.controller.timeline import DriveInputs, drop_short_runs, prepare, timeline
+from csc.profile.binning import DensityBins
+
+CFG = ControllerConfig()  # a = 1.5 m/s², t_r = 0.3 s, m = 2 m, half width 0.9 m
+LAW = SpeedLaw.of(CFG)
+BINS = DensityBins.of([0, 3, 6, 9])
+
+
+def braking_kph(r: float, a: float = 1.5, tr: float = 0.3, m: float = 2.0) -> float:
+    return 3.6 * (-a * tr + math.sqrt((a * tr) ** 2 + 2 * a * max(0.0, r - m)))
+
+
+def one_step(x: float, y: float, scale: float = 3.0, curvature: float = 0.0) -> float:
+    s, d = along_path(np.array([x]), np.array([y]), np.array([curvature]), CFG.half_width_m)
+    return float(
+        proximity_kph(
+            np.array([0]), s, d, n_steps=1, scale=scale, law=LAW, max_range_m=CFG.max_range_m
+        )[0]
+    )
+
+
+def test_pedestrian_on_the_path_at_10_m_gives_the_formula() -> None:
+    assert one_step(10.0, 0.0) == pytest.approx(braking_kph(10.0))
+    assert braking_kph(10.0) == pytest.approx(16.09, abs=0.01)
+    # inside the half-width still counts as on the path (d = 0)
+    assert one_step(10.0, -0.9) == pytest.approx(braking_kph(10.0))
+
+
+def test_three_metres_beside_the_path_with_k3_counts_as_nine_metres_further() -> None:
+    assert one_step(10.0, 0.9 + 3.0, scale=3.0) == pytest.approx(braking_kph(19.0))
+    assert one_step(10.0, -(0.9 + 3.0), scale=5.0) == pytest.approx(braking_kph(25.0))
+
+
+def test_behind_beyond_range_and_none_are_undefined() -> None:
+    assert math.isnan(one_step(-5.0, 0.0))
+    assert math.isnan(one_step(31.0, 0.0))
+    empty = np.empty(0)
+    out = proximity_kph(
+        np.empty(0, dtype=np.intp), empty, empty, n_steps=3, scale=3, law=LAW, max_range_m=30
+    )
+    assert np.isnan(out).all()
+
+
+def test_within_the_stop_margin_the_speed_is_zero() -> None:
+    assert one_step(1.5, 0.0) == 0.0
+
+
+def test_ttc_form() -> None:
+    law = SpeedLaw.of(ControllerConfig(method="ttc", ttc_s=2.0))
+    assert law.speed_mps(12.0)[()] == pytest.approx(5.0)
+
+
+def test_curved_path_arc_length_and_offset() -> None:
+    radius = 20.0
+    k = 1.0 / radius  # turning left
+    theta = 0.5
+    on_arc = (radius * math.sin(theta), radius - radius * math.cos(theta))
+    s, d = along_path(np.array([on_arc[0]]), np.array([on_arc[1]]), np.array([k]), 0.9)
+    assert s[0] == pytest.approx(radius * theta)
+    assert d[0] == pytest.approx(0.0)
+    # 3 m + half-width outside the arc, same angle: d = 3
+    out = (radius + 3.9) / radius
+    s, d = along_path(
+        np.array([on_arc[0] * out]),
+        np.array([radius - radius * math.cos(theta) * out]),
+        np.array([k]),
+        0.9,
+    )
+    assert s[0] == pytest.approx(radius * theta)
+    assert d[0] == pytest.approx(3.0)
+    # mirrored for a right turn
+    s, d = along_path(np.array([on_arc[0]]), np.array([-on_arc[1]]), np.array([-k]), 0.9)
+    assert s[0] == pytest.approx(radius * theta) and d[0] == pytest.approx(0.0)
+    # a person straight ahead on a left curve lies right of the path
+    s, d = along_path(np.array([10.0]), np.array([0.0]), np.array([k]), 0.9)
+    assert d[0] > 1.0
+
+
+def test_curvature_sources() -> None:
+    assert curvature_from_steering(np.array([math.atan(0.27)]), 2.7)[0] == pytest.approx(0.1)
+    k = curvature_from_yaw_rate(np.array([0.5, 0.5]), np.array([5.0, 0.1]))
+    assert k.tolist() == pytest.approx([0.1, 0.0])
+
+
+def test_minimum_binding_and_no_pedestrian_case() -> None:
+    legal = np.array([25.0, 25.0, 25.0])
+    context = np.array([14.7, np.nan, 30.0])
+    prox = np.array([np.nan, 10.0, np.nan])
+    final = minimum_of_layers(legal, context, prox)
+    assert final.tolist() == [14.7, 10.0, 25.0]
+    assert binding_layer(legal, context, prox).tolist() == ["context", "proximity", "legal"]
+    assert legal_kph([np.nan, 10.0], 25.0).tolist() == [25.0, 10.0]
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    xs=st.lists(st.floats(-10, 40), min_size=1, max_size=8),
+    ys=st.lists(st.floats(-10, 10), min_size=8, max_size=8),
+    k1=st.floats(0.1, 10),
+    dk=st.floats(0, 10),
+    curvature=st.floats(-0.1, 0.1),
+)
+def test_raising_k_never_lowers_the_final_speed(
+    xs: list[float], ys: list[float], k1: float, dk: float, curvature: float
+) -> None:
+    x = np.array(xs)
+    y = np.array(ys[: len(xs)])
+    s, d = along_path(x, y, np.full(x.size, curvature), 0.9)
+    step = np.zeros(x.size, dtype=np.intp)
+    low = proximity_kph(step, s, d, n_steps=1, scale=k1, law=LAW, max_range_m=30)
+    high = proximity_kph(step, s, d, n_steps=1, scale=k1 + dk, law=LAW, max_range_m=30)
+    legal, ctx = np.array([25.0]), np.array([14.7])
+    f_low = minimum_of_layers(legal, ctx, low)[0]
+    f_high = minimum_of_layers(legal, ctx, high)[0]
+    assert f_high >= f_low - 1e-9
+    assert (np.isnan(low) == np.isnan(high)).all()
+
+
+def test_scale_must_be_positive() -> None:
+    with pytest.raises(ValueError, match="> 0"):
+        effective_range_m([1.0], [1.0], 0.0)
+
+
+def test_context_layer_returns_the_profile_value_per_bin_and_road() -> None:
+    shared = pd.DataFrame({"density_bin": ["0-2", "3-5", "6-8", "9+"], "mean_kph": [15, 13, 11, 9]})
+    table = context_from_profiles(
+        {"shared+semi-shared": shared}, BINS, ["shared", "semi-shared", "regular"], fallback=True
+    )
+    got = table.lookup_kph(
+        ["shared", "shared", "semi-shared", "regular", "regular", "", "exclude", "shared"],
+        [0, 4, 7, 2, 12, 3, 3, np.nan],
+    )
+    assert got[:5].tolist() == [15.0, 13.0, 11.0, 20.0, 18.8]  # regular from the paper
+    assert np.isnan(got[5:]).all()
+    assert table.source["regular"] == "paper"
+    assert table.source["shared"] == "shared+semi-shared"
+    with pytest.raises(ContextError, match="no speed profile for road type regular"):
+        context_from_profiles({"shared": shared}, BINS, ["regular"], fallback=False)
+    paper = paper_context(BINS)
+    assert paper.lookup_kph(["shared"] * 4, [0, 3, 6, 9]).tolist() == [14.7, 13.0, 11.1, 8.5]
+
+
+def test_deceleration_limit_bounds_falls_only() -> None:
+    speed = np.array([20.0, 20.0, 5.0, 5.0, 5.0, 5.0, 30.0])
+    out = limit_decrease(speed, 0.1, 2.0, 0.0)  # 2 m/s² = 0.72 kph per 0.1 s step
+    assert out[2] == pytest.approx(20.0 - 0.72)
+    assert out[-1] == 30.0
+    assert limit_decrease(speed, 0.1, 0.0, 0.0).tolist() == speed.tolist()
+
+
+def test_short_runs_are_filtered() -> None:
+    v = np.array([np.nan, 5.0, np.nan, 4.0, 4.0, 4.0, np.nan])
+    out = drop_short_runs(v, 2)
+    assert np.isnan(out[1]) and out[3:6].tolist() == [4.0, 4.0, 4.0]
+
+
+def test_timeline_of_a_drive_with_one_standing_pedestrian() -> None:
+    """Driving straight at 5 m/s towards a person standing on the path 40 m ahead."""
+    t = np.arange(0, 6.0, 0.02)
+    odometry = pd.DataFrame(
+        {"t": t, "speed_kph": np.full(t.size, 18.0), "yaw_rate": np.zeros(t.size)}
+    )
+    scans = np.arange(0, 6.0, 0.1)
+    pedestrians = pd.DataFrame({"t": scans, "x": 40.0 - 5.0 * scans, "y": np.zeros(scans.size)})
+    frames = pd.DataFrame({"t": scans[::2], "camera": "A0", "n_persons": 1})
+    drive = DriveInputs("d", odometry, frames, pedestrians)
+    config = Config()
+    steps = prepare(drive, None, paper_context(BINS), config, "A0")
+    tl = timeline(steps, [3.0, 5.0], config)
+    assert set(tl["scale"]) == {3.0, 5.0}
+    one = tl[tl["scale"] == 3.0].reset_index(drop=True)
+    # no segments: unlabelled road, no context; legal is the default limit
+    assert one["legal_kph"].eq(25.0).all() and one["context_kph"].isna().all()
+    assert (one["n_3d"] == 1).all()
+    # at t = 2 s the person is 30 m ahead: just in range; at t = 4 s, 20 m ahead
+    row = one.iloc[round(4.0 / 0.1)]
+    assert row["proximity_kph"] == pytest.approx(braking_kph(20.0), rel=1e-6)
+    assert row["final_kph"] == pytest.approx(min(25.0, braking_kph(20.0)))
+    assert math.isnan(one.iloc[5]["proximity_kph"])  # 37.5 m: beyond max_range_m
