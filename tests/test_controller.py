@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -195,3 +197,103 @@ def test_timeline_of_a_drive_with_one_standing_pedestrian() -> None:
     assert row["proximity_kph"] == pytest.approx(braking_kph(20.0), rel=1e-6)
     assert row["final_kph"] == pytest.approx(min(25.0, braking_kph(20.0)))
     assert math.isnan(one.iloc[5]["proximity_kph"])  # 37.5 m: beyond max_range_m
+
+
+def _drive_tables(folder: Path, *, with_pedestrians: bool = True) -> None:
+    """A 20 s drive east at 18 km/h; 2 persons in view; one person on the path 6 m ahead."""
+    folder.mkdir(parents=True)
+    t = np.arange(0, 20.0, 0.02)
+    lon = 151.19 + np.linspace(0, 0.001, t.size)
+    pd.DataFrame(
+        {
+            "t": t,
+            "speed_kph": np.full(t.size, 18.0),
+            "yaw_rate": np.zeros(t.size),
+            "lat": np.full(t.size, -33.888),
+            "lon": lon,
+        }
+    ).to_parquet(folder / "odometry.parquet")
+    tf = np.arange(0, 20.0, 0.2)
+    pd.DataFrame(
+        {"t": tf, "camera": "A0", "frame_index": np.arange(tf.size), "n_persons": 2}
+    ).to_parquet(folder / "frames.parquet")
+    if with_pedestrians:
+        ts = np.arange(10.0, 12.0, 0.1)
+        pd.DataFrame({"t": ts, "x": 6.0, "y": 0.0, "z": 0.0, "range": 6.0}).to_parquet(
+            folder / "pedestrians.parquet"
+        )
+
+
+def _zones(path: Path) -> Path:
+    ring = [[151.18, -33.89], [151.2, -33.89], [151.2, -33.88], [151.18, -33.88], [151.18, -33.89]]
+    path.write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "geometry": {"type": "Polygon", "coordinates": [ring]},
+                        "properties": {"road_type": "shared", "speed_limit_kph": 20, "name": "p"},
+                    }
+                ],
+            }
+        )
+    )
+    return path
+
+
+def test_replay_end_to_end_on_tables(tmp_path: Path) -> None:
+    from csc.controller.replay import replay_all
+    from csc.segments import load_segments
+
+    _drive_tables(tmp_path / "data" / "d1")
+    _drive_tables(tmp_path / "data" / "d2", with_pedestrians=False)
+    seg = load_segments(_zones(tmp_path / "zones.geojson"))
+    out = tmp_path / "replay"
+    result = replay_all(
+        tmp_path / "data", tmp_path / "profiles", seg, scales=[3, 5], out_dir=out, config=Config()
+    )
+    assert result.context_sources == {"shared": "paper"}
+    tl = pd.read_parquet(out / "d1" / "timeline.parquet")
+    assert set(tl["scale"]) == {3.0, 5.0}
+    assert len(tl) == 2 * 200  # 20 s at 0.1 s, two scales
+    assert (tl["legal_kph"] == 20.0).all()
+    assert tl["context_kph"].eq(14.7).all()  # 2 persons on shared road: the paper's 0-2 bin
+    near = tl[(tl["t"] >= 10.0) & (tl["t"] < 11.95)]
+    assert near["proximity_kph"].to_numpy() == pytest.approx(braking_kph(6.0))
+    assert near["final_kph"].to_numpy() == pytest.approx(braking_kph(6.0))
+    assert (near["binding"] == "proximity").all()
+    far = tl[tl["t"] < 9.9]
+    assert far["proximity_kph"].isna().all() and far["final_kph"].eq(14.7).all()
+    metrics = pd.read_csv(out / "metrics.csv")
+    row = metrics[(metrics["drive"] == "d2") & (metrics["road_type"] == "shared")].iloc[0]
+    assert row["mean_diff_kph"] == pytest.approx(14.7 - 18.0)
+    assert row["share_conservative"] == 1.0 and row["share_context"] == 1.0
+    assert (out / "histogram.png").stat().st_size > 10_000
+    assert (out / "d1" / "timeline.png").stat().st_size > 10_000
+    assert any("no pedestrians.parquet" in n for n in result.notes)
+
+
+def test_replay_cli_errors(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from csc.cli import app
+
+    runner = CliRunner()
+    _drive_tables(tmp_path / "data" / "d1")
+    zones = _zones(tmp_path / "zones.geojson")
+    base = ["replay", "--data", str(tmp_path / "data"), "--segments", str(zones)]
+    bad = runner.invoke(app, [*base, "--scale", "0"])
+    assert bad.exit_code == 1 and "must be > 0" in bad.stderr
+    # a built profile lacking the visited road type, no fallback asked for
+    (tmp_path / "profiles").mkdir()
+    pd.DataFrame(
+        {"density_bin": ["0-2", "3-5", "6-8", "9+"], "mean_kph": [20, 19, 18, 18]}
+    ).to_parquet(tmp_path / "profiles" / "regular.parquet")
+    args = [*base, "--profiles", str(tmp_path / "profiles"), "--out", str(tmp_path / "r")]
+    bad = runner.invoke(app, [*args, "--scale", "3"])
+    assert bad.exit_code == 1 and "no speed profile for road type shared" in bad.stderr
+    ok = runner.invoke(app, [*base, "--scale", "3", "--out", str(tmp_path / "r2")])
+    assert ok.exit_code == 0, ok.output
+    assert "shared from paper" in ok.stdout

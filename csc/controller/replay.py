@@ -1,0 +1,152 @@
+"""`csc replay`: every extracted drive through the controller, for every scale, in one run.
+
+Reads each drive's tables once (`odometry`, `frames`, `pedestrians` if fused), the built
+profiles (or the paper's table before any is built) and the segments file; writes
+`replay/<drive>/timeline.parquet` (one row per step per scale), the drive's timeline
+figure, `replay/histogram.png` (final − driver per road type and scale) and
+`replay/metrics.csv`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from csc.atomic import write_csv, write_parquet, write_text
+from csc.config import Config
+from csc.controller.context import ContextTable, context_from_profiles, paper_context
+from csc.controller.metrics import SKIP_ROADS, replay_metrics
+from csc.controller.plot import histogram_figure, timeline_figure
+from csc.controller.timeline import DriveInputs, prepare, timeline
+from csc.errors import CscError
+from csc.profile.binning import DensityBins
+from csc.profile.store import FRAMES, ODOMETRY, extracted_drives, front_camera
+from csc.segments import Segments
+from csc.style import save
+
+PEDESTRIANS = "pedestrians.parquet"
+PED_COLUMNS = ("t", "x", "y")
+
+
+class ReplayError(CscError):
+    """A drive or an option cannot be replayed."""
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayResult:
+    drives: tuple[str, ...]
+    metrics_csv: Path
+    histogram_png: Path
+    timelines: tuple[Path, ...]
+    context_sources: dict[str, str]
+    notes: tuple[str, ...]
+
+
+def check_scales(scales: Sequence[float]) -> tuple[float, ...]:
+    if not scales:
+        raise ReplayError("give at least one --scale (the lateral scaling factor k, e.g. 3)")
+    for k in scales:
+        if not (np.isfinite(k) and k > 0):
+            raise ReplayError(f"--scale {k}: the lateral scaling factor must be > 0")
+    return tuple(dict.fromkeys(float(k) for k in scales))
+
+
+def built_profiles(profiles_dir: Path) -> dict[str, pd.DataFrame]:
+    """The profile tables under PROFILES_DIR by name (`shared`, `shared+semi-shared`, ...)."""
+    tables = {}
+    for path in sorted(profiles_dir.glob("*.parquet")) if profiles_dir.is_dir() else []:
+        table = pd.read_parquet(path)
+        if {"density_bin", "mean_kph"} <= set(table.columns):
+            tables[path.stem] = table
+    return tables
+
+
+def _read_table(path: Path, columns: Sequence[str], what: str) -> pd.DataFrame:
+    try:
+        table = pd.read_parquet(path)
+    except FileNotFoundError:
+        raise ReplayError(f"{path}: no {what} table; re-run `csc extract` on this drive") from None
+    except (OSError, ValueError) as err:
+        raise ReplayError(f"{path}: unreadable {what} table ({err}); re-run csc extract") from None
+    missing = [c for c in columns if c not in table]
+    if missing:
+        raise ReplayError(f"{path}: {what} table lacks {', '.join(missing)}; re-run csc extract")
+    return table
+
+
+def load_drive(folder: Path) -> tuple[DriveInputs, list[str]]:
+    notes = []
+    odometry = _read_table(folder / ODOMETRY, ("t", "speed_kph", "yaw_rate"), "odometry")
+    if len(odometry) < 2:
+        raise ReplayError(f"{folder / ODOMETRY}: the drive has no odometry to replay")
+    frames = _read_table(folder / FRAMES, ("t", "n_persons"), "frames")
+    ped_path = folder / PEDESTRIANS
+    if ped_path.is_file():
+        peds = _read_table(ped_path, PED_COLUMNS, "pedestrians")
+        if "accepted" in peds:  # the sanity check's verdict, where it has run
+            peds = peds[peds["accepted"].astype(bool)]
+    else:
+        peds = pd.DataFrame({c: pd.Series(dtype=float) for c in PED_COLUMNS})
+        notes.append(f"{folder.name}: no {PEDESTRIANS}: proximity layer undefined")
+    return DriveInputs(folder.name, odometry, frames, peds.reset_index(drop=True)), notes
+
+
+def context_for(
+    profiles_dir: Path, roads: set[str], config: Config, notes: list[str]
+) -> ContextTable:
+    bins = DensityBins.of(config.profile.density_bins)
+    tables = built_profiles(profiles_dir)
+    if not tables:
+        notes.append(f"no profiles built in {profiles_dir}: the paper's table is the context layer")
+        paper = paper_context(bins)
+        keep = {r: v for r, v in paper.kph.items() if r in roads}
+        return ContextTable(bins, keep, dict.fromkeys(keep, "paper"))
+    return context_from_profiles(tables, bins, roads, fallback=config.controller.profile_fallback)
+
+
+def replay_all(
+    data_dir: Path,
+    profiles_dir: Path,
+    segments: Segments | None,
+    *,
+    scales: Sequence[float],
+    out_dir: Path,
+    config: Config,
+    progress: Callable[[str], None] = lambda _m: None,
+) -> ReplayResult:
+    ks = check_scales(scales)
+    camera = front_camera(config)
+    notes: list[str] = []
+    drives = [load_drive(f) for f in extracted_drives(data_dir)]
+    for _, n in drives:
+        notes += n
+    # Steps without context first: the road types visited decide which profiles are needed.
+    bins = DensityBins.of(config.profile.density_bins)
+    no_context = ContextTable(bins, {}, {})
+    prepared = [prepare(drive, segments, no_context, config, camera) for drive, _ in drives]
+    visited = set().union(*(set(np.unique(s.road_type)) for s in prepared)) - set(SKIP_ROADS)
+    context = context_for(profiles_dir, visited, config, notes)
+    timelines, metrics, paths = [], [], []
+    for (drive, _), bare in zip(drives, prepared, strict=True):
+        progress(drive.name)
+        steps = dataclasses.replace(bare, context_kph=context.lookup_kph(bare.road_type, bare.n_2d))
+        tl = timeline(steps, ks, config)
+        folder = out_dir / drive.name
+        paths.append(write_parquet(folder / "timeline.parquet", tl))
+        save(timeline_figure(tl, drive.name), folder / "timeline.png")
+        timelines.append(tl)
+        metrics.append(replay_metrics(tl, drive.name, config.controller.step_s))
+    all_tl = pd.concat(timelines, ignore_index=True)
+    metrics_csv = write_csv(out_dir / "metrics.csv", pd.concat(metrics, ignore_index=True))
+    hist = save(histogram_figure(all_tl, ks), out_dir / "histogram.png")
+    sources = dict(context.source)
+    write_text(out_dir / "context.json", json.dumps(sources, indent=2) + "\n")
+    return ReplayResult(
+        tuple(d.name for d, _ in drives), metrics_csv, hist, tuple(paths), sources, tuple(notes)
+    )
