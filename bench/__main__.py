@@ -1,6 +1,7 @@
 """`make bench`: run every benchmark of the project in turn, each printing its own figures.
 
-Each `bench/<name>.py` has a `main(argv)`; `python -m bench NAME...` runs only those.
+Each `bench/<name>.py` has a `main(argv)`; `python -m bench NAME... [--options]` runs only
+those, passing them the options.
 """
 
 from __future__ import annotations
@@ -13,11 +14,15 @@ BENCHMARKS = ("reader", "synth", "detect", "extract", "fusion", "profile", "repl
 
 
 def main(argv: list[str]) -> int:
-    chosen = [a for a in argv if not a.startswith("-")] or list(BENCHMARKS)
-    for name in chosen:
+    names = []
+    while argv and not argv[0].startswith("-"):
+        names.append(argv.pop(0))
+    for name in names:
         if name not in BENCHMARKS:
             print(f"bench: unknown benchmark {name!r}; known: {', '.join(BENCHMARKS)}")
             return 2
+    rest = argv  # options after the names go to each named benchmark
+    for name in names or BENCHMARKS:
         try:
             module = importlib.import_module(f"bench.{name}")
         except ModuleNotFoundError as err:
@@ -25,7 +30,7 @@ def main(argv: list[str]) -> int:
                 raise
             continue
         print(f"\n=== bench.{name} ===", flush=True)
-        module.main([])
+        module.main(rest if names else [])
     return 0
 
 

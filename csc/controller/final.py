@@ -26,14 +26,24 @@ def minimum_of_layers(*layers_kph: npt.ArrayLike) -> F64:
     return out
 
 
+BINDING_NAMES = ("", *LAYERS)  # code 0: no layer defined
+
+
+def binding_codes(
+    legal: npt.ArrayLike, context: npt.ArrayLike, proximity: npt.ArrayLike
+) -> npt.NDArray[np.int8]:
+    """Index into BINDING_NAMES of the layer that sets the minimum (ties: the first)."""
+    stack = np.vstack([np.asarray(a, dtype=np.float64) for a in (legal, context, proximity)])
+    filled = np.where(np.isnan(stack), np.inf, stack)
+    codes = filled.argmin(axis=0).astype(np.int8) + 1
+    return np.where(np.isinf(filled.min(axis=0)), 0, codes).astype(np.int8)
+
+
 def binding_layer(
     legal: npt.ArrayLike, context: npt.ArrayLike, proximity: npt.ArrayLike
 ) -> npt.NDArray[np.str_]:
-    """Which layer sets the minimum at each step (ties: the first of legal, context, proximity)."""
-    stack = np.vstack([np.asarray(a, dtype=np.float64) for a in (legal, context, proximity)])
-    filled = np.where(np.isnan(stack), np.inf, stack)
-    which = np.asarray(LAYERS)[filled.argmin(axis=0)]
-    return np.where(np.isinf(filled.min(axis=0)), "", which)
+    """Which layer sets the minimum at each step ('' where none is defined)."""
+    return np.asarray(BINDING_NAMES)[binding_codes(legal, context, proximity)]
 
 
 def limit_decrease(

@@ -30,25 +30,33 @@ SKIP_ROADS = ("", "exclude")
 
 
 def replay_metrics(timeline: pd.DataFrame, drive: str, step_s: float) -> pd.DataFrame:
-    tl = timeline[np.isfinite(timeline["final_kph"]) & np.isfinite(timeline["driver_kph"])]
-    tl = tl[~tl["road_type"].isin(SKIP_ROADS)]
-    pooled = tl.assign(road_type="all")
-    rows = []
-    for (road, scale), g in pd.concat([tl, pooled]).groupby(["road_type", "scale"], sort=True):
-        diff = (g["final_kph"] - g["driver_kph"]).to_numpy()
-        binding = g["binding"].to_numpy()
-        rows.append(
-            {
-                "drive": drive,
-                "road_type": road,
-                "scale": scale,
-                "n_steps": len(g),
-                "duration_s": len(g) * step_s,
-                "mean_diff_kph": float(diff.mean()),
-                "median_diff_kph": float(np.median(diff)),
-                "share_conservative": float((diff < 0).mean()),
-                "mean_abs_diff_kph": float(np.abs(diff).mean()),
-                **{f"share_{layer}": float((binding == layer).mean()) for layer in LAYERS},
-            }
-        )
-    return pd.DataFrame(rows, columns=list(METRIC_COLUMNS))
+    ok = np.isfinite(timeline["final_kph"].to_numpy()) & np.isfinite(
+        timeline["driver_kph"].to_numpy()
+    )
+    road = timeline["road_type"].astype(str).to_numpy()
+    ok &= ~np.isin(road, SKIP_ROADS)
+    diff = (timeline["final_kph"] - timeline["driver_kph"]).to_numpy()[ok]
+    binding = timeline["binding"].astype(str).to_numpy()[ok]
+    frame = pd.DataFrame(
+        {
+            "road_type": road[ok],
+            "scale": timeline["scale"].to_numpy()[ok],
+            "diff": diff,
+            "abs_diff": np.abs(diff),
+            "conservative": diff < 0,
+            **{f"share_{layer}": binding == layer for layer in LAYERS},
+        }
+    )
+    pooled = pd.concat([frame, frame.assign(road_type="all")], ignore_index=True)
+    agg = pooled.groupby(["road_type", "scale"], sort=True).agg(
+        n_steps=("diff", "size"),
+        mean_diff_kph=("diff", "mean"),
+        median_diff_kph=("diff", "median"),
+        share_conservative=("conservative", "mean"),
+        mean_abs_diff_kph=("abs_diff", "mean"),
+        **{f"share_{layer}": (f"share_{layer}", "mean") for layer in LAYERS},
+    )
+    out = agg.reset_index()
+    out.insert(0, "drive", drive)
+    out["duration_s"] = out["n_steps"] * step_s
+    return out[list(METRIC_COLUMNS)]

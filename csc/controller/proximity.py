@@ -80,9 +80,15 @@ def proximity_kph(
 
     STEP gives each pedestrian row its time step; s and d are the rows' path coordinates.
     """
-    out = np.full(n_steps, np.inf)
+    out = np.full(n_steps, np.nan)
     keep = relevant(s_m, max_range_m)
     v = law.speed_mps(effective_range_m(s_m[keep], d_m[keep], scale)) * MPS_TO_KPH
-    np.minimum.at(out, step[keep], v)
-    out[np.isinf(out)] = np.nan
+    st = step[keep]
+    if st.size == 0:
+        return out
+    if (st[1:] < st[:-1]).any():  # reduceat needs the rows grouped by step
+        order = np.argsort(st, kind="stable")
+        st, v = st[order], v[order]
+    first = np.flatnonzero(np.concatenate(([True], st[1:] != st[:-1])))
+    out[st[first]] = np.minimum.reduceat(v, first)
     return out

@@ -26,7 +26,12 @@ import pandas as pd
 
 from csc.config import Config
 from csc.controller.context import ContextTable
-from csc.controller.final import binding_layer, limit_decrease, minimum_of_layers
+from csc.controller.final import (
+    BINDING_NAMES,
+    binding_codes,
+    limit_decrease,
+    minimum_of_layers,
+)
 from csc.controller.legal import legal_kph
 from csc.controller.path import along_path, curvature_from_yaw_rate
 from csc.controller.proximity import SpeedLaw, proximity_kph
@@ -184,43 +189,45 @@ def drop_short_runs(values: F64, min_steps: int) -> F64:
 
 
 def timeline(steps: Steps, scales: Sequence[float], config: Config) -> pd.DataFrame:
-    """One row per time step per scale."""
+    """One row per time step per scale (scales outermost), built in one piece."""
     cfg = config.controller
     law = SpeedLaw.of(cfg)
-    parts = []
-    for scale in scales:
-        prox = proximity_kph(
+    n, m = steps.t.size, len(scales)
+    prox = np.empty((m, n))
+    final = np.empty((m, n))
+    binding = np.empty((m, n), dtype=np.int8)
+    for i, scale in enumerate(scales):  # one iteration per scale: arrays over all steps
+        p = proximity_kph(
             steps.ped_step,
             steps.ped_s_m,
             steps.ped_d_m,
-            n_steps=steps.t.size,
+            n_steps=n,
             scale=scale,
             law=law,
             max_range_m=cfg.max_range_m,
         )
-        prox = drop_short_runs(prox, cfg.min_detection_steps)
-        final = minimum_of_layers(steps.legal_kph, steps.context_kph, prox)
-        final = limit_decrease(final, cfg.step_s, cfg.max_decel_mps2, cfg.max_jerk_mps3)
-        parts.append(
-            pd.DataFrame(
-                {
-                    "t": steps.t,
-                    "scale": float(scale),
-                    "road_type": steps.road_type,
-                    "driver_kph": steps.driver_kph,
-                    "legal_kph": steps.legal_kph,
-                    "context_kph": steps.context_kph,
-                    "proximity_kph": prox,
-                    "final_kph": final,
-                    "n_2d": steps.n_2d,
-                    "n_3d": steps.n_3d,
-                    "binding": binding_layer(steps.legal_kph, steps.context_kph, prox),
-                    "curvature": steps.curvature,
-                },
-                columns=list(TIMELINE_COLUMNS),
-            )
-        )
-    return pd.concat(parts, ignore_index=True)
+        prox[i] = drop_short_runs(p, cfg.min_detection_steps)
+        f = minimum_of_layers(steps.legal_kph, steps.context_kph, prox[i])
+        final[i] = limit_decrease(f, cfg.step_s, cfg.max_decel_mps2, cfg.max_jerk_mps3)
+        binding[i] = binding_codes(steps.legal_kph, steps.context_kph, prox[i])
+    road = pd.Categorical(steps.road_type)
+    return pd.DataFrame(
+        {
+            "t": np.tile(steps.t, m),
+            "scale": np.repeat(np.asarray(scales, dtype=np.float64), n),
+            "road_type": pd.Categorical.from_codes(np.tile(road.codes, m), road.categories),
+            "driver_kph": np.tile(steps.driver_kph, m),
+            "legal_kph": np.tile(steps.legal_kph, m),
+            "context_kph": np.tile(steps.context_kph, m),
+            "proximity_kph": prox.ravel(),
+            "final_kph": final.ravel(),
+            "n_2d": np.tile(steps.n_2d, m),
+            "n_3d": np.tile(steps.n_3d, m),
+            "binding": pd.Categorical.from_codes(binding.ravel(), pd.Index(BINDING_NAMES)),
+            "curvature": np.tile(steps.curvature, m),
+        },
+        columns=list(TIMELINE_COLUMNS),
+    )
 
 
 def _column(table: pd.DataFrame, name: str, t: F64) -> F64:

@@ -27,12 +27,14 @@ def interpolate_at(
 ) -> npt.NDArray[np.float64]:
     """VALUES (sampled at sorted T, NaNs ignored) at T_QUERY; NaN where no data is near."""
     ok = np.isfinite(values) & np.isfinite(t)
-    t, values = t[ok], values[ok]
+    if not ok.all():
+        t, values = t[ok], values[ok]
     out = np.full(t_query.shape, np.nan)
     if t.size == 0:
         return out
-    order = np.argsort(t, kind="stable")
-    t, values = t[order], values[order]
+    if t.size > 1 and not (t[1:] >= t[:-1]).all():  # tables are written sorted: rarely taken
+        order = np.argsort(t, kind="stable")
+        t, values = t[order], values[order]
     right = np.clip(np.searchsorted(t, t_query, side="left"), 0, t.size - 1)
     left = np.clip(right - 1, 0, t.size - 1)
     exact = t[right] == t_query

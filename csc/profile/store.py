@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
+import pyarrow.parquet as pq
 
 from csc.atomic import write_csv, write_parquet
 from csc.config import Config
@@ -50,9 +51,13 @@ def extracted_drives(data_dir: Path) -> list[Path]:
     return drives
 
 
-def _read(path: Path, columns: Sequence[str]) -> pd.DataFrame:
+def _read(path: Path, columns: Sequence[str], optional: Sequence[str] = ()) -> pd.DataFrame:
     try:
-        table = pd.read_parquet(path)
+        have = set(pq.read_schema(path).names)
+        wanted = [c for c in (*columns, *optional) if c in have]
+        arrow = pq.read_table(path, columns=wanted)
+        # numpy columns straight from arrow: a third of the time of to_pandas on 50 Hz tables
+        table = pd.DataFrame({c: arrow.column(c).to_numpy() for c in wanted}, copy=False)
     except (OSError, ValueError) as err:
         raise ProfileError(
             f"{path}: unreadable table ({err}); re-run `csc extract --force`"
@@ -73,8 +78,8 @@ def load_samples(data_dir: Path, segments: Segments | None, config: Config) -> p
     camera = front_camera(config)
     parts = []
     for folder in extracted_drives(data_dir):
-        frames = _read(folder / FRAMES, ("t", "n_persons"))
-        odometry = _read(folder / ODOMETRY, ("t", "speed_kph"))
+        frames = _read(folder / FRAMES, ("t", "n_persons"), ("camera",))
+        odometry = _read(folder / ODOMETRY, ("t", "speed_kph"), ("lat", "lon"))
         parts.append(drive_samples(folder.name, frames, odometry, segments, camera))
     return pd.concat(parts, ignore_index=True)
 
