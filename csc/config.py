@@ -261,7 +261,8 @@ class FusionConfig:
         0.25, "points less than this above the local ground are ground", _non_negative
     )
     max_height_m: float = _key(
-        2.5, "points more than this above the local ground (canopy, ceilings) are dropped",
+        2.5,
+        "points more than this above the local ground (canopy, ceilings) are dropped",
         _positive,
     )
     cluster_cell_m: float = _key(
@@ -286,11 +287,13 @@ class FusionConfig:
         0.2, "points closer than this in front of the camera are not projected", _positive
     )
     cluster_overlap: float = _key(
-        0.8, "a box takes the whole cluster when more than this fraction of it is inside",
+        0.8,
+        "a box takes the whole cluster when more than this fraction of it is inside",
         _unit_interval,
     )
     points_overlap: float = _key(
-        0.3, "a box takes only its points of a cluster when more than this fraction is inside",
+        0.3,
+        "a box takes only its points of a cluster when more than this fraction is inside",
         _unit_interval,
     )
     group_boxes: bool = _key(
@@ -327,7 +330,8 @@ class FusionConfig:
         2.0, "sanity check: matches whose residual z-score exceeds this are rejected", _positive
     )
     sanity_iterations: int = _key(
-        2, "sanity check: fits, each on the matches the previous one kept (1: the paper's)",
+        2,
+        "sanity check: fits, each on the matches the previous one kept (1: the paper's)",
         _positive,
     )
 

@@ -1,0 +1,73 @@
+"""The paper's overlay picture: a camera frame, its person boxes and the lidar points of
+each validated cluster drawn over them, one colour per match (presentation; uses cv2).
+
+Boxes without a match are drawn grey; boxes that failed the in-bounds check are drawn
+dashed-red (a thin red outline); the points of a match in `points` mode are only those
+inside its box.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from csc.fusion.classify import MatchMode
+from csc.fusion.scan import ScanFusion
+
+U8 = npt.NDArray[np.uint8]
+
+PALETTE = (
+    (230, 159, 0),
+    (86, 180, 233),
+    (0, 158, 115),
+    (240, 228, 66),
+    (0, 114, 178),
+    (213, 94, 0),
+    (204, 121, 167),
+)
+"""Okabe-Ito colours (as RGB), colour-blind safe; cycled over the matches."""
+
+
+def _bgr(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
+    return (rgb[2], rgb[1], rgb[0])
+
+
+def _dots(out: U8, uv: npt.NDArray[np.float64], colour: tuple[int, int, int], r: int) -> None:
+    """Filled discs at the pixels: one mask, dilated, instead of a call per point."""
+    h, w = out.shape[:2]
+    ij = uv.round().astype(int)
+    ok = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+    mask = np.zeros((h, w), dtype=np.uint8)
+    mask[ij[ok, 1], ij[ok, 0]] = 255
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    out[cv2.dilate(mask, disc) > 0] = colour
+
+
+def draw_overlay(
+    image_bgr: U8, fusion: ScanFusion, boxes_xyxy: npt.ArrayLike, *, radius_px: int = 3
+) -> U8:
+    """A copy of the frame with boxes and the matched clusters' projected points."""
+    out = np.ascontiguousarray(image_bgr).copy()
+    boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+    matched = set(fusion.matches.box_id.tolist())
+    rejected = set(fusion.rejected.box_id.tolist())
+    for b, (x1, y1, x2, y2) in enumerate(boxes.round().astype(int)):
+        if b not in matched:
+            colour = (0, 0, 255) if b in rejected else (160, 160, 160)
+            cv2.rectangle(out, (x1, y1), (x2, y2), colour, 1)
+    uv, labels = fusion.cloud[:, 3:5], fusion.cloud_label
+    m = fusion.matches
+    for i in range(len(m)):
+        colour = _bgr(PALETTE[i % len(PALETTE)])
+        x1, y1, x2, y2 = boxes[m.box_id[i]]
+        sel = labels == m.cluster_id[i]
+        if m.mode[i] == MatchMode.POINTS:
+            u, v = uv[:, 0], uv[:, 1]
+            sel &= (u >= x1) & (u <= x2) & (v >= y1) & (v <= y2)
+        _dots(out, uv[sel], colour, radius_px)
+        p1 = (round(x1), round(y1))
+        cv2.rectangle(out, p1, (round(x2), round(y2)), colour, 2)
+        label = f"{m.range_m[i]:.1f} m {m.mode[i]}"
+        cv2.putText(out, label, (p1[0], max(p1[1] - 6, 12)), 0, 0.6, colour, 2, cv2.LINE_AA)
+    return out
