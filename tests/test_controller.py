@@ -297,3 +297,39 @@ def test_replay_cli_errors(tmp_path: Path) -> None:
     ok = runner.invoke(app, [*base, "--scale", "3", "--out", str(tmp_path / "r2")])
     assert ok.exit_code == 0, ok.output
     assert "shared from paper" in ok.stdout
+
+
+def test_replay_drops_matches_the_sanity_check_rejects(tmp_path: Path) -> None:
+    """Matches on the law h = 900 / r are kept; a 'pole' far taller than its range allows is not."""
+    from csc.controller.replay import replay_all
+    from csc.profile.store import all_matches, fit_sanity_check, read_sanity, write_sanity
+    from csc.segments import load_segments
+
+    folder = tmp_path / "data" / "d1"
+    _drive_tables(folder, with_pedestrians=False)
+    rng = np.random.default_rng(0)
+    ts = np.arange(2.0, 18.0, 0.1)
+    r = rng.uniform(4, 25, ts.size)
+    h = 900.0 / r * np.exp(rng.normal(0, 0.05, ts.size))
+    peds = pd.DataFrame({"t": ts, "x": 25.0, "y": 5.0, "camera_range_m": r, "box_height_px": h})
+    pole_t = 15.0
+    i = int(np.argmin(np.abs(ts - pole_t)))
+    peds.loc[i, ["x", "y", "camera_range_m", "box_height_px"]] = [6.0, 0.0, 6.0, 600.0]
+    peds.to_parquet(folder / "pedestrians.parquet")
+    config = Config()
+    matches = all_matches(tmp_path / "data")
+    fit = fit_sanity_check(matches, config)
+    assert fit is not None and fit.n_rejected >= 1
+    assert fit.coef[1] == pytest.approx(-1.0, abs=0.05)  # loglog slope: h ∝ 1/r
+    write_sanity(fit, matches, tmp_path / "profiles")
+    assert read_sanity(tmp_path / "profiles") == fit
+    seg = load_segments(_zones(tmp_path / "zones.geojson"))
+    out = tmp_path / "replay"
+    replay_all(
+        tmp_path / "data", tmp_path / "profiles", seg, scales=[3], out_dir=out, config=config
+    )
+    tl = pd.read_parquet(out / "d1" / "timeline.parquet")
+    # the pole on the path 6 m ahead would have set proximity; it was rejected
+    at = tl[(tl["t"] - pole_t).abs() < 0.01]
+    assert at["proximity_kph"].isna().all() or (at["proximity_kph"] > braking_kph(6.0) + 1).all()
+    assert (tmp_path / "profiles" / "sanity.png").stat().st_size > 10_000

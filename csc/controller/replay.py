@@ -25,8 +25,17 @@ from csc.controller.metrics import SKIP_ROADS, replay_metrics
 from csc.controller.plot import histogram_figure, timeline_figure
 from csc.controller.timeline import DriveInputs, prepare, timeline
 from csc.errors import CscError
+from csc.fusion.sanity import apply_sanity
 from csc.profile.binning import DensityBins
-from csc.profile.store import FRAMES, ODOMETRY, extracted_drives, front_camera
+from csc.profile.store import (
+    FRAMES,
+    ODOMETRY,
+    SANITY_JSON,
+    extracted_drives,
+    fit_sanity_check,
+    front_camera,
+    read_sanity,
+)
 from csc.segments import Segments
 from csc.style import save
 
@@ -89,12 +98,40 @@ def load_drive(folder: Path) -> tuple[DriveInputs, list[str]]:
     ped_path = folder / PEDESTRIANS
     if ped_path.is_file():
         peds = _read_table(ped_path, PED_COLUMNS, "pedestrians")
-        if "accepted" in peds:  # the sanity check's verdict, where it has run
-            peds = peds[peds["accepted"].astype(bool)]
     else:
         peds = pd.DataFrame({c: pd.Series(dtype=float) for c in PED_COLUMNS})
         notes.append(f"{folder.name}: no {PEDESTRIANS}: proximity layer undefined")
     return DriveInputs(folder.name, odometry, frames, peds.reset_index(drop=True)), notes
+
+
+def sanity_checked(
+    drives: list[tuple[DriveInputs, list[str]]],
+    profiles_dir: Path,
+    config: Config,
+    notes: list[str],
+) -> list[tuple[DriveInputs, list[str]]]:
+    """The drives with only the 3D matches the sanity check accepts.
+
+    The fit is `PROFILES/sanity.json` (written by csc profile); without it, the fit is made
+    here over all the drives' matches (and not saved).
+    """
+    peds = [d.pedestrians for d, _ in drives if "camera_range_m" in d.pedestrians]
+    matches = pd.concat(peds, ignore_index=True) if peds else pd.DataFrame()
+    fit = read_sanity(profiles_dir)
+    if fit is None:
+        fit = fit_sanity_check(matches, config)
+        if fit is not None:
+            notes.append(f"no {profiles_dir / SANITY_JSON}: sanity check fitted over this run")
+    if fit is None:
+        return drives
+    out = []
+    for drive, n in drives:
+        p = drive.pedestrians
+        if "camera_range_m" in p and "box_height_px" in p and len(p):
+            p = apply_sanity(p, fit)
+            p = p[p["sane"]].reset_index(drop=True)
+        out.append((dataclasses.replace(drive, pedestrians=p), n))
+    return out
 
 
 def context_for(
@@ -126,6 +163,7 @@ def replay_all(
     drives = [load_drive(f) for f in extracted_drives(data_dir)]
     for _, n in drives:
         notes += n
+    drives = sanity_checked(drives, profiles_dir, config, notes)
     # Steps without context first: the road types visited decide which profiles are needed.
     bins = DensityBins.of(config.profile.density_bins)
     no_context = ContextTable(bins, {}, {})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -9,9 +10,11 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 
-from csc.atomic import write_csv, write_parquet
+from csc.atomic import write_csv, write_parquet, write_text
 from csc.config import Config
 from csc.errors import CscError
+from csc.fusion.sanity import SanityFit, fit_sanity
+from csc.fusion.sanity_plot import sanity_figure
 from csc.profile.plot import profile_figure
 from csc.profile.samples import drive_samples
 from csc.profile.table import Profile, build_profile
@@ -54,7 +57,7 @@ def extracted_drives(data_dir: Path) -> list[Path]:
 def _read(path: Path, columns: Sequence[str], optional: Sequence[str] = ()) -> pd.DataFrame:
     try:
         have = set(pq.read_schema(path).names)
-        wanted = [c for c in (*columns, *optional) if c in have]
+        wanted = [c for c in dict.fromkeys((*columns, *optional)) if c in have]
         arrow = pq.read_table(path, columns=wanted)
         # numpy columns straight from arrow: a third of the time of to_pandas on 50 Hz tables
         table = pd.DataFrame({c: arrow.column(c).to_numpy() for c in wanted}, copy=False)
@@ -123,3 +126,50 @@ def write_profile(profile: Profile, out_dir: Path, *, pdf: bool = False) -> Prof
     write_csv(files.tallies_csv, profile.tallies)
     save(profile_figure(profile), files.figure_png, pdf=pdf)
     return files
+
+
+PEDESTRIANS = "pedestrians.parquet"
+SANITY_JSON = "sanity.json"
+
+
+def all_matches(data_dir: Path) -> pd.DataFrame:
+    """Every extracted drive's fused 3D matches (pedestrians.parquet), with a drive column."""
+    parts = []
+    for folder in extracted_drives(data_dir):
+        path = folder / PEDESTRIANS
+        if path.is_file():
+            needed = ("t", "box_height_px", "camera_range_m")
+            table = _read(path, needed, tuple(pq.read_schema(path).names))
+            parts.append(table.assign(drive=folder.name))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
+def fit_sanity_check(matches: pd.DataFrame, config: Config) -> SanityFit | None:
+    """The sanity-check fit over all matches (None with fewer than 3)."""
+    if len(matches) < 3:
+        return None
+    f = config.fusion
+    return fit_sanity(
+        matches["box_height_px"].to_numpy(),
+        matches["camera_range_m"].to_numpy(),
+        form=f.sanity_fit,
+        z_limit=f.sanity_z_limit,
+        iterations=f.sanity_iterations,
+    )
+
+
+def write_sanity(fit: SanityFit, matches: pd.DataFrame, out_dir: Path) -> tuple[Path, Path]:
+    """`sanity.json` (the fit, which the replay applies) and `sanity.png` (the figure)."""
+    path = write_text(out_dir / SANITY_JSON, json.dumps(fit.to_dict(), indent=2) + "\n")
+    png = save(sanity_figure(matches, fit), out_dir / "sanity.png")
+    return path, png
+
+
+def read_sanity(profiles_dir: Path) -> SanityFit | None:
+    path = profiles_dir / SANITY_JSON
+    if not path.is_file():
+        return None
+    try:
+        return SanityFit.from_dict(json.loads(path.read_text(encoding="utf-8")))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+        raise ProfileError(f"{path}: unreadable sanity fit ({err}); re-run csc profile") from None
