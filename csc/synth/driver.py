@@ -1,0 +1,116 @@
+"""The human driver: target speed from the paper's table, with lag, noise and caution.
+
+Target: the paper's speed profile (DESIGN.md) for the road type and the number of people
+visible in the front camera. Semi-shared roads use the shared column (the paper's
+figures group shared and semi-shared together); `semi_shared_mix` moves them toward the
+regular column (0: shared, 1: regular). The driver's command is that target plus a slow
+random drift (an Ornstein–Uhlenbeck process, ±`noise_kph`), capped by what the road
+ahead allows: a sharp turn (lateral acceleration), a speed bump, or a person directly
+ahead (braking distance). The speed follows the command through a first-order lag,
+quicker when braking, within acceleration limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from csc.synth.route import RoadType, Route
+
+PAPER_TABLE_KPH: dict[RoadType, tuple[float, float, float, float]] = {
+    RoadType.SHARED: (14.7, 13.0, 11.1, 8.5),
+    RoadType.REGULAR: (20.0, 19.7, 18.2, 18.8),
+}
+DENSITY_EDGES = (0, 3, 6, 9)  # lower edges: 0-2, 3-5, 6-8, 9+
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """How the simulated human drives."""
+
+    lag_s: float = 2.0  # time constant toward a higher command
+    brake_lag_s: float = 0.6  # ... toward a lower one
+    noise_kph: float = 1.0  # standard deviation of the drift around the table's speed
+    noise_tau_s: float = 5.0  # its correlation time
+    semi_shared_mix: float = 0.0
+    feature_decel_mps2: float = 1.0  # comfortable braking into a turn or bump
+    person_decel_mps2: float = 2.0  # braking for a person ahead
+    person_gap_m: float = 6.5  # base_link to a person ahead when stopped (≈ 3 m from the bumper)
+    corridor_half_width_m: float = 1.7  # a person this close to the path is "directly ahead"
+    lookahead_m: float = 80.0
+    max_accel_mps2: float = 1.2
+    max_decel_mps2: float = 4.0
+
+
+def density_bin(n_visible: int) -> int:
+    """Index of the density bin (0-2, 3-5, 6-8, 9+) of a person count."""
+    return sum(1 for edge in DENSITY_EDGES[1:] if n_visible >= edge)
+
+
+def table_kph(road: RoadType, n_visible: int, *, semi_shared_mix: float = 0.0) -> float:
+    """The paper's mean speed for `road` at `n_visible` people (exclude: the stretch's own)."""
+    k = density_bin(n_visible)
+    shared, regular = PAPER_TABLE_KPH[RoadType.SHARED][k], PAPER_TABLE_KPH[RoadType.REGULAR][k]
+    if road is RoadType.REGULAR:
+        return regular
+    if road is RoadType.SEMI_SHARED:
+        return shared + semi_shared_mix * (regular - shared)
+    return shared
+
+
+def feature_limit_mps(route: Route, s_m: float, v_mps: float, params: DriverParams) -> float:
+    """The fastest speed that still slows comfortably to every turn and bump ahead."""
+    limit = math.inf
+    for feature in route.features:
+        v_f = feature.speed_kph / 3.6
+        gap = route.lap_distance(s_m, feature.s0_m)
+        length = feature.s1_m - feature.s0_m
+        if -length - 1.0 <= gap <= 0.0:
+            limit = min(limit, v_f)
+        elif 0.0 < gap < params.lookahead_m:
+            gap_eff = max(0.0, gap - v_mps * params.brake_lag_s)
+            limit = min(limit, math.sqrt(v_f * v_f + 2 * params.feature_decel_mps2 * gap_eff))
+    return limit
+
+
+def person_limit_mps(gap_m: float, params: DriverParams) -> float:
+    """Speed from the braking distance to a person `gap_m` ahead of base_link (inf: none)."""
+    if not math.isfinite(gap_m):
+        return math.inf
+    room = max(0.0, gap_m - params.person_gap_m)
+    return math.sqrt(2 * params.person_decel_mps2 * room)
+
+
+@dataclass(frozen=True)
+class DriverState:
+    speed_mps: float
+    target_kph: float  # the table's speed for the road and the count
+    command_kph: float  # what the driver aims at: target + drift, capped by the road ahead
+
+
+class Driver:
+    """Steps the driver's speed at a fixed rate."""
+
+    def __init__(self, params: DriverParams, rng: np.random.Generator, speed_mps: float) -> None:
+        self.params = params
+        self.rng = rng
+        self.speed_mps = speed_mps
+        self.drift_kph = 0.0
+
+    def step(
+        self, dt_s: float, *, road: RoadType, n_visible: int, limit_mps: float = math.inf
+    ) -> DriverState:
+        p = self.params
+        decay = math.exp(-dt_s / p.noise_tau_s)
+        self.drift_kph = self.drift_kph * decay + p.noise_kph * math.sqrt(
+            1 - decay * decay
+        ) * float(self.rng.standard_normal())
+        target = table_kph(road, n_visible, semi_shared_mix=p.semi_shared_mix)
+        command = min(max(0.0, target + self.drift_kph) / 3.6, limit_mps)
+        tau = p.lag_s if command > self.speed_mps else p.brake_lag_s
+        accel = (command - self.speed_mps) / tau
+        accel = min(max(accel, -p.max_decel_mps2), p.max_accel_mps2)
+        self.speed_mps = max(0.0, self.speed_mps + accel * dt_s)
+        return DriverState(self.speed_mps, target, command * 3.6)

@@ -1,0 +1,277 @@
+"""Walking agents along the route: density by stretch, groups, crossers, people beside the path.
+
+People live in route coordinates (arc length `s_m`, left offset `d_m`). They are spawned
+lazily in 10 m cells as the car approaches (each cell from its own seeded generator, so
+a drive is deterministic and memory stays bounded) and dropped once far behind.
+
+* walkers follow the path on sidewalks (regular), on the pavers beside the vehicle way
+  (semi-shared) or anywhere, the path included (shared); they turn at the ends of their
+  stretch;
+* groups are 2–5 walkers moving together about 0.7 m apart;
+* standers wait beside the path;
+* crossers wait at the kerb and cross the path when the car comes near;
+* anyone on the path steps aside when the car is close behind or ahead of them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from csc.synth.route import CORNER_RADIUS_M, RoadType, Route, Stretch
+from csc.synth.sprites import sprite_aspects
+from csc.synth.world import Cylinders
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+CELL_M = 10.0
+SPAWN_AHEAD_M = 110.0
+KEEP_BEHIND_M = 60.0
+KEEP_AHEAD_M = 220.0
+
+
+class Kind(IntEnum):
+    WALKER = 0
+    STANDER = 1
+    CROSSER = 2  # waiting at the kerb
+    CROSSING = 3
+
+
+@dataclass(frozen=True)
+class Density:
+    """Expected people per 10 m of route, and where they keep to (offsets in metres)."""
+
+    walkers: float
+    standers: float
+    crossers: float
+    groups: float
+    bands: tuple[tuple[float, float], ...]  # lateral bands people walk and stand in
+    max_group: int
+
+
+DENSITY: dict[RoadType, Density] = {
+    RoadType.REGULAR: Density(0.30, 0.10, 0.05, 0.04, ((3.4, 8.5), (-9.2, -7.0)), 3),
+    RoadType.SEMI_SHARED: Density(0.9, 0.3, 0.18, 0.2, ((2.3, 6.8), (-7.8, -2.3)), 4),
+    RoadType.SHARED: Density(1.5, 0.45, 0.25, 0.32, ((-14.5, 12.5),), 5),
+}
+STEP_ASIDE_TO_M = 2.4
+STEP_ASIDE_WITHIN_M = 2.2
+STEP_ASIDE_AHEAD_M = 18.0
+
+
+@dataclass(frozen=True)
+class People:
+    """The people present at one instant, in the local frame."""
+
+    person_id: I64
+    x_m: F64
+    y_m: F64
+    s_m: F64
+    d_m: F64
+    height_m: F64
+    radius_m: F64
+    sprite: I64
+
+    def __len__(self) -> int:
+        return len(self.person_id)
+
+    def cylinders(self) -> Cylinders:
+        z = np.zeros(len(self))
+        f = np.float32
+        return Cylinders(
+            self.x_m.astype(f),
+            self.y_m.astype(f),
+            self.radius_m.astype(f),
+            z.astype(f),
+            self.height_m.astype(f),
+        )
+
+
+_COLUMNS = ("id", "s", "d", "vs", "vd", "kind", "height", "radius", "sprite", "lo", "hi", "goal")
+
+
+class Crowd:
+    """All the people near the car; `step` moves them, `people` says where they are."""
+
+    def __init__(self, route: Route, *, seed: int, start_s_m: float, density_scale: float = 1.0):
+        self.route = route
+        self.seed = seed
+        self.density_scale = density_scale
+        self.phase = np.random.default_rng([seed, 1]).uniform(0, 2 * math.pi, 2)
+        self.a: dict[str, npt.NDArray[Any]] = {
+            k: np.zeros(0, dtype=np.int64 if k in ("id", "kind", "sprite") else np.float64)
+            for k in _COLUMNS
+        }
+        self.next_cell = math.floor((start_s_m - KEEP_BEHIND_M) / CELL_M)
+        self._spawn_until(start_s_m)
+
+    # -- spawning ---------------------------------------------------------------------------
+    def _modulation(self, s_m: float) -> float:
+        """Slow variation of density along the route, so counts sweep every density bin."""
+        a, b = self.phase
+        m = (
+            1.0
+            + 0.55 * math.sin(2 * math.pi * s_m / 130.0 + a)
+            + 0.3 * math.sin(2 * math.pi * s_m / 47.0 + b)
+        )
+        return max(0.1, m) * self.density_scale
+
+    def _spawn_until(self, s_car_m: float) -> None:
+        while self.next_cell * CELL_M < s_car_m + SPAWN_AHEAD_M:
+            self._spawn_cell(self.next_cell)
+            self.next_cell += 1
+
+    def _spawn_cell(self, cell: int) -> None:
+        s0 = cell * CELL_M
+        lap_s = float(self.route.wrap(s0 + CELL_M / 2))
+        stretch = self.route.stretch_at(lap_s)
+        lap_start = s0 + CELL_M / 2 - lap_s
+        lo = lap_start + stretch.s0_m + 1.0
+        hi = lap_start + stretch.s1_m - CORNER_RADIUS_M * math.pi / 2 - 1.0
+        if not (lo <= s0 + CELL_M / 2 <= hi):
+            return  # nobody spawns in a corner
+        rng = np.random.default_rng([self.seed, 2, cell + (1 << 40)])
+        dens = DENSITY[stretch.road_type]
+        m = self._modulation(s0)
+        rows: list[dict[str, float]] = []
+        for _ in range(rng.poisson(dens.walkers * m)):
+            rows.append(self._walker(rng=rng, stretch=stretch, dens=dens, s0=s0, lo=lo, hi=hi))
+        for _ in range(rng.poisson(dens.standers * m)):
+            rows.append(
+                {
+                    **self._walker(rng=rng, stretch=stretch, dens=dens, s0=s0, lo=lo, hi=hi),
+                    "vs": 0.0,
+                    "kind": Kind.STANDER,
+                }
+            )
+        for _ in range(rng.poisson(dens.crossers * m)):
+            rows.append(self._crosser(rng, stretch, s0, lo, hi))
+        for _ in range(rng.poisson(dens.groups * m)):
+            leader = self._walker(rng=rng, stretch=stretch, dens=dens, s0=s0, lo=lo, hi=hi)
+            for k in range(int(rng.integers(2, dens.max_group + 1))):
+                member = dict(leader)
+                member["s"] += 0.7 * (k // 2) * float(rng.uniform(0.8, 1.2))
+                member["d"] += 0.75 * (k % 2) * (1 if leader["d"] < 0 else -1)
+                member.update(self._body(rng))
+                rows.append(member)
+        if not rows:
+            return
+        first_id = (cell + (1 << 20)) * 1000
+        for k, row in enumerate(rows):
+            row["id"] = first_id + k
+        for key in _COLUMNS:
+            new = np.array([row[key] for row in rows], dtype=self.a[key].dtype)
+            self.a[key] = np.concatenate([self.a[key], new])
+
+    def _body(self, rng: np.random.Generator) -> dict[str, float]:
+        aspects = sprite_aspects()
+        sprite = int(rng.integers(len(aspects)))
+        height = float(rng.uniform(1.55, 1.9))
+        return {"sprite": sprite, "height": height, "radius": 0.5 * height * aspects[sprite]}
+
+    def _band_offset(self, rng: np.random.Generator, stretch: Stretch, dens: Density) -> float:
+        widths = np.array([b - a for a, b in dens.bands])
+        a, b = dens.bands[int(rng.choice(len(widths), p=widths / widths.sum()))]
+        d = float(rng.uniform(a, b))
+        return min(max(d, -stretch.right_facade_m + 1.0), stretch.left_facade_m - 1.0)
+
+    def _walker(
+        self,
+        *,
+        rng: np.random.Generator,
+        stretch: Stretch,
+        dens: Density,
+        s0: float,
+        lo: float,
+        hi: float,
+    ) -> dict[str, float]:
+        speed = float(rng.uniform(1.0, 1.6)) * (1 if rng.random() < 0.5 else -1)
+        return {
+            "s": s0 + float(rng.uniform(0, CELL_M)),
+            "d": self._band_offset(rng, stretch, dens),
+            "vs": speed,
+            "vd": 0.0,
+            "kind": Kind.WALKER,
+            "lo": lo,
+            "hi": hi,
+            "goal": 0.0,
+            **self._body(rng),
+        }
+
+    def _crosser(
+        self, rng: np.random.Generator, stretch: Stretch, s0: float, lo: float, hi: float
+    ) -> dict[str, float]:
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        far = stretch.left_facade_m if side > 0 else stretch.right_facade_m
+        d = side * min(float(rng.uniform(4.5, 7.5)), far - 1.0)
+        other = stretch.right_facade_m if side > 0 else stretch.left_facade_m
+        goal = -side * min(float(rng.uniform(3.5, 7.0)), other - 1.0)
+        return {
+            "s": s0 + float(rng.uniform(0, CELL_M)),
+            "d": d,
+            "vs": 0.0,
+            "vd": 0.0,
+            "kind": Kind.CROSSER,
+            "lo": lo,
+            "hi": hi,
+            "goal": goal,
+            **self._body(rng),
+        }
+
+    # -- motion -------------------------------------------------------------------------------
+    def step(self, dt_s: float, *, s_car_m: float, speed_mps: float) -> None:
+        """Move everyone by `dt_s`, react to the car at `s_car_m`, spawn ahead and drop behind."""
+        a = self.a
+        s, d, vs, vd, kind = a["s"], a["d"], a["vs"], a["vd"], a["kind"]
+        ahead = s - s_car_m
+        # crossers start when the car is near enough that it must give way
+        trigger = max(20.0, 5.5 * speed_mps)
+        start = (kind == Kind.CROSSER) & (ahead > 8.0) & (ahead < trigger)
+        kind[start] = Kind.CROSSING
+        crossing = kind == Kind.CROSSING
+        vd[crossing] = np.sign(a["goal"][crossing] - d[crossing]) * 1.3
+        # anyone else on the path steps aside when the car comes close
+        in_path = (np.abs(d) < STEP_ASIDE_WITHIN_M) & (ahead > -4.0) & (ahead < STEP_ASIDE_AHEAD_M)
+        aside = in_path & ~crossing
+        vd[aside] = np.where(d[aside] >= 0, 1.0, -1.0)
+        s += vs * dt_s
+        d += vd * dt_s
+        done = ~crossing & (vd != 0) & (np.abs(d) >= STEP_ASIDE_TO_M)
+        vd[done] = 0.0
+        arrived = crossing & (np.abs(d - a["goal"]) < 0.1)
+        kind[arrived] = Kind.STANDER
+        vd[arrived] = 0.0
+        turn = ((s < a["lo"]) & (vs < 0)) | ((s > a["hi"]) & (vs > 0))
+        vs[turn] = -vs[turn]
+        keep = (s > s_car_m - KEEP_BEHIND_M) & (s < s_car_m + KEEP_AHEAD_M)
+        if not keep.all():
+            self.a = {k: v[keep] for k, v in self.a.items()}
+        self._spawn_until(s_car_m)
+
+    def people(self) -> People:
+        a = self.a
+        x, y = self.route.to_world(a["s"], a["d"])
+        return People(
+            person_id=a["id"].astype(np.int64),
+            x_m=x,
+            y_m=y,
+            s_m=a["s"].astype(np.float64),
+            d_m=a["d"].astype(np.float64),
+            height_m=a["height"].astype(np.float64),
+            radius_m=a["radius"].astype(np.float64),
+            sprite=a["sprite"].astype(np.int64),
+        )
+
+    def nearest_ahead_m(self, s_car_m: float, corridor_half_width_m: float) -> float:
+        """Path distance to the nearest person in (or stepping into) the car's corridor ahead."""
+        a = self.a
+        ahead = a["s"] - s_car_m
+        in_corridor = np.abs(a["d"]) < corridor_half_width_m
+        entering = (a["kind"] == Kind.CROSSING) & (np.abs(a["d"]) < corridor_half_width_m + 2.5)
+        sel = (in_corridor | entering) & (ahead > 0.0)
+        return float(ahead[sel].min()) if sel.any() else math.inf
