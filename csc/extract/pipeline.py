@@ -1,0 +1,522 @@
+"""One drive's extraction: a single pass over `drive.records()` into the drive's tables.
+
+Three stages overlap: a reader thread runs the pass (odometry, GPS and scan rows are
+gathered there; frames are subsampled to `camera_hz`), a decoder thread decodes the
+kept frames at reduced size and batches them, and the calling thread runs the
+detector. Bounded queues between them keep memory flat whatever the drive's length.
+JPEG decoding and the detector release the GIL, so the stages run in parallel.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+import pyarrow as pa
+
+from csc.bags import open_drive
+from csc.bags.drive import Drive
+from csc.bags.records import (
+    CameraInfoRecord,
+    GpsRecord,
+    ImageRecord,
+    OdometryRecord,
+    PointCloudRecord,
+    Role,
+    TransformRecord,
+)
+from csc.config import Config
+from csc.errors import FrameDecodeError
+from csc.extract import odometry
+from csc.extract.scans import FrameBoxes, NearestFrames, ScanStage, measurement_time
+from csc.extract.tables import (
+    DETECTIONS,
+    FRAMES,
+    ODOMETRY,
+    SCANS,
+    SCHEMAS,
+    Columns,
+    remove_leftovers,
+    write_table,
+)
+
+log = logging.getLogger(__name__)
+
+U8 = npt.NDArray[np.uint8]
+REDUCES = (8, 4, 2, 1)
+_END = object()
+_CALIBRATION = (TransformRecord, CameraInfoRecord)
+_POLL_S = 0.1
+
+_ODOMETRY_RAW = pa.schema(
+    [(name, pa.float64()) for name in ("t", "t_receive", "speed_mps", "yaw_rate", "x", "y")]
+    + [(name, pa.float64()) for name in ("qx", "qy", "qz", "qw")]
+)
+_GPS_RAW = pa.schema([(name, pa.float64()) for name in ("t", "lat", "lon")])
+
+
+class Detections(Protocol):
+    """A detector's output for one frame (csc.detect.Detections)."""
+
+    @property
+    def boxes_xyxy(self) -> npt.NDArray[np.float32]: ...
+
+    @property
+    def scores(self) -> npt.NDArray[np.float32]: ...
+
+
+class FrameDetector(Protocol):
+    """Anything that finds persons in BGR frames (csc.detect.Detector, or a test's fake)."""
+
+    def detect(self, frames: Sequence[U8]) -> Sequence[Detections]: ...
+
+
+@dataclass(frozen=True)
+class Timings:
+    """Wall seconds of the whole drive, and the busy seconds of each stage."""
+
+    total_s: float
+    read_s: float
+    decode_s: float
+    detect_s: float
+    write_s: float
+
+
+@dataclass(frozen=True)
+class DriveOutput:
+    """What one drive's pass read and wrote."""
+
+    name: str
+    layout: str
+    start_s: float
+    end_s: float
+    counts: dict[str, int]
+    skipped: dict[str, int]
+    notes: list[str]
+    messages: dict[str, int]
+    tables: dict[str, int]
+    timings: Timings
+
+
+def auto_reduce(width: int, height: int, input_size: int, *, letterbox: bool) -> int:
+    """The largest decode reduction that loses no pixel the network sees.
+
+    A letterboxed input scales the longer side to `input_size`; a plain resize scales
+    each side to it, so then the shorter side must stay >= `input_size`.
+    """
+    side = max(width, height) if letterbox else min(width, height)
+    return next(r for r in REDUCES if r == 1 or side // r >= input_size)
+
+
+class FrameSampler:
+    """Keeps a camera's first frame in each 1/camera_hz slot of the bag's clock.
+
+    Slots are absolute (floor(t · hz)), so the same frames are kept whatever the drive's
+    start time or layout.
+    """
+
+    def __init__(self, camera_hz: float) -> None:
+        self.hz = camera_hz
+        self.last: dict[str, int] = {}
+
+    def keep(self, camera: str, t: float) -> bool:
+        slot = math.floor(t * self.hz)
+        if slot <= self.last.get(camera, -(1 << 62)):
+            return False
+        self.last[camera] = slot
+        return True
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """A kept frame, decoded (possibly reduced); width and height are the original's."""
+
+    t: float
+    t_receive: float
+    camera: str
+    frame_index: int
+    width: int
+    height: int
+    image: U8 = field(repr=False)
+
+
+@dataclass(frozen=True)
+class _CameraSize:
+    width: int
+    height: int
+    reduce: int
+    reduced_hw: tuple[int, int]
+
+
+class FrameDecoder:
+    """Decodes kept frames at the camera's reduction, learnt from its first frame."""
+
+    def __init__(self, *, decode_reduce: int, input_size: int, letterbox: bool) -> None:
+        self.decode_reduce, self.input_size, self.letterbox = decode_reduce, input_size, letterbox
+        self.sizes: dict[str, _CameraSize] = {}
+        self.skipped: Counter[str] = Counter()
+        self.seconds = 0.0
+
+    def _first(self, record: ImageRecord) -> tuple[_CameraSize, U8]:
+        full = record.decode(1)
+        height, width = full.shape[:2]
+        reduce = self.decode_reduce or auto_reduce(
+            width, height, self.input_size, letterbox=self.letterbox
+        )
+        image = full if reduce == 1 else record.decode(reduce)
+        return _CameraSize(width, height, reduce, image.shape[:2]), image
+
+    def decode(self, record: ImageRecord) -> _Frame | None:
+        start = time.perf_counter()
+        try:
+            size = self.sizes.get(record.camera)
+            if size is None:
+                size, image = self._first(record)
+                self.sizes[record.camera] = size
+            else:
+                image = record.decode(size.reduce)
+                if image.shape[:2] != size.reduced_hw:  # the camera changed size
+                    image = record.decode(1)
+                    size = _CameraSize(image.shape[1], image.shape[0], 1, image.shape[:2])
+        except FrameDecodeError as err:
+            self.skipped[f"{record.topic}: {err}"] += 1
+            return None
+        finally:
+            self.seconds += time.perf_counter() - start
+        t = measurement_time(record.stamp_s, record.t_s)
+        return _Frame(
+            t, record.t_s, record.camera, record.frame_index, size.width, size.height, image
+        )
+
+
+def _put(q: queue.Queue[Any], item: object, stop: threading.Event) -> bool:
+    while not stop.is_set():
+        try:
+            q.put(item, timeout=_POLL_S)
+        except queue.Full:
+            continue
+        return True
+    return False
+
+
+def _get(q: queue.Queue[Any], stop: threading.Event) -> Iterator[Any]:
+    """Items until the end marker (or until `stop` is set)."""
+    while not stop.is_set():
+        try:
+            item = q.get(timeout=_POLL_S)
+        except queue.Empty:
+            continue
+        if item is _END:
+            return
+        yield item
+
+
+class _Stage(threading.Thread):
+    """A pipeline thread that keeps its exception for the caller and stops the others."""
+
+    def __init__(self, name: str, target: Callable[[], None], stop: threading.Event) -> None:
+        super().__init__(name=name, daemon=True)
+        self._work, self.stop = target, stop
+        self.error: BaseException | None = None
+        self.seconds = 0.0
+
+    def run(self) -> None:
+        start = time.perf_counter()
+        try:
+            self._work()
+        except BaseException as err:  # handed to the caller, which re-raises it
+            self.error = err
+            self.stop.set()
+        finally:
+            self.seconds = time.perf_counter() - start
+
+
+class _Pass:
+    """The state of one drive's pass, shared by its three stages."""
+
+    def __init__(
+        self,
+        drive: Drive,
+        config: Config,
+        *,
+        detector: FrameDetector | None,
+        scan_stage: ScanStage | None,
+        progress: Callable[[float], None] | None,
+    ) -> None:
+        self.drive, self.config = drive, config
+        self.detector, self.scan_stage, self.progress = detector, scan_stage, progress
+        self.stop = threading.Event()
+        depth = config.extract.queue_frames
+        self.to_decode: queue.Queue[Any] = queue.Queue(maxsize=depth)
+        self.to_detect: queue.Queue[Any] = queue.Queue(maxsize=max(2, depth // 8))
+        self.odometry = Columns(_ODOMETRY_RAW)
+        self.gps = Columns(_GPS_RAW)
+        self.scans = Columns(SCHEMAS[SCANS])
+        self.frames = Columns(SCHEMAS[FRAMES])
+        self.detections = Columns(SCHEMAS[DETECTIONS])
+        self.counts: Counter[str] = Counter()
+        self.sampler = FrameSampler(config.detector.camera_hz)
+        self.decoder = FrameDecoder(
+            decode_reduce=config.extract.decode_reduce,
+            input_size=config.detector.input_size,
+            letterbox=config.detector.letterbox,
+        )
+        self.detect_s = 0.0
+        cameras = [c.camera for c in drive.plan.cameras] if detector is not None else []
+        self.matcher = NearestFrames(cameras, scan_stage) if scan_stage is not None else None
+
+    # -- reader thread ---------------------------------------------------------------------
+    def read(self) -> None:
+        drive, span_s = self.drive, max(self.drive.end_s - self.drive.start_s, 1e-9)
+        for n, record in enumerate(drive.records()):
+            if self.stop.is_set():
+                return
+            if isinstance(record, OdometryRecord):
+                self._odometry(record)
+            elif isinstance(record, ImageRecord):
+                self._image(record)
+            elif isinstance(record, PointCloudRecord):
+                self._scan(record)
+            elif isinstance(record, GpsRecord):
+                self._gps(record)
+            elif self.scan_stage is not None and not _put(self.to_decode, record, self.stop):
+                return
+            if self.progress is not None and n % 64 == 0:
+                self.progress(min(1.0, max(0.0, (record.t_s - drive.start_s) / span_s)))
+        _put(self.to_decode, _END, self.stop)
+
+    def _odometry(self, r: OdometryRecord) -> None:
+        p, q = r.position_m, r.orientation_xyzw
+        self.odometry.append(
+            t=measurement_time(r.stamp_s, r.t_s),
+            t_receive=r.t_s,
+            speed_mps=r.speed_mps,
+            yaw_rate=r.yaw_rate_radps,
+            x=p[0],
+            y=p[1],
+            qx=q[0],
+            qy=q[1],
+            qz=q[2],
+            qw=q[3],
+        )
+
+    def _gps(self, r: GpsRecord) -> None:
+        self.counts["gps_fixes"] += 1
+        if r.status < 0 or not (math.isfinite(r.lat_deg) and math.isfinite(r.lon_deg)):
+            self.counts["gps_no_fix"] += 1
+            return
+        self.gps.append(t=measurement_time(r.stamp_s, r.t_s), lat=r.lat_deg, lon=r.lon_deg)
+
+    def _scan(self, r: PointCloudRecord) -> None:
+        t = measurement_time(r.stamp_s, r.t_s)
+        self.scans.append(t=t, t_receive=r.t_s, n_points=len(r.points))
+        if self.scan_stage is not None:
+            _put(self.to_decode, r, self.stop)
+
+    def _image(self, r: ImageRecord) -> None:
+        self.counts["images"] += 1
+        t = measurement_time(r.stamp_s, r.t_s)
+        if not self.sampler.keep(r.camera, t):
+            return
+        if self.detector is None:
+            self.frames.append(
+                t=t, t_receive=r.t_s, camera=r.camera, frame_index=r.frame_index,
+                width=0, height=0, n_persons=0,
+            )  # fmt: skip
+        else:
+            _put(self.to_decode, r, self.stop)
+
+    # -- decoder thread --------------------------------------------------------------------
+    def decode(self) -> None:
+        batch: list[object] = []
+        n_frames, size = 0, self.config.detector.batch_size
+        for item in _get(self.to_decode, self.stop):
+            if isinstance(item, ImageRecord):
+                frame = self.decoder.decode(item)
+                if frame is None:
+                    continue
+                batch.append(frame)
+                n_frames += 1
+            else:
+                batch.append(item)
+            if n_frames >= size:
+                if not _put(self.to_detect, batch, self.stop):
+                    return
+                batch, n_frames = [], 0
+        if batch:
+            _put(self.to_detect, batch, self.stop)
+        _put(self.to_detect, _END, self.stop)
+
+    # -- the calling thread: detector and scan stage ---------------------------------------
+    def detect(self) -> None:
+        for batch in _get(self.to_detect, self.stop):
+            frames = [x for x in batch if isinstance(x, _Frame)]
+            found: Sequence[Detections] = []
+            if frames and self.detector is not None:
+                start = time.perf_counter()
+                found = self.detector.detect([f.image for f in frames])
+                self.detect_s += time.perf_counter() - start
+                if len(found) != len(frames):
+                    raise RuntimeError(
+                        f"detector returned {len(found)} results for {len(frames)} frames"
+                    )
+            results = iter(found)
+            for item in batch:
+                if isinstance(item, _Frame):
+                    self._detected(item, next(results))
+                elif isinstance(item, PointCloudRecord) and self.matcher is not None:
+                    self.matcher.scan(item)
+                elif isinstance(item, _CALIBRATION) and self.scan_stage is not None:
+                    self.scan_stage.calibration(item)
+        if self.matcher is not None:
+            self.matcher.finish()
+
+    def _detected(self, frame: _Frame, found: Detections) -> None:
+        height, width = frame.image.shape[:2]
+        scale = np.array([frame.width / width, frame.height / height] * 2, dtype=np.float32)
+        boxes = np.asarray(found.boxes_xyxy, dtype=np.float32).reshape(-1, 4) * scale
+        scores = np.asarray(found.scores, dtype=np.float32).reshape(-1)
+        n = len(boxes)
+        self.frames.append(
+            t=frame.t, t_receive=frame.t_receive, camera=frame.camera,
+            frame_index=frame.frame_index, width=frame.width, height=frame.height,
+            n_persons=n,
+        )  # fmt: skip
+        if n:
+            self.detections.extend(
+                t=frame.t, camera=frame.camera, frame_index=frame.frame_index,
+                x1=boxes[:, 0], y1=boxes[:, 1], x2=boxes[:, 2], y2=boxes[:, 3], score=scores,
+            )  # fmt: skip
+        if self.matcher is not None:
+            self.matcher.frame(
+                FrameBoxes(
+                    frame.camera, frame.t, frame.frame_index, frame.width, frame.height,
+                    boxes, scores,
+                )
+            )  # fmt: skip
+
+    # -- driving the stages -----------------------------------------------------------------
+    def run(self) -> tuple[float, float]:
+        """Run the three stages to the end; the reader's and decoder's busy seconds."""
+        reader = _Stage("csc-read", self.read, self.stop)
+        decoder = _Stage("csc-decode", self.decode, self.stop)
+        reader.start()
+        decoder.start()
+        try:
+            self.detect()
+        except BaseException:
+            self.stop.set()
+            raise
+        finally:
+            for stage in (reader, decoder):
+                stage.join()
+        for stage in (reader, decoder):
+            if stage.error is not None:
+                raise stage.error
+        return reader.seconds, self.decoder.seconds
+
+    # -- tables ------------------------------------------------------------------------------
+    def odometry_table(self) -> pa.Table:
+        raw, cfg = self.odometry, self.config.extract
+        col = raw.numpy
+        t, speed, yaw_rate = col("t"), col("speed_mps"), col("yaw_rate")
+        quat = np.stack([col("qx"), col("qy"), col("qz"), col("qw")], axis=1)
+        fixes = np.stack([self.gps.numpy("lat"), self.gps.numpy("lon")], axis=1)
+        latlon = odometry.join_by_time(t, self.gps.numpy("t"), fixes, max_gap_s=cfg.gps_max_gap_s)
+        columns = {
+            "t": t,
+            "t_receive": col("t_receive"),
+            "speed_mps": speed,
+            "speed_kph": speed * odometry.MPS_TO_KPH,
+            "yaw_rate": yaw_rate,
+            "curvature": odometry.curvature(
+                speed, yaw_rate, min_speed_mps=cfg.curvature_min_speed_mps
+            ),
+            "x": col("x"),
+            "y": col("y"),
+            "yaw": odometry.yaw_from_quaternion(quat),
+            "lat": latlon[:, 0],
+            "lon": latlon[:, 1],
+        }
+        return pa.Table.from_pydict(columns, schema=SCHEMAS[ODOMETRY])
+
+    def frames_table(self) -> pa.Table:
+        if self.detector is not None:
+            return self.frames.table()
+        missing = np.ones(self.frames.rows, dtype=bool)
+        return self.frames.table(nulls={"width": missing, "height": missing, "n_persons": missing})
+
+
+def extract_drive(
+    path: Path,
+    *,
+    folder: Path,
+    config: Config,
+    detector: FrameDetector | None,
+    scan_stage: ScanStage | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> DriveOutput:
+    """Read one drive in one pass and write its tables into `folder` (each atomically).
+
+    `detector` None lists the kept frames without decoding them (`n_persons` empty).
+    Raises the CscError of csc.bags for a drive that cannot be read.
+    """
+    start = time.perf_counter()
+    with open_drive(path, config, required=(Role.ODOMETRY,)) as drive:
+        work = _Pass(drive, config, detector=detector, scan_stage=scan_stage, progress=progress)
+        read_s, decode_s = work.run()
+        written = time.perf_counter()
+        tables = {
+            ODOMETRY: work.odometry_table(),
+            FRAMES: work.frames_table(),
+            DETECTIONS: work.detections.table(),
+            SCANS: work.scans.table(),
+        }
+        remove_leftovers(folder)
+        for name, table in tables.items():
+            write_table(folder / name, table)
+        rows = {name: table.num_rows for name, table in tables.items()}
+        if scan_stage is not None:
+            rows.update(scan_stage.finish(folder))
+        skipped = Counter(drive.stats.skipped) + work.decoder.skipped
+        end = time.perf_counter()
+        n_persons = work.detections.rows
+        counts = {
+            "odometry": work.odometry.rows,
+            "gps_fixes": work.counts["gps_fixes"],
+            "gps_no_fix": work.counts["gps_no_fix"],
+            "images": work.counts["images"],
+            "frames": work.frames.rows,
+            "persons": n_persons,
+            "scans": work.scans.rows,
+            "points": int(work.scans.numpy("n_points").sum()),
+            "skipped": sum(skipped.values()),
+        }
+        return DriveOutput(
+            name=drive.name,
+            layout=drive.layout,
+            start_s=drive.start_s,
+            end_s=drive.end_s,
+            counts=counts,
+            skipped=dict(sorted(skipped.items())),
+            notes=list(drive.stats.notes),
+            messages=dict(sorted(drive.stats.messages.items())),
+            tables=rows,
+            timings=Timings(
+                total_s=end - start,
+                read_s=read_s,
+                decode_s=decode_s,
+                detect_s=work.detect_s,
+                write_s=end - written,
+            ),
+        )

@@ -1,0 +1,361 @@
+"""Running drives: the per-drive task, and the executors that run it.
+
+One code path: every drive is a `run_drive(task)` call submitted to a
+`concurrent.futures`-style executor: in this process (one worker), a local process pool
+(`--workers N`), or a Dask distributed cluster (`--scheduler ADDRESS`, through
+`Client.get_executor()`). Progress travels back over a queue the executor's workers
+can reach: a plain queue, a multiprocessing manager's queue, or a `distributed.Queue`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import logging
+import multiprocessing
+import queue
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any, ParamSpec, TypeVar
+
+from csc.bags import find_drives
+from csc.bags.drive import drive_name
+from csc.config import Config, DetectorConfig
+from csc.errors import CscError
+from csc.extract import manifest
+from csc.extract.errors import ExtractError
+from csc.extract.pipeline import DriveOutput, FrameDetector, extract_drive
+from csc.extract.progress import View
+from csc.extract.report import DONE, FAILED, SKIPPED, DriveResult, Reporter, Sink
+from csc.extract.scans import ScanStageFactory
+
+log = logging.getLogger(__name__)
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+DetectorFactory = Callable[[DetectorConfig], FrameDetector]
+
+
+@dataclass(frozen=True)
+class YoloDetector:
+    """Loads csc.detect's YOLOv3 (imported only here, only when detection is on)."""
+
+    weights: Path | None = None
+    cfg: Path | None = None
+
+    def __call__(self, config: DetectorConfig) -> FrameDetector:
+        from csc.detect import load_detector  # noqa: PLC0415  (torch only when detecting)
+
+        return load_detector(config, weights=self.weights, cfg=self.cfg)
+
+
+@dataclass(frozen=True)
+class ExtractOptions:
+    """How drives are extracted, beyond the config.
+
+    `detector` builds the detector once per worker process (default: csc.detect's YOLOv3
+    from `weights` and `cfg`, or the fetched model of `[detector] model`); `scan_stage`
+    builds the per-drive 3D-pedestrian stage (see csc.extract.scans).
+    """
+
+    force: bool = False
+    weights: Path | None = None
+    cfg: Path | None = None
+    detector: DetectorFactory | None = None
+    scan_stage: ScanStageFactory | None = None
+
+    def detector_factory(self) -> DetectorFactory:
+        return self.detector or YoloDetector(self.weights, self.cfg)
+
+    def detector_name(self, config: Config) -> str:
+        if not config.extract.detect:
+            return "none"
+        factory = self.detector_factory()
+        return f"{type(factory).__module__}.{type(factory).__qualname__}:{config.detector.model}"
+
+    def detector_files(self, config: Config) -> list[Path]:
+        if not config.extract.detect:
+            return []
+        return [p for p in (self.weights, self.cfg) if p is not None]
+
+
+@dataclass(frozen=True)
+class DriveTask:
+    """One drive to extract: everything a worker needs, picklable."""
+
+    path: Path
+    folder: Path
+    config: Config
+    options: ExtractOptions
+    sink: Sink | None = None
+
+
+# -- the task (runs on a worker) -------------------------------------------------------------
+_DETECTORS: dict[tuple[Any, str], FrameDetector] = {}
+_DETECTORS_LOCK = threading.Lock()
+
+
+def _detector(options: ExtractOptions, config: DetectorConfig) -> FrameDetector:
+    """The worker process's detector: loaded once, shared by the drives it runs."""
+    factory = options.detector_factory()
+    with _DETECTORS_LOCK:
+        key = (factory, json.dumps(asdict(config), sort_keys=True))
+        if key not in _DETECTORS:
+            _DETECTORS[key] = factory(config)
+        return _DETECTORS[key]
+
+
+def _manifest(task: DriveTask, key: dict[str, Any], out: DriveOutput) -> dict[str, Any]:
+    return {
+        **key,
+        "drive": out.name,
+        "layout": out.layout,
+        "path": str(task.path),
+        "input_paths": [str(p) for p in manifest.input_files(task.path, task.config)],
+        "start_s": out.start_s,
+        "end_s": out.end_s,
+        "duration_s": out.end_s - out.start_s,
+        "counts": out.counts,
+        "skipped": out.skipped,
+        "notes": out.notes,
+        "messages": out.messages,
+        "tables": out.tables,
+        "timings": vars(out.timings),
+        "extracted_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def _result_from(task: DriveTask, data: dict[str, Any], status: str) -> DriveResult:
+    counts = data.get("counts", {})
+    return DriveResult(
+        drive=drive_name(task.path),
+        path=str(task.path),
+        status=status,
+        duration_s=float(data.get("duration_s", 0.0)),
+        frames=int(counts.get("frames", 0)),
+        persons=int(counts.get("persons", 0)),
+        scans=int(counts.get("scans", 0)),
+        seconds=float(data.get("timings", {}).get("total_s", 0.0)),
+    )
+
+
+def _extract(task: DriveTask, reporter: Reporter) -> DriveResult:
+    config, options = task.config, task.options
+    key = manifest.drive_key(
+        task.path,
+        config,
+        detector=options.detector_name(config),
+        detector_files=options.detector_files(config),
+    )
+    if not options.force and (current := manifest.is_current(task.folder, key)):
+        return _result_from(task, current, SKIPPED)
+    manifest.invalidate(task.folder)
+    reporter(0.0)
+    detector = _detector(options, config.detector) if config.extract.detect else None
+    scan_stage = options.scan_stage(config) if options.scan_stage else None
+    out = extract_drive(
+        task.path,
+        folder=task.folder,
+        config=config,
+        detector=detector,
+        scan_stage=scan_stage,
+        progress=reporter,
+    )
+    data = _manifest(task, key, out)
+    manifest.write(task.folder, data)
+    return _result_from(task, data, DONE)
+
+
+def run_drive(task: DriveTask) -> DriveResult:
+    """Extract one drive (or skip it when its manifest is current); never raises."""
+    name = drive_name(task.path)
+    reporter = Reporter(task.sink, name)
+    start = time.perf_counter()
+    try:
+        return _extract(task, reporter)
+    except CscError as err:
+        error = str(err)
+    except Exception as err:  # a bug must cost this drive only; the log has the traceback
+        log.exception("%s: extraction failed", task.path)
+        error = f"internal error ({type(err).__name__}: {err}); run with -v and report it"
+    return DriveResult(
+        name, str(task.path), FAILED, error=error, seconds=time.perf_counter() - start
+    )
+
+
+# -- executors -------------------------------------------------------------------------------
+class SerialExecutor(Executor):
+    """Runs each call in this process at submit time (the default, one worker)."""
+
+    def submit(self, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> Future[R]:
+        future: Future[R] = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as err:
+            future.set_exception(err)
+            if not isinstance(err, Exception):
+                raise
+        return future
+
+
+@dataclass
+class _Channel:
+    """The parent's end of the progress queue: `sink` goes to workers, `drain` reads it."""
+
+    sink: Sink
+    drain: Callable[[], list[Any]]
+
+
+def _drain_queue(q: Any) -> list[Any]:
+    items = []
+    while True:
+        try:
+            items.append(q.get_nowait())
+        except queue.Empty:
+            return items
+
+
+@contextmanager
+def _local(workers: int) -> Iterator[tuple[Executor, _Channel]]:
+    if workers <= 1:
+        q: queue.Queue[Any] = queue.Queue()
+        yield SerialExecutor(), _Channel(q, lambda: _drain_queue(q))
+        return
+    # spawn, not fork: the parent runs threads (progress), which fork does not copy safely
+    context = multiprocessing.get_context("spawn")
+    with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool:
+        mq = manager.Queue()
+        yield pool, _Channel(mq, lambda: _drain_queue(mq))
+
+
+@dataclass(frozen=True)
+class DaskSink:
+    """A worker's end of a `distributed.Queue`, sent by name: the queue object itself does
+    not survive the scheduler deserialising the task."""
+
+    name: str
+
+    def put(self, item: Any) -> Any:
+        distributed: Any = importlib.import_module("distributed")
+        return distributed.Queue(self.name).put(item)  # the worker's own client
+
+
+@contextmanager
+def _dask(address: str) -> Iterator[tuple[Executor, _Channel]]:
+    distributed: Any = importlib.import_module("distributed")  # only for --scheduler
+    try:
+        client = distributed.Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as err:
+        raise ExtractError(
+            f"{address}: cannot reach a Dask scheduler ({err}); start one with `dask scheduler` "
+            "and give its address, e.g. tcp://host:8786"
+        ) from None
+    with client:
+        name = f"csc-extract-{uuid.uuid4().hex}"
+        dq = distributed.Queue(name, client=client)
+        yield client.get_executor(pure=False), _Channel(DaskSink(name), lambda: dq.get(batch=True))
+
+
+def _executor(workers: int, scheduler: str | None) -> Any:
+    return _dask(scheduler) if scheduler else _local(workers)
+
+
+class _Poller(threading.Thread):
+    """Moves progress events from the channel to the view until stopped."""
+
+    def __init__(self, channel: _Channel, view: View | None) -> None:
+        super().__init__(name="csc-progress", daemon=True)
+        self.channel, self.view = channel, view
+        self.stopped = threading.Event()
+
+    def run(self) -> None:
+        while not self.stopped.wait(0.2):
+            self.poll()
+
+    def poll(self) -> None:
+        try:
+            events = self.channel.drain()
+        except Exception as err:  # progress is best effort
+            log.debug("progress channel: %s", err)
+            return
+        if self.view is not None:
+            for event in events:
+                self.view.event(event)
+
+
+def plan_tasks(
+    paths: Sequence[Path], *, out: Path, config: Config, options: ExtractOptions
+) -> list[DriveTask]:
+    """One task per drive found; two drives may not share a name (they share a folder)."""
+    drives = find_drives(paths)
+    seen: dict[str, Path] = {}
+    for path in drives:
+        name = drive_name(path)
+        if name in seen:
+            raise ExtractError(
+                f"{path}: drive name {name!r} is also {seen[name]}'s; both would write "
+                f"{out / name}, so extract them with different --out folders"
+            )
+        seen[name] = path
+    return [DriveTask(p, out / drive_name(p), config, options) for p in drives]
+
+
+def _failed(task: DriveTask, err: BaseException) -> DriveResult:
+    why = f"the worker running it was lost ({type(err).__name__}: {err})"
+    return DriveResult(drive_name(task.path), str(task.path), FAILED, error=why)
+
+
+def extract(
+    paths: Sequence[Path],
+    *,
+    out: Path,
+    config: Config,
+    options: ExtractOptions | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
+    view: View | None = None,
+) -> list[DriveResult]:
+    """Extract every drive under `paths` into `out/<drive>/`; one result per drive, in order.
+
+    A drive that fails is reported in its result and does not stop the others.
+    """
+    options = options or ExtractOptions()
+    for flag, given in (("--weights", options.weights), ("--cfg", options.cfg)):
+        if config.extract.detect and given is not None and not given.is_file():
+            raise ExtractError(f"{given}: no such file (given as {flag})")
+    tasks = plan_tasks(paths, out=out, config=config, options=options)
+    results: dict[Path, DriveResult] = {}
+    if view is not None:
+        view.begin(len(tasks))
+    try:
+        with _executor(min(workers, len(tasks)), scheduler) as (executor, channel):
+            poller = _Poller(channel, view)
+            poller.start()
+            try:
+                futures = {
+                    executor.submit(run_drive, replace(t, sink=channel.sink)): t for t in tasks
+                }
+                for future in as_completed(futures):
+                    task = futures[future]
+                    try:
+                        result = future.result()
+                    except Exception as err:  # a worker process or Dask worker died
+                        result = _failed(task, err)
+                    poller.poll()
+                    results[task.path] = result
+                    if view is not None:
+                        view.result(result)
+            finally:
+                poller.stopped.set()
+                poller.join()
+    finally:
+        if view is not None:
+            view.end()
+    return [results[t.path] for t in tasks]

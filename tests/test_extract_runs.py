@@ -1,0 +1,177 @@
+"""csc extract over several drives: skipping, failures, the CLI, Dask, and a SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from io import StringIO
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from csc.bags.records import OdometryRecord, Record
+from csc.cli import app
+from csc.config import Config, ExtractConfig
+from csc.extract import ExtractOptions, extract_drives
+from csc.extract.manifest import content_hash
+from csc.extract.progress import PlainView, print_summary
+from csc.extract.tables import MANIFEST, TABLES
+from tests.factory import write_bag
+from tests.test_extract import FakeFactory, assert_same_table, drive_records, write_topics_drive
+
+ROOT = Path(__file__).resolve().parents[1]
+FAKE = ExtractOptions(detector=FakeFactory())
+
+
+def drives(folder: Path, n: int, seconds: float = 1.0) -> list[Path]:
+    return [
+        write_topics_drive(folder / f"week{i}", seconds, stem=f"2018-03-0{i + 1}-10-00-00_drive")
+        for i in range(n)
+    ]
+
+
+def snapshot(folder: Path) -> dict[str, tuple[int, int, str]]:
+    """Every file under `folder`: size, mtime and content."""
+    return {
+        str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns, content_hash(p))
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def assert_same_outputs(a: Path, b: Path) -> None:
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir())
+    for name in names:
+        for table in TABLES:
+            assert_same_table(pq.read_table(a / name / table), pq.read_table(b / name / table))
+
+
+def test_rerun_skips_force_redoes_and_inputs_are_never_written(tmp_path: Path) -> None:
+    bags = tmp_path / "bags"
+    drives(bags, 2)
+    before = snapshot(bags)
+    out = tmp_path / "data"
+    first = extract_drives([bags], out=out, config=Config(), options=FAKE)
+    assert [r.status for r in first] == ["done", "done"]
+    assert first[0].frames == 5 and first[0].scans == 10 and first[0].persons > 0
+    manifest = json.loads((out / first[0].drive / MANIFEST).read_text())
+    assert (
+        manifest["inputs"][0]["size"] == (bags / "week0" / f"{first[0].drive}.bag").stat().st_size
+    )
+    assert manifest["counts"]["odometry"] == 50 and manifest["config"]["extract"]["detect"]
+    assert set(manifest["timings"]) >= {"total_s", "read_s", "decode_s", "detect_s"}
+    stamp = (out / first[0].drive / "odometry.parquet").stat().st_mtime_ns
+
+    again = extract_drives([bags], out=out, config=Config(), options=FAKE)
+    assert [r.status for r in again] == ["skipped", "skipped"]
+    assert again[0].frames == first[0].frames
+    assert (out / first[0].drive / "odometry.parquet").stat().st_mtime_ns == stamp
+
+    other = Config(extract=ExtractConfig(curvature_min_speed_mps=1.0))
+    assert [r.status for r in extract_drives([bags], out=out, config=other, options=FAKE)] == [
+        "done",
+        "done",
+    ]
+    forced = ExtractOptions(detector=FakeFactory(), force=True)
+    assert (
+        extract_drives([bags / "week1"], out=out, config=other, options=forced)[0].status == "done"
+    )
+    assert snapshot(bags) == before
+    assert not list(out.rglob(".*.tmp"))
+
+
+def test_a_failing_drive_does_not_stop_the_others(tmp_path: Path) -> None:
+    bags = tmp_path / "bags"
+    good = drives(bags, 1)[0]
+    truncated = bags / "broken" / "2018-04-01-10-00-00_truncated.bag"
+    truncated.parent.mkdir()
+    data = good.read_bytes()
+    truncated.write_bytes(data[: len(data) // 2])
+    no_odometry: list[Record] = [r for r in drive_records(1.0) if not isinstance(r, OdometryRecord)]
+    write_bag(bags / "broken" / "2018-04-02-10-00-00_no_odometry", no_odometry)
+    view = PlainView(StringIO())
+    results = extract_drives(
+        [bags], out=tmp_path / "data", config=Config(), options=FAKE, view=view
+    )
+    by_name = {r.drive: r for r in results}
+    assert by_name[good.stem].status == "done"
+    assert by_name["2018-04-01-10-00-00_truncated"].status == "failed"
+    assert "truncated.bag" in by_name["2018-04-01-10-00-00_truncated"].error
+    assert "/zio/odometry/rear" in by_name["2018-04-02-10-00-00_no_odometry"].error
+    summary = StringIO()
+    print_summary(results, summary)
+    text = summary.getvalue()
+    assert "3 drives (2 failed)" in text
+    assert "failed: 2018-04-02-10-00-00_no_odometry: " in text
+
+
+def test_cli_exit_status_summary_and_plain_progress(tmp_path: Path) -> None:
+    bags = tmp_path / "bags"
+    drives(bags, 2)
+    (bags / "week0" / "empty.bag").write_bytes(b"")
+    out = tmp_path / "data"
+    result = CliRunner().invoke(app, ["extract", str(bags), "--out", str(out), "--no-detect"])
+    assert result.exit_code == 1, result.output
+    assert "extract: 3 drives" in result.output
+    assert "failed: empty: " in result.output and "empty.bag" in result.output
+    assert "Traceback" not in result.output
+    frames = pq.read_table(out / "2018-03-01-10-00-00_drive" / "frames.parquet")
+    assert frames.num_rows == 5 and frames["n_persons"].null_count == 5
+    bad = CliRunner().invoke(app, ["extract", str(bags), "--camera-hz", "-1"])
+    assert bad.exit_code == 1 and "camera_hz" in bad.output
+
+
+def test_dask_cluster_gives_the_tables_of_a_local_run(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    bags = tmp_path / "bags"
+    drives(bags, 2)
+    local = extract_drives([bags], out=tmp_path / "local", config=Config(), options=FAKE)
+    with (
+        distributed.LocalCluster(
+            processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None
+        ) as cluster,
+    ):
+        view = PlainView(StringIO())
+        remote = extract_drives(
+            [bags],
+            out=tmp_path / "dask",
+            config=Config(),
+            options=FAKE,
+            scheduler=cluster.scheduler_address,
+            view=view,
+        )
+    assert [r.status for r in remote] == ["done", "done"]
+    assert [r.persons for r in remote] == [r.persons for r in local]
+    assert_same_outputs(tmp_path / "local", tmp_path / "dask")
+    assert "started" in view.stream.getvalue()  # type: ignore[attr-defined]
+
+
+def test_sigkill_partway_then_rerun_gives_the_uninterrupted_tables(tmp_path: Path) -> None:
+    bags = tmp_path / "bags"
+    names = [p.stem for p in drives(bags, 3, seconds=6.0)]
+    reference = tmp_path / "reference"
+    CliRunner().invoke(app, ["extract", str(bags), "--out", str(reference), "--no-detect"])
+    out = tmp_path / "data"
+    cmd = [sys.executable, "-m", "csc", "extract", str(bags), "--out", str(out), "--no-detect"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while not (out / names[0] / MANIFEST).exists() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / names[2] / MANIFEST).exists(), "the run finished before it was killed"
+    rerun = CliRunner().invoke(
+        app, ["extract", str(bags), "--out", str(out), "--no-detect", "--workers", "2"]
+    )
+    assert rerun.exit_code == 0, rerun.output
+    assert f"{names[0]}: skipped" in rerun.output
+    assert_same_outputs(reference, out)
+    shutil.rmtree(bags)
