@@ -162,7 +162,7 @@ def models_fetch(
 
     if model not in MODEL_GROUPS:
         raise typer.BadParameter(
-            f"{model!r} is not one of {', '.join(MODEL_GROUPS)}", param_hint="--model"
+            f"{model!r}: choose {', '.join(MODEL_GROUPS)}", param_hint="--model"
         )
     groups = assets.GROUPS if model == "all" else (model,)
     for group in groups:
@@ -189,7 +189,11 @@ def detect(
     images: Annotated[list[Path], typer.Argument(help="Image files (JPEG, PNG, ...).")],
     config: ConfigOption = None,
     model: Annotated[
-        str | None, typer.Option("--model", help="yolov3-tiny (fetched) or yolov3.")
+        str | None,
+        typer.Option(
+            "--model",
+            help="yolov3-tiny (fetched) or yolov3.",
+        ),
     ] = None,
     weights: Annotated[
         Path | None, typer.Option("--weights", help="Darknet .weights file (yolov3: required).")
@@ -268,8 +272,8 @@ def extract(
 ) -> None:
     """Read each drive once into tables under OUT/<drive>/ (odometry, frames, detections, scans).
 
-    A drive whose manifest.json matches its inputs, config and csc version is skipped. A
-    drive that fails is reported and the others go on; the exit status is then 1.
+    A drive whose manifest.json matches its inputs, config and csc version is skipped.
+    A drive that fails is reported and the others go on; the exit status is then 1.
     """
     import dataclasses
     import sys
@@ -303,6 +307,52 @@ def extract(
 # --- end extract ------------------------------------------------------------------------------
 
 # --- synth (issue 3: synthetic drives) --------------------------------------------------------
+
+
+@app.command()
+@user_errors
+def synth(
+    out_dir: Annotated[Path, typer.Argument(help="Folder to write the drive into.")],
+    minutes: Annotated[float, typer.Option(help="Length of the drive.")] = 5.0,
+    seed: Annotated[
+        int, typer.Option(help="Random seed: the same seed writes the same drive.")
+    ] = 0,
+    layout: Annotated[
+        str,
+        typer.Option(help="usyd (bag + H.264 video + frame_info) or topics (JPEGs in the bag)."),
+    ] = "usyd",
+    storage: Annotated[str, typer.Option(help="ros1, mcap or sqlite3.")] = "ros1",
+) -> None:
+    """Write a synthetic campus drive (bag, camera video, ground truth, segments file)."""
+    import sys
+
+    from csc.synth import synthesize
+
+    if sys.stderr.isatty():
+        from rich.progress import Progress
+
+        with Progress(transient=True) as bar:
+            task = bar.add_task(f"synth {minutes:g} min", total=1.0)
+            result = synthesize(
+                out_dir,
+                minutes=minutes,
+                seed=seed,
+                layout=layout,
+                storage=storage,
+                progress=lambda done: bar.update(task, completed=done),
+            )
+    else:
+        result = synthesize(out_dir, minutes=minutes, seed=seed, layout=layout, storage=storage)
+    typer.echo(f"bag       {result.bag}")
+    if result.video is not None:
+        typer.echo(f"video     {result.video}")
+    for name in ("truth_frames", "truth_persons", "truth_scans", "segments"):
+        typer.echo(f"{name.replace('truth_', ''):<9} {getattr(result, name)}")
+    typer.echo(
+        f"{result.duration_s:.0f} s drive, {result.n_frames} frames, {result.n_scans} scans "
+        f"in {result.seconds:.1f} s"
+    )
+
 
 # --- end synth --------------------------------------------------------------------------------
 
@@ -356,7 +406,14 @@ def profile(
     pdf: Annotated[bool, typer.Option(help="Also write the figure as PDF.")] = False,
 ) -> None:
     """Build the context layer's speed profile for a road type from extracted drives."""
-    from csc.profile.store import load_samples, profile_for, write_profile
+    from csc.profile.store import (
+        all_matches,
+        fit_sanity_check,
+        load_samples,
+        profile_for,
+        write_profile,
+        write_sanity,
+    )
     from csc.segments import load_segments
 
     cfg = config_mod.load(config)
@@ -372,9 +429,16 @@ def profile(
             f"  {row.density_bin:<8} {row.n_samples:>7} {row.mean_kph:>9.1f} {row.std_kph:>8.1f}"
             f"  {row.ci95_low_kph:.1f}-{row.ci95_high_kph:.1f}{flag}"
         )
-    typer.echo(
-        f"wrote {files.table_parquet}, {files.table_csv}, {files.tallies_csv}, {files.figure_png}"
-    )
+    written = [files.table_parquet, files.table_csv, files.tallies_csv, files.figure_png]
+    matches = all_matches(data)
+    fit = fit_sanity_check(matches, cfg)
+    if fit is not None:
+        written += write_sanity(fit, matches, out)
+        typer.echo(
+            f"sanity check over {fit.n_matches} 3D matches ({fit.form} fit): "
+            f"{fit.n_rejected} rejected beyond {fit.z_limit:g} standard deviations"
+        )
+    typer.echo("wrote " + ", ".join(str(f) for f in written))
 
 
 @segments_app.command("show")

@@ -205,6 +205,11 @@ class ExtractConfig:
     detect: bool = _key(
         True, "run the detector on the frames; false lists the frames only (n_persons empty)"
     )
+    fuse: bool = _key(
+        True,
+        "run the 3D-pedestrian stage (lidar clusters validated by the person boxes) on every "
+        "lidar scan; needs the detector and a lidar topic",
+    )
     decode_reduce: int = _key(
         0,
         "decode frames at 1/N size (1, 2, 4 or 8); 0 picks the largest N that keeps the "
@@ -315,9 +320,9 @@ class FusionConfig:
         _positive,
     )
     max_camera_offset_s: float = _key(
-        0.1,
-        "extraction fuses a scan with the person boxes of the nearest camera frame no farther "
-        "away in time than this",
+        0.12,
+        "extraction fuses a scan with the person boxes of the nearest detected camera frame no "
+        "farther away in time than this (half the frame period at camera_hz 5, plus jitter)",
         _positive,
     )
     sanity_fit: str = _key(

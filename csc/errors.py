@@ -33,3 +33,7 @@ class VideoError(BagError):
 
 class FrameDecodeError(CscError):
     """One image could not be decoded; callers skip and count it."""
+
+
+class DetectorError(CscError):
+    """A detector model (cfg, weights, class names) or an input image is unusable."""

@@ -22,7 +22,7 @@ from csc.extract.tables import MANIFEST, TABLES, write_atomic
 
 MIB = 1 << 20
 KEY_FIELDS = ("csc_version", "inputs", "config", "detector")
-CONFIG_SECTIONS = ("topics", "detector", "reader", "extract")
+CONFIG_SECTIONS = ("topics", "detector", "reader", "extract", "fusion")
 
 
 def content_hash(path: Path) -> str:

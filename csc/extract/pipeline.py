@@ -401,7 +401,7 @@ class _Pass:
             self.matcher.frame(
                 FrameBoxes(
                     frame.camera, frame.t, frame.frame_index, frame.width, frame.height,
-                    boxes, scores,
+                    boxes, scores, frame.image,
                 )
             )  # fmt: skip
 

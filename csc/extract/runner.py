@@ -30,10 +30,11 @@ from csc.config import Config, DetectorConfig
 from csc.errors import CscError
 from csc.extract import manifest
 from csc.extract.errors import ExtractError
+from csc.extract.pedestrians import FusionStage
 from csc.extract.pipeline import DriveOutput, FrameDetector, extract_drive
 from csc.extract.progress import View
 from csc.extract.report import DONE, FAILED, SKIPPED, DriveResult, Reporter, Sink
-from csc.extract.scans import ScanStageFactory
+from csc.extract.scans import ScanStage, ScanStageFactory
 
 log = logging.getLogger(__name__)
 
@@ -112,6 +113,15 @@ def _detector(options: ExtractOptions, config: DetectorConfig) -> FrameDetector:
         return _DETECTORS[key]
 
 
+def _scan_stage(options: ExtractOptions, config: Config) -> ScanStage | None:
+    """The per-scan stage: the caller's, else fusion when detection and fusion are on."""
+    if options.scan_stage is not None:
+        return options.scan_stage(config)
+    if config.extract.detect and config.extract.fuse:
+        return FusionStage(config)
+    return None
+
+
 def _manifest(task: DriveTask, key: dict[str, Any], out: DriveOutput) -> dict[str, Any]:
     return {
         **key,
@@ -159,7 +169,7 @@ def _extract(task: DriveTask, reporter: Reporter) -> DriveResult:
     manifest.invalidate(task.folder)
     reporter(0.0)
     detector = _detector(options, config.detector) if config.extract.detect else None
-    scan_stage = options.scan_stage(config) if options.scan_stage else None
+    scan_stage = _scan_stage(options, config)
     out = extract_drive(
         task.path,
         folder=task.folder,

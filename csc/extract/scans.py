@@ -38,6 +38,8 @@ class FrameBoxes:
     height: int
     boxes_xyxy: npt.NDArray[np.float32] = field(repr=False)
     scores: npt.NDArray[np.float32] = field(repr=False)
+    # the decoded frame (possibly at reduced size), for pictures such as the fusion overlay
+    image: npt.NDArray[np.uint8] | None = field(default=None, repr=False, compare=False)
 
 
 class ScanStage(Protocol):

@@ -1,0 +1,276 @@
+"""A Darknet network (YOLOv3, YOLOv3-tiny and kin) as a torch module.
+
+Layers follow Darknet's semantics, which OpenCV's Darknet importer reproduces:
+convolutions with batch norm (folded into the kernel and bias at load time, as OpenCV
+does, eps 1e-6) and a leaky ReLU of slope 0.1; maxpool padded by `padding` = size - 1
+cells with floor(p/2) before and the rest after (so YOLOv3-tiny's size-2 stride-1 pool
+keeps 13x13 by padding one cell right and bottom); route = channel concat; shortcut =
+add; upsample = nearest. The forward pass returns each yolo layer's raw input; decoding
+lives in `csc.detect.decode`.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from csc.detect.cfg import (
+    ConvSpec,
+    DarknetCfg,
+    MaxpoolSpec,
+    RouteSpec,
+    ShortcutSpec,
+    UpsampleSpec,
+    YoloSpec,
+    layer_shapes,
+    maxpool_out,
+)
+from csc.detect.weights import ConvWeights, DarknetWeights
+
+log = logging.getLogger(__name__)
+
+BN_EPS = 1e-6  # Darknet's and OpenCV's batch-norm epsilon
+LEAKY_SLOPE = 0.1
+
+
+def fold_batch_norm(layer: ConvWeights) -> tuple[np.ndarray, np.ndarray]:
+    """Kernel and bias of the conv that equals conv + batch norm (inference)."""
+    kernel = layer.weights.astype(np.float64)
+    if layer.scales is None or layer.rolling_mean is None or layer.rolling_variance is None:
+        return kernel.astype(np.float32), layer.biases.astype(np.float32)
+    factor = layer.scales / np.sqrt(layer.rolling_variance.astype(np.float64) + BN_EPS)
+    bias = layer.biases - layer.rolling_mean * factor
+    return (kernel * factor[:, None, None, None]).astype(np.float32), bias.astype(np.float32)
+
+
+def activate(x: Tensor, name: str) -> Tensor:
+    """Darknet's activations, in place where the input is a fresh tensor."""
+    if name == "leaky":
+        return F.leaky_relu(x, LEAKY_SLOPE, inplace=True)
+    if name == "relu":
+        return F.relu(x, inplace=True)
+    if name == "logistic":
+        return torch.sigmoid(x)
+    if name == "mish":
+        return F.mish(x)
+    if name == "swish":
+        return F.silu(x)
+    return x
+
+
+def maxpool(x: Tensor, spec: MaxpoolSpec) -> Tensor:
+    """Darknet maxpool: pad floor(p/2) before, ceil(p/2) after, with -inf."""
+    before = spec.padding // 2
+    after = spec.padding - before
+    height, width = x.shape[-2:]
+    out_h, out_w = maxpool_out(height, spec), maxpool_out(width, spec)
+    plain = ((height - spec.size) // spec.stride + 1, (width - spec.size) // spec.stride + 1)
+    if before == 0 and plain == (out_h, out_w):  # the padding is never reached
+        return F.max_pool2d(x, spec.size, spec.stride)
+    if before == after and before <= spec.size // 2:
+        return F.max_pool2d(x, spec.size, spec.stride, padding=before)
+    padded = F.pad(x, (before, after, before, after), value=float("-inf"))
+    return F.max_pool2d(padded, spec.size, spec.stride)
+
+
+# oneDNN's fused convolution (what torch.compile's CPU backend emits): a kernel packed
+# once into oneDNN's blocked layout, the activation applied inside the convolution.
+_FUSED_ACTIVATIONS: dict[str, tuple[str, list[float]]] = {
+    "leaky": ("leaky_relu", [LEAKY_SLOPE]),
+    "relu": ("relu", []),
+    "linear": ("none", []),
+}
+
+
+def onednn_available() -> bool:
+    """Whether this torch has oneDNN's packed, fused convolution ops."""
+    ops = torch.ops.mkldnn
+    return (
+        bool(torch.backends.mkldnn.is_available())  # type: ignore[no-untyped-call]
+        and hasattr(ops, "_convolution_pointwise")
+        and hasattr(ops, "_reorder_convolution_weight")
+    )
+
+
+class PackedConv(nn.Module):
+    """A conv + activation as one oneDNN call, its kernel packed for INPUT_SHAPE (CPU).
+
+    Packing once saves the kernel reorder eager torch does on every call; fusing saves
+    a pass over the output. DTYPE float32 or bfloat16 (the bias stays float32).
+    """
+
+    def __init__(
+        self,
+        conv: nn.Conv2d,
+        activation: str,
+        *,
+        input_shape: tuple[int, int, int, int],
+        dtype: torch.dtype,
+    ) -> None:
+        super().__init__()
+        self.padding = list(conv.padding)
+        self.stride = list(conv.stride)
+        self.dilation = list(conv.dilation)
+        self.groups = conv.groups
+        assert conv.bias is not None
+        self.bias = conv.bias.detach().float()
+        self.packed = torch.ops.mkldnn._reorder_convolution_weight(
+            conv.weight.detach().to(dtype),
+            self.padding,
+            self.stride,
+            self.dilation,
+            self.groups,
+            list(input_shape),
+        )
+        self.attr, self.scalars = _FUSED_ACTIVATIONS.get(activation, ("none", []))
+        self.after = None if activation in _FUSED_ACTIVATIONS else activation
+
+    def forward(self, x: Tensor) -> Tensor:
+        y: Tensor = torch.ops.mkldnn._convolution_pointwise(
+            x,
+            self.packed,
+            self.bias,
+            self.padding,
+            self.stride,
+            self.dilation,
+            self.groups,
+            self.attr,
+            self.scalars,
+            "",
+        )
+        return y if self.after is None else activate(y, self.after)
+
+
+class Darknet(nn.Module):
+    """The network of a cfg with its weights; `forward` gives the yolo layers' inputs."""
+
+    def __init__(self, cfg: DarknetCfg, weights: DarknetWeights) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.convs = nn.ModuleDict()
+        for index, (spec, layer) in enumerate(zip(cfg.layers, weights.layers, strict=True)):
+            if isinstance(spec, ConvSpec) and layer is not None:
+                self.convs[str(index)] = _conv_module(spec, layer)
+        referenced: set[int] = set()
+        for index, spec in enumerate(cfg.layers):
+            if isinstance(spec, RouteSpec):
+                referenced |= set(spec.layers)
+            elif isinstance(spec, ShortcutSpec):
+                referenced.add(spec.source)
+            elif isinstance(spec, YoloSpec):
+                referenced.add(index - 1)
+        self.referenced = frozenset(referenced)
+        self.packed: dict[str, PackedConv] = {}
+        self.input_dtype = torch.float32
+
+    def set_memory_format(self, memory_format: torch.memory_format) -> None:
+        """Lay the kernels out as the inputs will be (channels_last: NHWC)."""
+        for conv in self.convs.values():
+            assert isinstance(conv, nn.Conv2d)
+            conv.weight.data = conv.weight.data.contiguous(memory_format=memory_format)
+
+    def pack(self, *, batch: int, height: int, width: int, dtype: torch.dtype) -> bool:
+        """Switch the convs to oneDNN's packed, fused ones (CPU, channels_last input).
+
+        A self-check on a random input must agree with the eager network (float32), else
+        nothing changes; returns whether the packed path is on.
+        """
+        if not onednn_available():
+            return False
+        shapes = layer_shapes(self.cfg, height=height, width=width)
+        channels = [self.cfg.net.channels, *(s.channels for s in shapes)]
+        sizes = [(height, width), *((s.height, s.width) for s in shapes)]
+        try:
+            packed = {}
+            with torch.no_grad():
+                for index, spec in enumerate(self.cfg.layers):
+                    conv = self.convs[str(index)] if isinstance(spec, ConvSpec) else None
+                    if isinstance(spec, ConvSpec) and isinstance(conv, nn.Conv2d):
+                        packed[str(index)] = PackedConv(
+                            conv,
+                            spec.activation,
+                            input_shape=(batch, channels[index], *sizes[index]),
+                            dtype=dtype,
+                        )
+            agrees = self._agrees_with_eager(packed, height=height, width=width, dtype=dtype)
+        except (RuntimeError, TypeError) as err:
+            log.warning("oneDNN packed convolutions unavailable (%s); using eager torch", err)
+            return False
+        if not agrees:
+            log.warning("oneDNN packed convolutions disagree with eager torch; not used")
+            return False
+        self.packed, self.input_dtype = packed, dtype
+        return True
+
+    def _agrees_with_eager(
+        self, packed: dict[str, PackedConv], *, height: int, width: int, dtype: torch.dtype
+    ) -> bool:
+        x = torch.rand(
+            1, self.cfg.net.channels, height, width, generator=torch.Generator().manual_seed(0)
+        )
+        x = x.contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            want = self(x)
+            self.packed, self.input_dtype = packed, dtype
+            try:
+                got = self(x)
+            finally:
+                self.packed, self.input_dtype = {}, torch.float32
+        tol = 1e-3 if dtype == torch.float32 else 0.25
+        return all(
+            g.shape == w.shape
+            and bool(torch.isfinite(g).all())
+            and float((g.float() - w).abs().max()) <= tol * (1 + float(w.abs().max()))
+            for g, w in zip(got, want, strict=True)
+        )
+
+    def forward(self, x: Tensor) -> list[Tensor]:
+        kept: dict[int, Tensor] = {}
+        heads: list[Tensor] = []
+        x = x.to(self.input_dtype)
+        for index, spec in enumerate(self.cfg.layers):
+            if isinstance(spec, ConvSpec):
+                key = str(index)
+                if self.packed:
+                    x = self.packed[key](x)
+                else:
+                    x = activate(self.convs[key](x), spec.activation)
+            elif isinstance(spec, MaxpoolSpec):
+                x = maxpool(x, spec)
+            elif isinstance(spec, RouteSpec):
+                parts = [kept[i] for i in spec.layers]
+                if spec.groups > 1:
+                    parts = [p.chunk(spec.groups, dim=1)[spec.group_id] for p in parts]
+                x = parts[0] if len(parts) == 1 else torch.cat(parts, dim=1)
+            elif isinstance(spec, ShortcutSpec):
+                x = activate(x + kept[spec.source], spec.activation)
+            elif isinstance(spec, UpsampleSpec):
+                x = F.interpolate(x, scale_factor=spec.stride, mode="nearest")
+            elif isinstance(spec, YoloSpec):
+                heads.append(kept[index - 1])
+            if index in self.referenced:
+                kept[index] = x
+        return heads
+
+
+def _conv_module(spec: ConvSpec, layer: ConvWeights) -> nn.Conv2d:
+    conv = nn.Conv2d(
+        spec.in_channels,
+        spec.filters,
+        spec.size,
+        stride=spec.stride,
+        padding=spec.padding,
+        groups=spec.groups,
+        bias=True,
+    )
+    kernel, bias = fold_batch_norm(layer)
+    with torch.no_grad():
+        conv.weight.copy_(torch.from_numpy(kernel))
+        assert conv.bias is not None
+        conv.bias.copy_(torch.from_numpy(bias))
+    conv.requires_grad_(False)
+    return conv

@@ -1,0 +1,172 @@
+"""The 3D-pedestrian stage inside extraction: every lidar scan fused with the person boxes.
+
+For each scan, the camera-independent part (self-returns, ground, clusters) runs once;
+then, for every camera whose nearest detected frame is within `[fusion]
+max_camera_offset_s` of the scan, its boxes validate clusters (classifyPolygons) and the
+matches become `pedestrians.parquet` rows (one per fused 3D match; `t` is the scan's time,
+`frame_t` and `frame_index` the frame's). Extrinsics come from the bag's own `/tf_static`
+(lidar → base_link → camera), intrinsics from each camera's CameraInfo. Scans that cannot
+be fused (no CameraInfo, no tf chain, no frame near in time) are counted, not guessed.
+
+It also keeps the frame with the most matches and draws the overlay picture of the paper
+(the matched clusters' projected points over their boxes) into `overlay.jpg`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from csc.atomic import atomic_path, write_parquet
+from csc.bags.records import CameraInfoRecord, PointCloudRecord, TransformRecord
+from csc.config import Config
+from csc.errors import CscError
+from csc.extract.scans import FrameBoxes, measurement_time
+from csc.fusion import (
+    PEDESTRIAN_COLUMNS,
+    CameraModel,
+    Extrinsics,
+    ScanFusion,
+    camera_from_info,
+    detect_objects,
+    fuse_camera,
+    pedestrian_rows,
+    sensor_extrinsics,
+)
+
+log = logging.getLogger(__name__)
+PEDESTRIANS = "pedestrians.parquet"
+OVERLAY = "overlay.jpg"
+EXTRA_COLUMNS = ("frame_t", "frame_index")
+
+
+class FusionStage:
+    """`ScanStage` of csc.extract.scans: lidar-camera fusion during the one pass."""
+
+    def __init__(self, config: Config) -> None:
+        self.config = config.fusion
+        self.transforms: dict[tuple[str, str], TransformRecord] = {}
+        self.cameras: dict[str, CameraModel] = {}
+        self.camera_frames: dict[str, str] = {}
+        self.extrinsics: dict[tuple[str, str], Extrinsics | None] = {}
+        self.rows: list[pd.DataFrame] = []
+        self.counts: Counter[str] = Counter()
+        self.best: tuple[int, npt.NDArray[np.uint8]] | None = None
+
+    # -- calibration -------------------------------------------------------------------------
+    def calibration(self, record: TransformRecord | CameraInfoRecord) -> None:
+        if isinstance(record, TransformRecord):
+            self.transforms[(record.parent, record.child)] = record
+            self.extrinsics.clear()  # a new transform may complete or change a chain
+            return
+        if record.camera in self.cameras:
+            return
+        try:
+            self.cameras[record.camera] = camera_from_info(record)
+            self.camera_frames[record.camera] = record.frame_id
+        except CscError as err:
+            self.counts[f"camera {record.camera}: unusable CameraInfo ({err})"] += 1
+
+    def _extrinsics(self, lidar_frame: str, camera: str) -> Extrinsics | None:
+        key = (lidar_frame, camera)
+        if key not in self.extrinsics:
+            try:
+                self.extrinsics[key] = sensor_extrinsics(
+                    self.transforms.values(),
+                    lidar_frame=lidar_frame,
+                    camera_frame=self.camera_frames[camera],
+                    camera_frame_optical=self.config.camera_frame_optical,
+                )
+            except CscError as err:
+                log.info("no extrinsics %s -> %s: %s", lidar_frame, camera, err)
+                self.extrinsics[key] = None
+        return self.extrinsics[key]
+
+    # -- one scan ----------------------------------------------------------------------------
+    def scan(self, scan: PointCloudRecord, frames: Mapping[str, FrameBoxes]) -> None:
+        t = measurement_time(scan.stamp_s, scan.t_s)
+        usable = {
+            cam: f
+            for cam, f in frames.items()
+            if abs(f.t - t) <= self.config.max_camera_offset_s and cam in self.cameras
+        }
+        if not usable:
+            self.counts["scans without a camera frame near in time"] += 1
+            return
+        xyz = scan.xyz()
+        xyz = xyz[np.isfinite(xyz).all(axis=1)]
+        objects = None
+        for cam, frame in usable.items():
+            ex = self._extrinsics(scan.frame_id, cam)
+            if ex is None:
+                self.counts[f"scans without a tf chain {scan.frame_id} -> {cam}"] += 1
+                continue
+            if objects is None:
+                objects = detect_objects(xyz, lidar_to_base=ex.lidar_to_base, config=self.config)
+            fused = fuse_camera(
+                objects,
+                frame.boxes_xyxy,
+                camera=self.cameras[cam],
+                base_to_camera=ex.base_to_camera,
+                config=self.config,
+            )
+            self.counts["scans fused"] += 1
+            if len(fused.matches):
+                rows = pedestrian_rows(fused.matches, t_s=t, camera=cam)
+                rows["frame_t"] = frame.t
+                rows["frame_index"] = frame.frame_index
+                self.rows.append(rows)
+                self._keep_overlay(fused, frame)
+
+    def _keep_overlay(self, fused: ScanFusion, frame: FrameBoxes) -> None:
+        n = len(fused.matches)
+        if frame.image is None or (self.best is not None and n <= self.best[0]):
+            return
+        from csc.fusion.overlay import draw_overlay  # noqa: PLC0415  (cv2 only when drawing)
+
+        image = frame.image
+        scale = image.shape[1] / frame.width
+        if scale != 1.0:  # the frame was decoded at reduced size: draw at that size
+            fused = _scaled(fused, scale)
+        self.best = (n, draw_overlay(image, fused, frame.boxes_xyxy * scale))
+
+    # -- end of the drive --------------------------------------------------------------------
+    def finish(self, folder: Path) -> Mapping[str, int]:
+        columns = [*PEDESTRIAN_COLUMNS, *EXTRA_COLUMNS]
+        if self.rows:
+            table = pd.concat(self.rows, ignore_index=True)[columns]
+        else:
+            table = pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in columns})
+        write_parquet(folder / PEDESTRIANS, table)
+        if self.best is not None:
+            import cv2  # noqa: PLC0415
+
+            with atomic_path(folder / OVERLAY) as tmp:
+                ok, data = cv2.imencode(".jpg", self.best[1], [cv2.IMWRITE_JPEG_QUALITY, 90])
+                if ok:
+                    tmp.write_bytes(data.tobytes())
+        for what, n in sorted(self.counts.items()):
+            log.info("%s: %s: %d", folder.name, what, n)
+        return {PEDESTRIANS: len(table)}
+
+
+def _dtype(column: str) -> str:
+    return {"camera": "string", "mode": "string"}.get(
+        column,
+        "int64" if column in ("cluster_id", "box_id", "n_points", "frame_index") else "float64",
+    )
+
+
+def _scaled(fused: ScanFusion, scale: float) -> ScanFusion:
+    """The fusion with its UV cloud in pixels of an image SCALE times the original's size."""
+    import dataclasses  # noqa: PLC0415
+
+    cloud = fused.cloud.copy()
+    cloud[:, 3:5] *= scale
+    return dataclasses.replace(fused, cloud=cloud)

@@ -1,0 +1,243 @@
+"""The detector on the real YOLOv3-tiny COCO weights and real photos, against OpenCV 4.
+
+OpenCV's `cv2.dnn.readNetFromDarknet` is the independent reference: the same weights, the
+same photos, its own preprocessing (`blobFromImage`) and NMS (`NMSBoxes`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from csc.assets import asset_path
+from csc.config import DetectorConfig
+from csc.detect import Detections, Detector, load_detector
+from csc.detect.darknet import onednn_available
+from csc.detect.decode import iou_matrix, nms
+from csc.detect.preprocess import read_image
+from csc.errors import DetectorError
+
+F32 = NDArray[np.float32]
+PHOTOS = ("bus.jpg", "person.jpg")
+
+# OpenCV 4.14 DNN, yolov3-tiny at 416, score >= 0.25, NMS 0.45: x1, y1, x2, y2, score
+BUS_PERSONS = np.array(
+    [
+        [41.83, 385.47, 223.24, 915.71, 0.9841],
+        [222.39, 397.89, 350.69, 848.10, 0.9638],
+        [704.60, 357.37, 802.14, 878.82, 0.6982],
+    ]
+)
+
+
+def opencv_rows(cfg: Path, weights: Path, image: NDArray[np.uint8], size_px: int) -> F32:
+    """OpenCV DNN's output rows for IMAGE: cx, cy, w, h, obj, obj * class (all heads)."""
+    net = cv2.dnn.readNetFromDarknet(str(cfg), str(weights))
+    blob = cv2.dnn.blobFromImage(image, 1 / 255, (size_px, size_px), swapRB=True, crop=False)
+    net.setInput(blob)
+    return np.concatenate(net.forward(net.getUnconnectedOutLayersNames())).astype(np.float32)
+
+
+def opencv_persons(
+    rows: F32, shape: tuple[int, ...], *, score: float = 0.25, iou: float = 0.45
+) -> tuple[F32, F32]:
+    """The usual OpenCV post-processing: person score, NMSBoxes, boxes clipped to the image."""
+    height, width = shape[:2]
+    scores = rows[:, 5]
+    cand = scores >= score
+    cx, cy = rows[cand, 0] * width, rows[cand, 1] * height
+    w, h = rows[cand, 2] * width, rows[cand, 3] * height
+    xywh = np.stack([cx - w / 2, cy - h / 2, w, h], axis=1)
+    keep = np.asarray(cv2.dnn.NMSBoxes(xywh.tolist(), scores[cand].tolist(), score, iou))
+    keep = keep.reshape(-1)
+    boxes = np.concatenate([xywh[keep, :2], xywh[keep, :2] + xywh[keep, 2:]], axis=1)
+    boxes[:, 0::2] = boxes[:, 0::2].clip(0, width)
+    boxes[:, 1::2] = boxes[:, 1::2].clip(0, height)
+    order = np.argsort(-scores[cand][keep])
+    return boxes[order].astype(np.float32), scores[cand][keep][order]
+
+
+def assert_matches(
+    found: Detections, boxes: F32, scores: F32, *, min_iou: float, score_tol: float
+) -> None:
+    """Same count; each box has its own counterpart of IoU >= MIN_IOU, score within TOL."""
+    assert len(found) == len(scores), (found, boxes, scores)
+    iou = iou_matrix(found.boxes_xyxy, boxes.astype(np.float32))
+    close = np.abs(found.scores[:, None] - scores[None, :]) <= score_tol
+    free = np.ones(len(scores), dtype=bool)
+    for i in range(len(found)):
+        ok = (iou[i] >= min_iou) & close[i] & free
+        assert ok.any(), f"box {found.boxes_xyxy[i]} ({found.scores[i]:.3f}) has no counterpart"
+        j = int(np.argmax(np.where(ok, iou[i], -1)))
+        free[j] = False
+
+
+@pytest.fixture(scope="module")
+def detector() -> Detector:
+    return load_detector(DetectorConfig())
+
+
+@pytest.fixture(scope="module")
+def photos() -> dict[str, NDArray[np.uint8]]:
+    return {name: read_image(asset_path(name)) for name in PHOTOS}
+
+
+@pytest.mark.parametrize("name", PHOTOS)
+def test_same_persons_as_opencv(
+    detector: Detector, photos: dict[str, NDArray[np.uint8]], name: str
+) -> None:
+    image = photos[name]
+    rows = opencv_rows(asset_path("yolov3-tiny.cfg"), asset_path("yolov3-tiny.weights"), image, 416)
+    boxes, scores = opencv_persons(rows, image.shape)
+    assert len(scores) >= 1
+    (found,) = detector.detect([image])
+    assert_matches(found, boxes, scores, min_iou=0.95, score_tol=0.02)
+
+
+def test_raw_outputs_equal_opencv(detector: Detector, photos: dict[str, NDArray[np.uint8]]) -> None:
+    """Before any threshold: every anchor's box, objectness and class score."""
+    image = photos["bus.jpg"]
+    rows = opencv_rows(asset_path("yolov3-tiny.cfg"), asset_path("yolov3-tiny.weights"), image, 416)
+    ours = detector.raw_outputs([image])[0]
+    assert ours.shape == rows.shape == (2535, 85)
+    np.testing.assert_allclose(ours[:, :5], rows[:, :5], atol=2e-4)
+    # OpenCV zeroes class scores <= its yolo `thresh` (0.2); compare away from that edge
+    edge = np.abs(ours[:, 5:] - 0.2) < 1e-3
+    clipped = np.where(ours[:, 5:] > 0.2, ours[:, 5:], 0)
+    np.testing.assert_allclose(clipped[~edge], rows[:, 5:][~edge], atol=2e-4)
+
+
+def test_known_answer_bus(detector: Detector, photos: dict[str, NDArray[np.uint8]]) -> None:
+    """The three clearly visible people of bus.jpg: boxes and scores (OpenCV 4 reference)."""
+    (found,) = detector.detect([photos["bus.jpg"]])
+    assert len(found) == 3
+    np.testing.assert_allclose(found.boxes_xyxy, BUS_PERSONS[:, :4], atol=2.0)
+    np.testing.assert_allclose(found.scores, BUS_PERSONS[:, 4], atol=0.01)
+    assert (found.class_ids == 0).all()
+    assert found.boxes_xyxy.dtype == np.float32 and found.scores.dtype == np.float32
+
+
+def test_batches_give_the_per_frame_answers(photos: dict[str, NDArray[np.uint8]]) -> None:
+    """Frames of different sizes, batched by batch_size (with a short last batch)."""
+    frames = [photos["bus.jpg"], photos["person.jpg"], photos["bus.jpg"][:540, :405]]
+    batched = load_detector(DetectorConfig(batch_size=2)).detect(frames)
+    single = load_detector(DetectorConfig(batch_size=1))
+    assert len(batched) == 3
+    for frame, got in zip(frames, batched, strict=True):
+        (want,) = single.detect([frame])
+        np.testing.assert_allclose(got.boxes_xyxy, want.boxes_xyxy, atol=0.05)
+        np.testing.assert_allclose(got.scores, want.scores, atol=1e-4)
+    assert load_detector(DetectorConfig()).detect([]) == []
+
+
+@pytest.mark.parametrize(
+    ("channels_last", "pack"), [(False, True), (True, False)], ids=["nchw", "eager-nhwc"]
+)
+def test_eager_torch_gives_the_packed_answer(
+    detector: Detector, photos: dict[str, NDArray[np.uint8]], channels_last: bool, pack: bool
+) -> None:
+    """The default (oneDNN packed, fused convs on channels_last) against plain torch."""
+    assert detector.packed == onednn_available()
+    eager = load_detector(DetectorConfig(channels_last=channels_last), pack=pack)
+    assert not eager.packed
+    for image in photos.values():
+        (want,) = detector.detect([image])
+        (got,) = eager.detect([image])
+        np.testing.assert_allclose(got.boxes_xyxy, want.boxes_xyxy, atol=0.05)
+        np.testing.assert_allclose(got.scores, want.scores, atol=1e-4)
+
+
+@pytest.mark.parametrize("pack", [True, False], ids=["onednn-packed", "eager-autocast"])
+def test_bf16_keeps_count_and_boxes(
+    detector: Detector, photos: dict[str, NDArray[np.uint8]], pack: bool
+) -> None:
+    bf16 = load_detector(DetectorConfig(bf16=True), pack=pack)
+    assert bf16.packed == (pack and onednn_available())
+    for image in photos.values():
+        (want,) = detector.detect([image])
+        (got,) = bf16.detect([image])
+        assert_matches(got, want.boxes_xyxy, want.scores, min_iou=0.9, score_tol=0.05)
+
+
+def test_letterbox_maps_boxes_back_to_the_image(
+    detector: Detector, photos: dict[str, NDArray[np.uint8]]
+) -> None:
+    """Letterboxing bus.jpg (810x1080) is a plain resize of it centred on a gray
+    1080x1080 square: the same persons, 135 px to the left."""
+    image = photos["bus.jpg"]
+    square = np.full((1080, 1080, 3), 128, np.uint8)
+    square[:, 135:945] = image
+    (want,) = detector.detect([square])
+    (got,) = load_detector(DetectorConfig(letterbox=True)).detect([image])
+    shifted = want.boxes_xyxy - np.array([135, 0, 135, 0], np.float32)
+    assert len(got) >= 2
+    assert_matches(got, shifted.clip(0, 1080), want.scores, min_iou=0.95, score_tol=0.03)
+
+
+def test_gray_and_bgra_frames_are_converted(
+    detector: Detector, photos: dict[str, NDArray[np.uint8]]
+) -> None:
+    image = photos["person.jpg"]
+    gray = np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    bgra = np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2BGRA), dtype=np.uint8)
+    (from_gray,), (from_bgra,) = detector.detect([gray]), detector.detect([bgra])
+    assert len(from_gray) >= 1
+    assert len(from_bgra) == 1
+
+
+def test_more_classes_on_request(photos: dict[str, NDArray[np.uint8]]) -> None:
+    """person.jpg also holds a dog and a horse (a `sheep` to YOLOv3-tiny)."""
+    multi = load_detector(DetectorConfig(classes=["person", "dog", "sheep"]))
+    (found,) = multi.detect([photos["person.jpg"]])
+    names = [multi.class_names[i] for i in found.class_ids]
+    assert sorted(set(names)) == ["dog", "person", "sheep"]
+    assert names[0] == "person" and (np.diff(found.scores) <= 0).all()
+
+
+def test_nms_drops_overlaps_keeps_order() -> None:
+    boxes = np.array([[0, 0, 10, 10], [1, 1, 10, 10], [20, 20, 30, 30], [0, 0, 10, 9]], np.float32)
+    scores = np.array([0.5, 0.9, 0.7, 0.3], np.float32)
+    assert nms(boxes, scores, iou_threshold=0.45).tolist() == [1, 2]
+    assert nms(boxes, scores, iou_threshold=0.95).tolist() == [1, 2, 0, 3]
+    assert nms(boxes[:0], scores[:0], iou_threshold=0.45).tolist() == []
+
+
+def test_unreadable_image_is_one_clear_line(tmp_path: Path) -> None:
+    bad = tmp_path / "frame.jpg"
+    bad.write_bytes(b"\xff\xd8 not really a jpeg")
+    with pytest.raises(DetectorError, match=r"frame\.jpg: cannot read the image"):
+        read_image(bad)
+    with pytest.raises(DetectorError, match=r"missing\.jpg: image not found"):
+        read_image(tmp_path / "missing.jpg")
+
+
+def test_bad_frames_are_clear_errors(detector: Detector) -> None:
+    with pytest.raises(DetectorError, match="frame 1: expected a uint8"):
+        detector.detect([np.zeros((8, 8, 3), np.uint8), np.zeros((8, 8, 3), np.float32)])
+    with pytest.raises(DetectorError, match=r"frame 0: expected an \(H, W, 3\)"):
+        detector.detect([np.zeros((8, 8, 5), np.uint8)])
+
+
+def test_model_choice_errors(tmp_path: Path) -> None:
+    with pytest.raises(DetectorError, match="needs your own weights: pass --weights"):
+        load_detector(DetectorConfig(model="yolov3"))
+    with pytest.raises(DetectorError, match="'unicorn' is not among the model's classes"):
+        load_detector(DetectorConfig(classes=["unicorn"]))
+    names = tmp_path / "two.names"
+    names.write_text("person\nbike\n")
+    with pytest.raises(DetectorError, match=r"80 classes but .*two\.names lists 2"):
+        load_detector(DetectorConfig(), names=names)
+
+
+def test_cuda_without_gpu_is_a_clear_error() -> None:
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    with pytest.raises(DetectorError, match="sees no CUDA GPU; use --device cpu"):
+        load_detector(dataclasses.replace(DetectorConfig(), device="cuda"))
