@@ -523,6 +523,73 @@ def replay(
 # --- end replay -------------------------------------------------------------------------------
 
 
+# --- figures and demo (issue 9) ---------------------------------------------------------------
+
+
+@app.command()
+@user_errors
+def figures(
+    data: DataOption = Path("demo/data"),
+    segments: SegmentsOption = None,
+    profiles: Annotated[
+        Path, typer.Option("--profiles", "-p", help="Where the profiles are rebuilt.")
+    ] = Path("demo/profiles"),
+    replay_dir: Annotated[
+        Path, typer.Option("--replay", "-r", help="Where the replay is rewritten.")
+    ] = Path("demo/replay"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Figures folder.")] = Path("figures"),
+    scale: Annotated[
+        list[float] | None, typer.Option("--scale", "-k", help="Scales of the sweep (repeat).")
+    ] = None,
+    config: ConfigOption = None,
+    pdf: Annotated[bool, typer.Option(help="Also write each figure as PDF.")] = False,
+) -> None:
+    """Every figure and table of the paper's results, rebuilt from extracted drives."""
+    from csc.controller.replay import check_scales
+    from csc.figures.build import DEFAULT_SCALES, FigureDirs, build_figures
+    from csc.segments import load_segments
+
+    scales = check_scales(scale or DEFAULT_SCALES)
+    cfg = config_mod.load(config)
+    zones = load_segments(_segments_file(segments, data))
+    dirs = FigureDirs(data, profiles, replay_dir, out)
+    written = build_figures(
+        dirs, zones, cfg, scales=scales, pdf=pdf, say=lambda m: typer.echo(m, err=True)
+    )
+    typer.echo(f"wrote {len(written)} figures and tables into {out}:")
+    for path in written:
+        typer.echo(f"  {path}")
+
+
+@app.command()
+@user_errors
+def demo(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Demo folder.")] = Path("demo"),
+    minutes: Annotated[float, typer.Option(help="Length of each synthetic drive.")] = 2.0,
+    workers: Annotated[int, typer.Option(min=1, help="Drives processed in parallel.")] = 2,
+    config: ConfigOption = None,
+) -> None:
+    """The whole method end to end: synthesise drives, extract, profile, replay, figures."""
+    from csc.demo import run_demo
+
+    cfg = config_mod.load(config)
+    result = run_demo(
+        out, minutes=minutes, workers=workers, config=cfg, say=lambda m: typer.echo(m, err=True)
+    )
+    typer.echo(f"demo done in {result.seconds / 60:.1f} min")
+    for label, path in (
+        ("bags (synthetic drives + ground truth)", result.bags),
+        ("extracted tables", result.data),
+        ("speed profiles and the sanity fit", result.profiles),
+        ("replay timelines and metrics", result.replay),
+        ("figures", result.figures),
+    ):
+        typer.echo(f"  {label:<40} {path}")
+
+
+# --- end figures and demo ---------------------------------------------------------------------
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -14,6 +14,7 @@ from matplotlib.patches import Patch
 from csc.style import LAYER_COLOURS, ROAD_COLOURS, WIDE_IN, figure
 
 HIST_RANGE_KPH = (-25.0, 15.0)
+LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 2)))
 
 
 def _shade_roads(ax: Axes, t: npt.NDArray[np.float64], road: npt.NDArray[np.str_]) -> list[str]:
@@ -46,9 +47,18 @@ def timeline_figure(
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(2.2, 1))
     roads = _shade_roads(top, t, tl["road_type"].to_numpy().astype(str))
     top.plot(t, tl["legal_kph"], color=LAYER_COLOURS["legal"], lw=1.0, ls="--", label="legal")
-    top.plot(t, tl["context_kph"], color=LAYER_COLOURS["context"], lw=1.2, label="context")
-    top.plot(t, tl["proximity_kph"], color=LAYER_COLOURS["proximity"], lw=1.2, label="proximity")
-    top.plot(t, tl["final_kph"], color=LAYER_COLOURS["final"], lw=1.6, label="final (controller)")
+    top.plot(
+        t, tl["context_kph"], color=LAYER_COLOURS["context"], lw=3.0, alpha=0.55, label="context"
+    )
+    top.plot(t, tl["proximity_kph"], color=LAYER_COLOURS["proximity"], lw=1.0, label="proximity")
+    top.plot(
+        t,
+        tl["final_kph"],
+        color=LAYER_COLOURS["final"],
+        lw=1.3,
+        ls=(0, (4, 1.5)),
+        label="final (controller)",
+    )
     top.plot(t, tl["driver_kph"], color=LAYER_COLOURS["driver"], lw=1.2, label="driver")
     top.set_ylabel("speed (km/h)")
     top.set_ylim(0, max(30.0, float(np.nanmax(tl["legal_kph"].to_numpy())) + 3))
@@ -87,6 +97,7 @@ def histogram_figure(timelines: pd.DataFrame, scales: Sequence[float]) -> Figure
                 density=True,
                 histtype="step",
                 lw=1.4,
+                ls=LINESTYLES[i % len(LINESTYLES)],
                 color=colours[i % len(colours)],
                 label=f"k = {scale:g} (n={diff.size})",
             )

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 from matplotlib import colormaps
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 from csc.profile.table import Profile
 from csc.segments import Segments
@@ -61,10 +62,16 @@ def profile_figure(profile: Profile, title: str | None = None) -> Figure:
     ax.set_ylim(0, 1.08)
     ax.grid(axis="x", visible=False)
     ax.set_title(title or f"Speed profile: {profile.road_type}")
-    handles, labels = ax.get_legend_handles_labels()
+    handles: list[Patch] = [
+        Patch(facecolor=cmap(i / max(1, len(speed_bins) - 1)), label=f"{sb} km/h")
+        for i, sb in enumerate(speed_bins)
+    ][::-1]
+    if low.any():
+        handles.append(
+            Patch(facecolor="white", edgecolor="#555555", hatch="///", label="few samples")
+        )
     ax.legend(
-        handles[::-1],
-        labels[::-1],
+        handles=handles,
         title="speed",
         loc="center left",
         bbox_to_anchor=(1.01, 0.5),

@@ -1,0 +1,124 @@
+"""`csc demo` (what `make demo` runs): the whole method end to end on synthetic drives.
+
+Fetches the assets (YOLOv3-tiny weights, the person photos), synthesises a few drives of
+the campus loop (both layouts, all three storages, different starts on the loop), extracts
+them with the real detector and the fusion stage, then `csc figures`: the profiles, the
+sanity check, a replay over a sweep of scales and every figure. Each stage skips work
+already done (synth drives whose files exist, extracted drives whose manifest matches),
+so an interrupted demo resumes.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from csc import assets
+from csc.config import Config
+from csc.errors import CscError
+
+LOOP_M = 784.5  # the synthetic campus loop's length (csc.synth.route)
+
+
+@dataclass(frozen=True, slots=True)
+class DemoDrive:
+    week: str
+    stem: str
+    seed: int
+    layout: str
+    storage: str
+    start_m: float
+
+
+DRIVES = (
+    DemoDrive("Week1_2018-03-22", "2018-03-22-10-11-03_Dataset_year", 1, "usyd", "ros1", 0.0),
+    DemoDrive("Week2_2018-03-29", "2018-03-29-14-02-47_Dataset_year", 2, "topics", "mcap", 260.0),
+    DemoDrive("Week3_2018-04-05", "2018-04-05-09-45-12_Dataset_year", 3, "usyd", "sqlite3", 520.0),
+)
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    bags: Path
+    data: Path
+    profiles: Path
+    replay: Path
+    figures: Path
+    written: tuple[Path, ...]
+    seconds: float
+
+
+def _synth_one(drive: DemoDrive, folder: Path, minutes: float) -> str:
+    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
+
+    done = folder / f"{drive.stem}.segments.geojson"
+    if done.is_file() and any(folder.glob(f"{drive.stem}.truth.scans.parquet")):
+        return f"{drive.week}: already synthesised"
+    params = SynthParams(stem=drive.stem, start_m=drive.start_m)
+    r = synthesize(
+        folder,
+        minutes=minutes,
+        seed=drive.seed,
+        layout=drive.layout,
+        storage=drive.storage,
+        params=params,
+    )
+    kind = f"{drive.layout}/{drive.storage}"
+    return f"{drive.week}: {r.duration_s:.0f} s {kind} drive in {r.seconds:.0f} s"
+
+
+def run_demo(
+    out: Path,
+    *,
+    minutes: float,
+    workers: int,
+    config: Config,
+    say: Callable[[str], None],
+) -> DemoResult:
+    from csc.extract import extract_drives  # noqa: PLC0415
+    from csc.extract.progress import make_view, print_summary  # noqa: PLC0415
+    from csc.extract.report import FAILED  # noqa: PLC0415
+    from csc.figures.build import FigureDirs, build_figures  # noqa: PLC0415
+    from csc.segments import load_segments  # noqa: PLC0415
+
+    start = time.perf_counter()
+    say("1/4 assets: YOLOv3-tiny weights, cfg, class names and the person photos")
+    assets.fetch(assets.ASSETS, say=say)
+    bags = out / "bags"
+    say(f"2/4 synth: {len(DRIVES)} drives of {minutes:g} min ({workers} at a time)")
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        jobs = [pool.submit(_synth_one, d, bags / d.week, minutes) for d in DRIVES]
+        for job in jobs:
+            say("  " + job.result())
+    data = out / "data"
+    say("3/4 extract: detector + fusion over every drive, one pass each")
+    results = extract_drives(
+        [bags], out=data, config=config, workers=workers, view=make_view(sys.stderr)
+    )
+    print_summary(results, sys.stderr)
+    failed = [r for r in results if r.status == FAILED]
+    if failed:
+        raise CscError(
+            "demo: extraction failed: " + "; ".join(f"{r.drive}: {r.error}" for r in failed)
+        )
+    shutil.copyfile(
+        bags / DRIVES[0].week / f"{DRIVES[0].stem}.segments.geojson", data / "segments.geojson"
+    )
+    say("4/4 figures: profiles, sanity check, replay over k = 1, 2, 3, 5, 8, every figure")
+    dirs = FigureDirs(data, out / "profiles", out / "replay", out / "figures")
+    segments = load_segments(data / "segments.geojson")
+    written = build_figures(dirs, segments, config, say=lambda m: say("  " + m))
+    return DemoResult(
+        bags,
+        data,
+        dirs.profiles,
+        dirs.replay,
+        dirs.out,
+        tuple(written),
+        time.perf_counter() - start,
+    )

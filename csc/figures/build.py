@@ -1,0 +1,202 @@
+"""`csc figures`: the paper's figures and tables, rebuilt from extracted drives.
+
+From `data/` (and the segments file) it rebuilds the profiles (shared + semi-shared, as
+the paper groups them, and regular) and the sanity-check fit into `profiles/`, replays
+every drive over a sweep of scales into `replay/`, and draws into `figures/`:
+
+| file | what |
+|---|---|
+| `profile_shared.png`, `profile_regular.png` | normalised speed profiles (stacked bars) |
+| `lookup_table.csv`, `.md`, `.tex` | the density → speed lookup table |
+| `sanity.png` | box height vs range, the fit, accepted and rejected matches |
+| `overlay.png` | a camera frame with the projected points of each validated cluster |
+| `timeline_shared.png`, `timeline_regular.png` | the output over a shared, a regular stretch |
+| `histogram.png` | final − driver per road type, one curve per scale |
+| `binding.png` | which layer set the final speed, per road type and scale |
+| `pedestrians_eval.png` | 3D precision and recall against range (synthetic drives only) |
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from csc.atomic import write_csv, write_text
+from csc.config import Config
+from csc.controller.plot import histogram_figure, timeline_figure
+from csc.controller.replay import replay_all
+from csc.figures.plots import binding_figure
+from csc.figures.tables import lookup_table, to_latex, to_markdown
+from csc.fusion.sanity_plot import sanity_figure
+from csc.profile.plot import profile_figure
+from csc.profile.store import (
+    ProfileError,
+    all_matches,
+    extracted_drives,
+    fit_sanity_check,
+    load_samples,
+    profile_for,
+    write_profile,
+    write_sanity,
+)
+from csc.segments import Segments
+from csc.style import save
+
+# The paper's groupings: its "shared" figures pool shared and semi-shared stretches.
+PROFILE_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("shared", ("shared", "semi-shared")),
+    ("regular", ("regular",)),
+)
+DEFAULT_SCALES = (1.0, 2.0, 3.0, 5.0, 8.0)
+TIMELINE_SCALE = 3.0
+WINDOW_PAD_S = 8.0
+WINDOW_MAX_S = 90.0
+
+
+@dataclass(frozen=True)
+class FigureDirs:
+    data: Path
+    profiles: Path
+    replay: Path
+    out: Path
+
+
+def build_figures(
+    dirs: FigureDirs,
+    segments: Segments,
+    config: Config,
+    *,
+    scales: Sequence[float] = DEFAULT_SCALES,
+    pdf: bool = False,
+    say: Callable[[str], None] = lambda _m: None,
+) -> list[Path]:
+    """Every figure and table; returns the files written under `dirs.out`."""
+    written: list[Path] = []
+    samples = load_samples(dirs.data, segments, config)
+    tables: dict[str, pd.DataFrame] = {}
+    for label, roads in PROFILE_GROUPS:
+        try:
+            prof = profile_for(samples, roads, config, dirs.data)
+        except ProfileError as err:
+            say(f"no {label} profile: {err}")
+            continue
+        write_profile(prof, dirs.profiles)
+        tables[prof.road_type] = prof.table
+        title = f"Speed profile: {' + '.join(roads)} ({samples['drive'].nunique()} drives)"
+        written.append(
+            save(profile_figure(prof, title), dirs.out / f"profile_{label}.png", pdf=pdf)
+        )
+    if tables:
+        lut = lookup_table(tables)
+        written += [
+            write_csv(dirs.out / "lookup_table.csv", lut),
+            write_text(dirs.out / "lookup_table.md", to_markdown(lut)),
+            write_text(
+                dirs.out / "lookup_table.tex",
+                to_latex(lut, "density (persons in view) -> mean speed (km/h) per road type"),
+            ),
+        ]
+    matches = all_matches(dirs.data)
+    fit = fit_sanity_check(matches, config)
+    if fit is not None:
+        write_sanity(fit, matches, dirs.profiles)
+        written.append(save(sanity_figure(matches, fit), dirs.out / "sanity.png", pdf=pdf))
+    else:
+        say("no 3D matches in the drives: no sanity-check figure")
+    ks = ", ".join(f"{k:g}" for k in scales)
+    say(f"replaying {len(extracted_drives(dirs.data))} drive(s) at k = {ks}")
+    result = replay_all(
+        dirs.data, dirs.profiles, segments, scales=scales, out_dir=dirs.replay, config=config
+    )
+    for note in result.notes:
+        say(note)
+    timelines = pd.concat(
+        [pd.read_parquet(p).assign(drive=p.parent.name) for p in result.timelines],
+        ignore_index=True,
+    )
+    written += timeline_windows(timelines, scales, dirs.out, pdf=pdf, say=say)
+    written.append(save(histogram_figure(timelines, scales), dirs.out / "histogram.png", pdf=pdf))
+    metrics = pd.read_csv(result.metrics_csv)
+    written.append(save(binding_figure(metrics), dirs.out / "binding.png", pdf=pdf))
+    overlay = best_overlay(dirs.data)
+    if overlay is not None:
+        written.append(_jpeg_to_png(overlay, dirs.out / "overlay.png"))
+    return written
+
+
+def longest_run(road: np.ndarray, kind: str) -> tuple[int, int]:
+    """[start, end) of the longest run of KIND in ROAD (0, 0 if absent)."""
+    hit = np.concatenate(([False], road == kind, [False]))
+    edges = np.flatnonzero(np.diff(hit.astype(np.int8)))
+    if edges.size == 0:
+        return 0, 0
+    starts, ends = edges[::2], edges[1::2]
+    k = int(np.argmax(ends - starts))
+    return int(starts[k]), int(ends[k])
+
+
+def timeline_windows(
+    timelines: pd.DataFrame,
+    scales: Sequence[float],
+    out: Path,
+    *,
+    pdf: bool,
+    say: Callable[[str], None],
+) -> list[Path]:
+    """The timeline over the longest shared (incl. semi-shared) and regular stretch."""
+    scale = TIMELINE_SCALE if TIMELINE_SCALE in scales else float(scales[0])
+    tl = timelines[timelines["scale"] == scale]
+    written = []
+    for label, kinds in (("shared", ("shared", "semi-shared")), ("regular", ("regular",))):
+        best: tuple[int, str, int, int] | None = None
+        for drive, part in tl.groupby("drive", sort=True):
+            road = np.where(part["road_type"].astype(str).isin(kinds), label, "")
+            a, b = longest_run(road, label)
+            if best is None or b - a > best[0]:
+                best = (b - a, str(drive), a, b)
+        if best is None or best[0] == 0:
+            say(f"no {label} stretch in the replays: no timeline_{label}.png")
+            continue
+        _, drive, a, b = best
+        part = tl[tl["drive"] == drive]
+        t = part["t"].to_numpy()
+        t0 = t[0]
+        lo = max(0.0, t[a] - t0 - WINDOW_PAD_S)
+        hi = min(t[-1] - t0, t[b - 1] - t0 + WINDOW_PAD_S, lo + WINDOW_MAX_S)
+        fig = timeline_figure(part.drop(columns="drive"), drive, window_s=(lo, hi))
+        written.append(save(fig, out / f"timeline_{label}.png", pdf=pdf))
+    return written
+
+
+def best_overlay(data: Path) -> Path | None:
+    """The drive overlay with the most 3D matches in its pedestrians table."""
+    best: tuple[int, Path] | None = None
+    for folder in extracted_drives(data):
+        jpg = folder / "overlay.jpg"
+        peds = folder / "pedestrians.parquet"
+        if jpg.is_file() and peds.is_file():
+            n = len(pd.read_parquet(peds, columns=["t"]))
+            if best is None or n > best[0]:
+                best = (n, jpg)
+    return best[1] if best else None
+
+
+def _jpeg_to_png(src: Path, dest: Path) -> Path:
+    import cv2  # noqa: PLC0415  (only when drawing)
+
+    from csc.atomic import atomic_path  # noqa: PLC0415
+
+    image = cv2.imread(str(src))
+    if image is None:
+        shutil.copyfile(src, dest.with_suffix(".jpg"))
+        return dest.with_suffix(".jpg")
+    with atomic_path(dest) as tmp:
+        ok, data = cv2.imencode(".png", image)
+        if ok:
+            tmp.write_bytes(data.tobytes())
+    return dest

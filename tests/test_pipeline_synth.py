@@ -1,0 +1,140 @@
+"""End to end on a synthetic drive: synth → extract (real detector + fusion) → profile,
+replay and figures, with the known answers the synthetic driver gives.
+
+One 60 s drive through the shared space (Science Road), written and extracted once for
+the module (about a minute of CPU).
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from csc.config import Config, ProfileConfig
+from csc.profile.table import build_profile
+from csc.segments import Segments, label_rows, load_segments
+from csc.synth import SynthParams, SynthResult, synthesize
+
+SCIENCE_ROAD_M = 410.0  # into the shared stretch (392-648 m of the loop)
+PAPER_SHARED_KPH = {"0-2": 14.7, "3-5": 13.0, "6-8": 11.1, "9+": 8.5}
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    synth: SynthResult
+    data: Path
+    segments: Segments
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Pipeline]:
+    from csc.extract import extract_drives
+
+    root = tmp_path_factory.mktemp("pipeline")
+    result = synthesize(
+        root / "bags",
+        minutes=1.0,
+        seed=5,
+        layout="topics",
+        storage="mcap",
+        params=SynthParams(start_m=SCIENCE_ROAD_M, stem="2018-04-12-10-00-00_Dataset_year"),
+    )
+    data = root / "data"
+    (done,) = extract_drives([result.bag], out=data, config=Config())
+    assert done.status == "done", done.error
+    shutil.copyfile(result.segments, data / "segments.geojson")
+    yield Pipeline(result, data, load_segments(result.segments))
+    shutil.rmtree(root / "bags", ignore_errors=True)
+
+
+def _truth_frames(p: Pipeline) -> pd.DataFrame:
+    truth = pd.read_parquet(p.synth.truth_frames)
+    labels = label_rows(p.segments, truth["lon"], truth["lat"], truth["t"], "d")
+    return truth.assign(zone_road=labels.road_type)
+
+
+def test_profile_from_true_counts_gives_back_the_driver_table(pipeline: Pipeline) -> None:
+    """Where the driver follows the table (no caution for a person ahead, the density bin
+    steady for 3 lag constants), the profile of the true counts is the paper's table."""
+    truth = _truth_frames(pipeline)
+    shared = truth[truth["zone_road"] == "shared"].reset_index(drop=True)
+    bins = np.searchsorted([0, 3, 6, 9], shared["n_visible"].to_numpy(), side="right")
+    # frames since the bin last changed, at 10 Hz
+    change = np.flatnonzero(np.diff(bins)) + 1
+    since = np.arange(len(bins)) - np.maximum.accumulate(
+        np.where(np.isin(np.arange(len(bins)), change), np.arange(len(bins)), 0)
+    )
+    steady = (since >= 60) & (shared["command_kph"] >= shared["target_kph"] - 3.0).to_numpy()
+    prof = build_profile(
+        shared["n_visible"][steady], shared["speed_kph"][steady], ProfileConfig(), "shared"
+    ).table
+    checked = prof[prof["n_samples"] >= 200]
+    assert len(checked) >= 1, prof
+    for row in checked.itertuples():
+        assert row.mean_kph == pytest.approx(PAPER_SHARED_KPH[row.density_bin], abs=1.0), prof
+
+
+def test_extracted_odometry_and_frames_match_the_truth(pipeline: Pipeline) -> None:
+    folder = pipeline.data / pipeline.synth.bag.stem
+    frames = pd.read_parquet(folder / "frames.parquet")
+    truth = pd.read_parquet(pipeline.synth.truth_frames)
+    assert len(frames) == pytest.approx(len(truth) / 2, abs=2)  # 10 Hz camera, 5 Hz detector
+    t = truth.set_index("frame_index")["t"]
+    assert np.allclose(frames["t"], t.loc[frames["frame_index"]].to_numpy(), atol=1e-3)
+    odo = pd.read_parquet(folder / "odometry.parquet")
+    speed = np.interp(truth["t"], odo["t"], odo["speed_kph"])
+    assert np.abs(speed - truth["speed_kph"]).max() < 0.5
+    peds = pd.read_parquet(folder / "pedestrians.parquet")
+    assert len(peds) > 50 and (peds["range"] > 0).all()
+
+
+def test_with_the_detector_shared_space_speeds_fall_with_density(pipeline: Pipeline) -> None:
+    from csc.profile.store import load_samples, profile_for
+
+    samples = load_samples(pipeline.data, pipeline.segments, Config())
+    table = profile_for(samples, ["shared"], Config(), pipeline.data).table
+    solid = table[table["n_samples"] >= 30].reset_index(drop=True)
+    assert len(solid) >= 2, table
+    assert solid["mean_kph"].iloc[0] > solid["mean_kph"].iloc[-1], table
+
+
+def test_replay_context_tracks_the_driver_and_lower_k_is_more_conservative(
+    pipeline: Pipeline, tmp_path: Path
+) -> None:
+    from csc.controller.replay import replay_all
+
+    out = tmp_path / "replay"
+    replay_all(
+        pipeline.data, tmp_path / "no-profiles", pipeline.segments, scales=[1, 3, 8],
+        out_dir=out, config=Config(),
+    )  # fmt: skip
+    tl = pd.read_parquet(out / pipeline.synth.bag.stem / "timeline.parquet")
+    shared = tl[(tl["road_type"] == "shared") & (tl["scale"] == 3.0)]
+    mad = (shared["context_kph"] - shared["driver_kph"]).abs().mean()
+    print(f"mean |context - driver| on the shared stretch: {mad:.2f} km/h")
+    assert mad < 6.0
+    mean_final = tl.groupby("scale")["final_kph"].mean()
+    assert mean_final[1.0] <= mean_final[3.0] <= mean_final[8.0]
+    assert mean_final[1.0] < mean_final[8.0]
+
+
+def test_figures_from_the_drive(pipeline: Pipeline, tmp_path: Path) -> None:
+    from csc.figures.build import FigureDirs, build_figures
+
+    dirs = FigureDirs(pipeline.data, tmp_path / "p", tmp_path / "r", tmp_path / "f")
+    notes: list[str] = []
+    written = build_figures(dirs, pipeline.segments, Config(), scales=[2, 5], say=notes.append)
+    names = {p.name for p in written}
+    assert {
+        "profile_shared.png", "lookup_table.md", "lookup_table.tex", "sanity.png",
+        "timeline_shared.png", "histogram.png", "binding.png", "overlay.png",
+    } <= names  # fmt: skip
+    assert any("no regular profile" in n for n in notes)  # the drive stays in shared space
+    assert all(p.stat().st_size > 50 for p in written)
+    assert r"\begin{tabular}" in (dirs.out / "lookup_table.tex").read_text()
