@@ -138,3 +138,31 @@ def test_figures_from_the_drive(pipeline: Pipeline, tmp_path: Path) -> None:
     assert any("no regular profile" in n for n in notes)  # the drive stays in shared space
     assert all(p.stat().st_size > 50 for p in written)
     assert r"\begin{tabular}" in (dirs.out / "lookup_table.tex").read_text()
+
+
+def test_the_notebook_runs_on_the_drive(
+    pipeline: Pipeline, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """notebooks/tour.py (jupytext) executed on this drive, so it cannot rot."""
+    import jupytext
+    from nbclient import NotebookClient
+
+    from csc.figures.build import FigureDirs, build_figures
+
+    demo = tmp_path / "demo"
+    demo.mkdir()
+    (demo / "data").symlink_to(pipeline.data, target_is_directory=True)
+    dirs = FigureDirs(demo / "data", demo / "profiles", demo / "replay", demo / "figures")
+    build_figures(dirs, pipeline.segments, Config(), scales=[1, 5])
+    notebook = jupytext.read(Path(__file__).resolve().parents[1] / "notebooks" / "tour.py")
+    client = NotebookClient(
+        notebook,
+        timeout=180,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(tmp_path)}},
+    )
+    monkeypatch.setenv("CSC_DEMO", str(demo))
+    client.execute()
+    outputs = [o for cell in notebook.cells for o in cell.get("outputs", [])]
+    assert not [o for o in outputs if o.get("output_type") == "error"]
+    assert any("extracted drives" in str(o.get("text", "")) for o in outputs)
