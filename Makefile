@@ -7,7 +7,7 @@ SRC    := csc tests bench
 # The CPU torch pin. With your own (CUDA) torch already in .venv: make setup CONSTRAINTS=
 CONSTRAINTS ?= -c constraints.txt
 
-.PHONY: setup test lint bench demo figures fuzz clean
+.PHONY: setup test lint bench demo figures readme-figures fuzz clean
 
 setup: $(STAMP)
 
@@ -30,10 +30,16 @@ bench: setup
 	$(BIN)/python -m bench
 
 demo: setup
-	@echo "make demo: not built yet (it needs csc synth, extract, profile and replay)"
+	$(BIN)/csc demo --out demo
 
+# Every figure and table from the extracted drives in $(DATA) (default: the demo's).
+DATA ?= demo/data
 figures: setup
-	@echo "make figures: not built yet (it needs csc profile and replay)"
+	$(BIN)/csc figures --data $(DATA) --profiles $(dir $(DATA))profiles --replay $(dir $(DATA))replay --out figures
+
+# Smaller copies of the figures for the README (committed under docs/figures/).
+readme-figures: figures
+	$(BIN)/python -m csc.figures.readme figures docs/figures
 
 clean:
-	rm -rf $(VENV) .bench .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .bench .pytest_cache .mypy_cache .ruff_cache demo figures

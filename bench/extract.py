@@ -10,8 +10,10 @@ What it measures, and why:
 * Two local workers on two drives against one worker (detection off, pool start-up
   included). Target >= 1.6x. The drives are the reader benchmark's 40-minute odometry +
   GPS drive under two names (hard links), so the work is the pass, not the page cache.
-* With YOLOv3-tiny at camera_hz 5: the real-time factor (drive seconds / extraction
-  seconds) of a drive with the car's 1920x1208 JPEG camera at 10 Hz. Target >= 2.
+* With YOLOv3-tiny at camera_hz 5 and the fusion stage on every lidar scan: the real-time
+  factor (drive seconds / extraction seconds) of a 10-minute `csc synth` drive (USyd
+  layout: bag + H.264 video, VLP-16 at 10 Hz, 960x604 camera at 10 Hz), written once into
+  `.bench/synth-10min/` (5.5 GB). Target >= 2.
 
 The bags are the synthetic USyd-like drives of bench.reader, cached in `.bench/`.
 """
@@ -32,26 +34,20 @@ from bench.reader import (
     CACHE,
     MB,
     ROOT,
-    Assets,
-    BagSpec,
     _status_mb,
     bag_specs,
     bare_pass,
-    camera_info,
     csc_topics,
     disk_bytes,
     ensure_bag,
-    image,
     machine_line,
     make_assets,
-    odometry,
     small_specs,
-    static_transforms,
 )
-from bench.reader import TOPICS as READER_TOPICS
-from csc.bags.writer import BagWriter, bag_path
+from csc.bags.writer import bag_path
 from csc.config import Config, ExtractConfig
 from csc.extract import ExtractOptions, extract_drive, extract_drives
+from csc.extract.pedestrians import FusionStage
 
 TARGET_RATIO, TARGET_SPEEDUP, TARGET_RTF, TARGET_PEAK_MB = 0.5, 1.6, 2.0, 1.5 * 1024**3 / MB
 
@@ -142,31 +138,21 @@ def workers_speedup(source: Path) -> None:
     print(f"  2 workers  {seconds[2]:7.2f} s   speed-up {speedup:.2f} (target >= 1.6: {verdict})")
 
 
-def camera_drive(minutes: float, assets: Assets) -> Path:
-    """Odometry 50 Hz, the 1920x1208 JPEG camera at 10 Hz, CameraInfo 1 Hz."""
-    spec = BagSpec(f"camera-{minutes:g}min", "ros1", minutes * 60)
-    path = bag_path(CACHE / spec.name, "ros1")
-    meta = CACHE / f"{spec.name}.json"
-    if (
-        path.exists()
-        and meta.exists()
-        and json.loads(meta.read_text())["bytes"] == disk_bytes(path)
-    ):
-        return path
-    from bench.reader import T0_S  # noqa: PLC0415
+def synth_drive(minutes: float) -> Path:
+    """A `csc synth` drive (USyd layout, ROS1: bag + H.264 + frame_info, lidar, GPS), cached."""
+    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
 
-    events = sorted(
-        [(T0_S + i / 50, i, odometry) for i in range(int(spec.duration_s * 50))]
-        + [(T0_S + 0.013 + i / 10, i, image) for i in range(int(spec.duration_s * 10))]
-        + [(T0_S + 0.017 + i, i, camera_info) for i in range(int(spec.duration_s))],
-        key=lambda e: e[0],
-    )
-    with BagWriter(path) as writer:
-        writer.write_tf_static(READER_TOPICS.tf_static, static_transforms(), t_s=T0_S)
-        for t_s, i, maker in events:
-            writer.write(maker(t_s, i, assets))
-    meta.write_text(json.dumps({"bytes": disk_bytes(path)}))
-    return path
+    folder = CACHE / f"synth-{minutes:g}min"
+    stem = "2018-05-24-10-00-00_Dataset_year"
+    bag = bag_path(folder / stem, "ros1")
+    if (folder / f"{stem}.truth.scans.parquet").is_file() and bag.exists():
+        return bag
+    if folder.exists():
+        for old in folder.iterdir():
+            old.unlink()
+    print(f"\nwriting a {minutes:g}-minute synthetic drive into {folder} (once) ...", flush=True)
+    synthesize(folder, minutes=minutes, seed=11, params=SynthParams(stem=stem))
+    return bag
 
 
 def detection_rtf(path: Path, duration_s: float) -> None:
@@ -175,7 +161,9 @@ def detection_rtf(path: Path, duration_s: float) -> None:
     config = Config()
     detector = load_detector(config.detector)
     with tempfile.TemporaryDirectory() as tmp:
-        out = extract_drive(path, folder=Path(tmp), config=config, detector=detector)
+        out = extract_drive(
+            path, folder=Path(tmp), config=config, detector=detector, scan_stage=FusionStage(config)
+        )
     t = out.timings
     rtf = duration_s / t.total_s
     verdict = "ok" if rtf >= TARGET_RTF else "BELOW TARGET"
@@ -217,7 +205,7 @@ def run(args: argparse.Namespace) -> None:
         peak_memory([full.path, half.path], detect=True)
     workers_speedup(long.path)
     if detect:
-        drive = camera_drive(args.detect_minutes, assets)
+        drive = synth_drive(args.detect_minutes)
         detection_rtf(drive, args.detect_minutes * 60)
     else:
         print("\nwith detection: skipped (needs `csc models fetch`; --detect-minutes 0 skips it)")
