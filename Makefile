@@ -41,5 +41,9 @@ figures: setup
 readme-figures: figures
 	$(BIN)/python -m csc.figures.readme figures docs/figures
 
+# The long fault run (a fast subset of 60 cases runs in make test).
+fuzz: setup
+	$(BIN)/python -m tests.fuzz --cases 600
+
 clean:
 	rm -rf $(VENV) .bench .pytest_cache .mypy_cache .ruff_cache demo figures

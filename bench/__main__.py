@@ -10,7 +10,7 @@ import importlib
 import sys
 
 # In pipeline order; a module is skipped (with a line saying so) until it exists.
-BENCHMARKS = ("reader", "synth", "detect", "extract", "fusion", "profile", "replay")
+BENCHMARKS = ("reader", "synth", "detect", "extract", "fusion", "pedestrians", "profile", "replay")
 
 
 def main(argv: list[str]) -> int:

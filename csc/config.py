@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 import tomllib
 import typing
 from collections.abc import Callable, Mapping
@@ -32,10 +33,14 @@ def _key(default: Any, doc: str, check: Check | None = None) -> Any:
 
 
 def _positive(value: float) -> str | None:
+    if not math.isfinite(value):
+        return "must be a finite number"
     return None if value > 0 else "must be > 0"
 
 
 def _non_negative(value: float) -> str | None:
+    if not math.isfinite(value):
+        return "must be a finite number"
     return None if value >= 0 else "must be >= 0"
 
 
@@ -307,6 +312,20 @@ class FusionConfig:
         "group: each of those boxes takes its points of it, whatever its own fraction",
     )
     min_box_points: int = _key(3, "a box needs at least this many points of its cluster", _positive)
+    feet_tolerance: float = _key(
+        0.15,
+        "of the clusters that may validate a box, those whose feet (the ground under the "
+        "centroid of their points in the box) project within this many box heights of the "
+        "box's bottom edge are preferred (a nearer pole in a farther person's box loses); "
+        "0: off",
+        _non_negative,
+    )
+    body_radius_m: float = _key(
+        0.25,
+        "a match's x, y is the body axis: the centroid of the points taken, moved "
+        "pi/4 * body_radius_m away from the lidar (the lidar sees the near half of a body)",
+        _non_negative,
+    )
     person_min_height_m: float = _key(
         1.0, "in-bounds check: the shortest person expected", _positive
     )

@@ -41,9 +41,10 @@ def test_a_person_in_front_of_the_camera_is_matched_at_its_position() -> None:
     assert len(m) == 1 and len(fused.rejected) == 0
     assert m.box_id.tolist() == [0] and m.mode.tolist() == ["cluster"]
     assert m.overlap[0] > 0.95
-    # the lidar sees the near half of the 0.25 m radius cylinder: ~0.15 m short of its axis
-    np.testing.assert_allclose(m.position_m[0], [7.85, 0.49, 0.9], atol=0.12)
-    assert m.range_m[0] == pytest.approx(np.hypot(7.85, 0.49), abs=0.12)
+    # the lidar sees the near half of the 0.25 m radius cylinder; the match is its axis
+    np.testing.assert_allclose(m.position_m[0, :2], [8.0, 0.5], atol=0.05)
+    assert m.position_m[0, 2] == pytest.approx(0.9, abs=0.12)
+    assert m.range_m[0] == pytest.approx(np.hypot(8.0, 0.5), abs=0.05)
     assert m.expected_min_px[0] < m.box_height_px[0] < m.expected_max_px[0]
     rows = pedestrian_rows(m, t_s=12.5, camera="A0")
     assert tuple(rows.columns) == PEDESTRIAN_COLUMNS
@@ -74,7 +75,7 @@ def test_a_person_beats_a_small_clutter_cluster_in_its_box() -> None:
     boxes = true_boxes(sc.Scene(cylinders=(walker,)), CAM, EX, 1)
     fused = fuse(sc.Scene(ground=g, cylinders=(walker, bollard)), boxes)
     assert len(fused.clusters) == 2
-    assert fused.matches.range_m[0] == pytest.approx(8.85, abs=0.15)
+    assert fused.matches.range_m[0] == pytest.approx(9.0, abs=0.1)
 
 
 def person_matches(seed: int) -> pd.DataFrame:

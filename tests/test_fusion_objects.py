@@ -30,7 +30,7 @@ def test_sloped_ground_is_removed_and_people_on_it_are_kept() -> None:
     assert len(objects.clusters) == 3
     for i, p in enumerate(people):
         mine = scan.shape_id == i
-        true_ground = ground.z_at(np.float64(p.x_m), np.float64(p.y_m))
+        true_ground = ground.z_at(np.array([p.x_m]), np.array([p.y_m]))[0]
         above = mine & (objects.points_base[:, 2] > true_ground + 0.3)  # feet count as ground
         ids = np.unique(label[above])
         assert ids.size == 1 and ids[0] >= 0  # each person is exactly one cluster

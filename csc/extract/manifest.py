@@ -18,7 +18,7 @@ from typing import Any
 from csc import __version__
 from csc.bags.usyd import find_videos
 from csc.config import Config
-from csc.extract.tables import MANIFEST, TABLES, write_atomic
+from csc.extract.tables import INCOMPLETE, MANIFEST, TABLES, write_atomic
 
 MIB = 1 << 20
 KEY_FIELDS = ("csc_version", "inputs", "config", "detector")
@@ -91,12 +91,14 @@ def is_current(folder: Path, key: Mapping[str, Any]) -> dict[str, Any] | None:
     manifest = read(folder)
     if manifest is None or any(manifest.get(k) != key[k] for k in KEY_FIELDS):
         return None
+    if (folder / INCOMPLETE).exists():
+        return None
     names = [*TABLES, *manifest.get("tables", {})]
     return manifest if all((folder / name).is_file() for name in names) else None
 
 
 def invalidate(folder: Path) -> None:
-    """Remove the manifest before a drive is redone, so a crash leaves it marked incomplete."""
+    """Remove the manifest (csc.extract.tables.write_tables does so before replacing tables)."""
     (folder / MANIFEST).unlink(missing_ok=True)
 
 

@@ -67,6 +67,10 @@ class FusionStage:
             return
         if record.camera in self.cameras:
             return
+        k = np.asarray(record.k, dtype=np.float64)
+        if not (np.isfinite(k).all() and k[0, 0] > 0 and k[1, 1] > 0):
+            self.counts[f"camera {record.camera}: unusable CameraInfo (focal length not > 0)"] += 1
+            return
         try:
             self.cameras[record.camera] = camera_from_info(record)
             self.camera_frames[record.camera] = record.frame_id

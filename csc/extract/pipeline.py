@@ -15,7 +15,7 @@ import queue
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -38,6 +38,7 @@ from csc.bags.records import (
 from csc.config import Config
 from csc.errors import FrameDecodeError
 from csc.extract import odometry
+from csc.extract.errors import ExtractError
 from csc.extract.scans import FrameBoxes, NearestFrames, ScanStage, measurement_time
 from csc.extract.tables import (
     DETECTIONS,
@@ -47,7 +48,7 @@ from csc.extract.tables import (
     SCHEMAS,
     Columns,
     remove_leftovers,
-    write_table,
+    write_tables,
 )
 
 log = logging.getLogger(__name__)
@@ -265,6 +266,7 @@ class _Pass:
         self.frames = Columns(SCHEMAS[FRAMES])
         self.detections = Columns(SCHEMAS[DETECTIONS])
         self.counts: Counter[str] = Counter()
+        self.skipped: Counter[str] = Counter()  # records the pass itself leaves out
         self.sampler = FrameSampler(config.detector.camera_hz)
         self.decoder = FrameDecoder(
             decode_reduce=config.extract.decode_reduce,
@@ -297,8 +299,12 @@ class _Pass:
 
     def _odometry(self, r: OdometryRecord) -> None:
         p, q = r.position_m, r.orientation_xyzw
+        t = measurement_time(r.stamp_s, r.t_s)
+        if not math.isfinite(t + r.speed_mps + r.yaw_rate_radps):  # NaN or inf in any
+            self.skipped[f"{r.topic}: non-finite speed or yaw rate"] += 1
+            return
         self.odometry.append(
-            t=measurement_time(r.stamp_s, r.t_s),
+            t=t,
             t_receive=r.t_s,
             speed_mps=r.speed_mps,
             yaw_rate=r.yaw_rate_radps,
@@ -448,6 +454,12 @@ class _Pass:
             "lat": latlon[:, 0],
             "lon": latlon[:, 1],
         }
+        # rows in bag (receive) order; header stamps that go backwards are sorted into place,
+        # since every later stage reads the table as a time series sorted by `t`
+        if t.size > 1 and not (t[1:] >= t[:-1]).all():
+            order = np.argsort(t, kind="stable")
+            self.counts["odometry_out_of_order"] = int((t[1:] < t[:-1]).sum())
+            columns = {name: values[order] for name, values in columns.items()}
         return pa.Table.from_pydict(columns, schema=SCHEMAS[ODOMETRY])
 
     def frames_table(self) -> pa.Table:
@@ -455,6 +467,16 @@ class _Pass:
             return self.frames.table()
         missing = np.ones(self.frames.rows, dtype=bool)
         return self.frames.table(nulls={"width": missing, "height": missing, "n_persons": missing})
+
+
+def _stage_skips(stage: ScanStage | None) -> Counter[str]:
+    """What the scan stage could not use (its `counts`, if it keeps any), for the manifest."""
+    counts = getattr(stage, "counts", None)
+    if not isinstance(counts, Mapping):
+        return Counter()
+    return Counter(
+        {f"fusion: {what}": int(n) for what, n in counts.items() if what != "scans fused" and n}
+    )
 
 
 def extract_drive(
@@ -483,12 +505,18 @@ def extract_drive(
             SCANS: work.scans.table(),
         }
         remove_leftovers(folder)
-        for name, table in tables.items():
-            write_table(folder / name, table)
+        write_tables(folder, tables)
         rows = {name: table.num_rows for name, table in tables.items()}
         if scan_stage is not None:
-            rows.update(scan_stage.finish(folder))
-        skipped = Counter(drive.stats.skipped) + work.decoder.skipped
+            try:
+                rows.update(scan_stage.finish(folder))
+            except OSError as err:
+                raise ExtractError(
+                    f"{folder}: cannot write ({err.strerror or err}); check that the output "
+                    "folder is writable and has space"
+                ) from None
+        skipped = Counter(drive.stats.skipped) + work.decoder.skipped + work.skipped
+        skipped += _stage_skips(scan_stage)
         end = time.perf_counter()
         n_persons = work.detections.rows
         counts = {
@@ -502,6 +530,8 @@ def extract_drive(
             "points": int(work.scans.numpy("n_points").sum()),
             "skipped": sum(skipped.values()),
         }
+        if work.counts["odometry_out_of_order"]:
+            counts["odometry_out_of_order"] = work.counts["odometry_out_of_order"]
         return DriveOutput(
             name=drive.name,
             layout=drive.layout,

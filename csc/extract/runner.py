@@ -9,10 +9,12 @@ can reach: a plain queue, a multiprocessing manager's queue, or a `distributed.Q
 
 from __future__ import annotations
 
+import fcntl
 import importlib
 import json
 import logging
 import multiprocessing
+import os
 import queue
 import threading
 import time
@@ -28,7 +30,7 @@ from csc.bags import find_drives
 from csc.bags.drive import drive_name
 from csc.config import Config, DetectorConfig
 from csc.errors import CscError
-from csc.extract import manifest
+from csc.extract import manifest, tables
 from csc.extract.errors import ExtractError
 from csc.extract.pedestrians import FusionStage
 from csc.extract.pipeline import DriveOutput, FrameDetector, extract_drive
@@ -156,7 +158,42 @@ def _result_from(task: DriveTask, data: dict[str, Any], status: str) -> DriveRes
     )
 
 
+LOCK = ".csc-extract.lock"
+
+
+@contextmanager
+def drive_lock(folder: Path) -> Iterator[None]:
+    """Hold `<drive folder>/.csc-extract.lock` (flock): runs on the same drive take turns.
+
+    The second run waits for the first, then finds the drive's manifest current and skips
+    it; the lock is released when its holder ends, killed or not.
+    """
+    path = folder / LOCK
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as err:
+        raise ExtractError(
+            f"{folder}: cannot write the output folder ({err.strerror or err}); "
+            "give an --out you can write to"
+        ) from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.warning("%s: another csc extract is writing this drive; waiting for it", folder)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def _extract(task: DriveTask, reporter: Reporter) -> DriveResult:
+    with drive_lock(task.folder):
+        return _extract_locked(task, reporter)
+
+
+def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
     config, options = task.config, task.options
     key = manifest.drive_key(
         task.path,
@@ -166,7 +203,6 @@ def _extract(task: DriveTask, reporter: Reporter) -> DriveResult:
     )
     if not options.force and (current := manifest.is_current(task.folder, key)):
         return _result_from(task, current, SKIPPED)
-    manifest.invalidate(task.folder)
     reporter(0.0)
     detector = _detector(options, config.detector) if config.extract.detect else None
     scan_stage = _scan_stage(options, config)
@@ -179,6 +215,7 @@ def _extract(task: DriveTask, reporter: Reporter) -> DriveResult:
         progress=reporter,
     )
     data = _manifest(task, key, out)
+    tables.mark_complete(task.folder)  # every table is in place; the manifest seals them
     manifest.write(task.folder, data)
     return _result_from(task, data, DONE)
 
@@ -314,7 +351,32 @@ def plan_tasks(
                 f"{out / name}, so extract them with different --out folders"
             )
         seen[name] = path
-    return [DriveTask(p, out / drive_name(p), config, options) for p in drives]
+    tasks = [DriveTask(p, out / drive_name(p), config, options) for p in drives]
+    check_output(paths, out, tasks)
+    return tasks
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return path == folder or path.is_relative_to(folder)
+
+
+def check_output(paths: Sequence[Path], out: Path, tasks: Sequence[DriveTask]) -> None:
+    """Refuse an output folder inside the inputs: csc never writes into what it reads."""
+    out_r = out.resolve()
+    for given in paths:
+        real = given.resolve()
+        if real.is_dir() and _inside(out_r, real):
+            raise ExtractError(
+                f"{out}: the output folder is inside the input folder {given}; give an --out "
+                "outside the bags (csc never writes into its inputs)"
+            )
+    for task in tasks:
+        folder, bag = task.folder.resolve(), task.path.resolve()
+        if _inside(folder, bag) or _inside(bag, folder):
+            raise ExtractError(
+                f"{task.folder}: the drive's output folder would be its input {task.path}; "
+                "give an --out outside the bags"
+            )
 
 
 def _failed(task: DriveTask, err: BaseException) -> DriveResult:

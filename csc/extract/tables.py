@@ -7,6 +7,7 @@ receive time, both float64 seconds.
 
 from __future__ import annotations
 
+import functools
 import os
 from array import array
 from collections.abc import Callable, Mapping
@@ -122,24 +123,43 @@ class Columns:
         return pa.Table.from_arrays(arrays, schema=self.schema)
 
 
+INCOMPLETE = ".csc-incomplete"
+"""Marker of a drive folder whose tables are being replaced: present from the first table
+written until the manifest is, so a crash in between leaves the folder marked (csc profile
+and csc replay refuse it, csc extract redoes it)."""
+
+
+def _cannot_write(path: Path, err: OSError) -> ExtractError:
+    return ExtractError(
+        f"{path}: cannot write ({err.strerror or err}); check that the output folder is "
+        "writable and has space"
+    )
+
+
+def _tmp(path: Path) -> Path:
+    return path.with_name(f".{path.name}.tmp")
+
+
+def _write_synced(tmp: Path, write: Callable[[Path], object]) -> None:
+    write(tmp)
+    with tmp.open("rb+") as handle:
+        os.fsync(handle.fileno())
+
+
 def write_atomic(path: Path, write: Callable[[Path], object]) -> None:
     """Write `path` through a temporary file beside it, flushed and renamed into place.
 
     A reader (or a rerun after a crash) sees the old file or the new one, never half of one.
     """
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = _tmp(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        write(tmp)
-        with tmp.open("rb+") as handle:
-            os.fsync(handle.fileno())
+        _write_synced(tmp, write)
         tmp.replace(path)
     except OSError as err:
+        raise _cannot_write(path, err) from None
+    finally:
         tmp.unlink(missing_ok=True)
-        raise ExtractError(
-            f"{path}: cannot write ({err.strerror or err}); check that the output folder is "
-            "writable and has space"
-        ) from None
 
 
 def write_table(path: Path, table: pa.Table) -> None:
@@ -147,8 +167,46 @@ def write_table(path: Path, table: pa.Table) -> None:
     write_atomic(path, lambda tmp: pq.write_table(table, tmp))
 
 
+def _write_parquet(table: pa.Table, path: Path) -> None:
+    pq.write_table(table, path)
+
+
+def write_tables(folder: Path, tables: Mapping[str, pa.Table]) -> None:
+    """Several tables of one drive: every one written and flushed first, then all renamed.
+
+    A full disk or an unwritable folder fails before any table is replaced, so the folder
+    keeps its previous tables and manifest; from the first rename on the manifest is gone
+    and the folder is marked `INCOMPLETE` until the runner writes the new manifest.
+    """
+    tmps = {name: _tmp(folder / name) for name in tables}
+    current = folder
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, table in tables.items():
+            current = folder / name
+            _write_synced(tmps[name], functools.partial(_write_parquet, table))
+        current = folder
+        (folder / MANIFEST).unlink(missing_ok=True)  # the old manifest no longer describes them
+        mark_incomplete(folder)
+        for name, tmp in tmps.items():
+            tmp.replace(folder / name)
+    except OSError as err:
+        raise _cannot_write(current, err) from None
+    finally:
+        for tmp in tmps.values():
+            tmp.unlink(missing_ok=True)
+
+
+def mark_incomplete(folder: Path) -> None:
+    (folder / INCOMPLETE).write_bytes(b"")
+
+
+def mark_complete(folder: Path) -> None:
+    (folder / INCOMPLETE).unlink(missing_ok=True)
+
+
 def remove_leftovers(folder: Path) -> None:
-    """Temporary files of an interrupted run."""
+    """Temporary files of an interrupted run (the drive's lock is held by the caller)."""
     if folder.is_dir():
         for tmp in folder.glob(".*.tmp"):
             tmp.unlink(missing_ok=True)

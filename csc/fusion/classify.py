@@ -7,14 +7,25 @@ land in the image which fall inside the box. A cluster may validate a box when
 * overlap > `cluster_overlap` (0.8): the box takes the whole cluster (mode `cluster`);
 * overlap > `points_overlap` (0.3): the box takes only its points of it (mode `points`);
 * (with `group_boxes`) the cluster is more than `cluster_overlap` inside the union of all
-  person boxes: a group of people in one cluster, each box takes its points (`points`);
+  person boxes: a group of people in one cluster, each box takes its points (`points`),
+  provided `min_box_points` of them are its own (in no other box): the box of someone
+  hidden behind a nearer person does not take that person's points a second time;
 
 and it has at least `min_box_points` points in the box. Of the clusters that may, the box
 takes the one with the highest score `n_in × overlap` = n_in² / n_image: the raw number of
 overlapped points weighted by the fraction, so a small clutter cluster entirely inside the
 box (fraction 1, few points) loses to the person behind it (fraction 0.9, many points),
-and a wall (many points, small fraction) is not eligible at all. Each box takes one
-cluster at most; a cluster may validate several boxes (a group).
+and a wall (many points, small fraction) is not eligible at all. Clusters whose *feet*
+agree with the box come first, whatever their score: the ground point under the centroid
+of their points in the box projects within `feet_tolerance` box heights of the box's
+bottom edge (every cluster agrees with a box cut by the image's bottom edge). So a tree
+trunk or pole in front of a farther person loses to the person, while a box with no
+agreeing cluster still takes its best one, for the in-bounds and sanity checks to judge.
+Each box takes one cluster at most; a cluster may validate several boxes (a group).
+
+The match's position is the body axis: the centroid of the points taken (the whole
+cluster's, or the cluster's points in the box) moved `pi/4 * body_radius_m` away from the
+lidar, horizontally, because the lidar sees only the near half of a body (`body_axis`).
 
 The in-bounds check then compares each box's height with the height a person of
 `person_min_height_m` .. `person_max_height_m` standing at the match would have in the
@@ -54,16 +65,25 @@ class MatchThresholds:
     points_overlap: float = 0.3
     group_boxes: bool = True
     min_box_points: int = 3
+    feet_tolerance: float = 0.15
+    body_radius_m: float = 0.25
 
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Overlaps:
-    """Box x cluster tallies of projected points: `n_in` (M, K), `inside` (M, P)."""
+    """Box x cluster tallies of projected points: `n_in` (M, K), `inside` (M, P).
+
+    `n_own` (M, K) counts those of the `n_in` points that lie in no other box; `sum_m`
+    (M, K, 3) is the sum of the base_link positions of each cluster's points in each box
+    (zeros when no positions were given), so `sum_m / n_in` is their centroid.
+    """
 
     inside: Bool
     n_in: I64
+    n_own: I64
     n_image: I64
     n_union: I64
+    sum_m: F64
 
     @property
     def fraction(self) -> F64:
@@ -74,8 +94,13 @@ class Overlaps:
         return np.asarray(self.n_union / np.maximum(self.n_image, 1))
 
 
-def overlaps(boxes_xyxy: F64, uv: F64, labels: I64, n_clusters: int) -> Overlaps:
-    """Count each cluster's projected points (pixels `uv`, cluster `labels`) in each box."""
+def overlaps(
+    boxes_xyxy: F64, uv: F64, labels: I64, n_clusters: int, points_base: F64 | None = None
+) -> Overlaps:
+    """Count each cluster's projected points (pixels `uv`, cluster `labels`) in each box.
+
+    With `points_base` (the points' positions), also sum their positions per box and cluster.
+    """
     boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
     u, v = uv[:, 0], uv[:, 1]
     inside = (
@@ -83,13 +108,24 @@ def overlaps(boxes_xyxy: F64, uv: F64, labels: I64, n_clusters: int) -> Overlaps
     )
     rows, cols = np.nonzero(inside)
     k = max(n_clusters, 1)
-    n_in = np.bincount(rows * k + labels[cols], minlength=len(boxes) * k).reshape(len(boxes), k)
+    pair = rows * k + labels[cols]
+    size = len(boxes) * k
+    n_in = np.bincount(pair, minlength=size).reshape(len(boxes), k)
+    own = inside.sum(axis=0)[cols] == 1
+    n_own = np.bincount(pair[own], minlength=size).reshape(len(boxes), k)
+    sums = np.zeros((len(boxes), n_clusters, 3))
+    if points_base is not None:
+        for i in range(3):  # per coordinate: bincount takes 1-D weights
+            w = np.bincount(pair, points_base[cols, i], minlength=size)
+            sums[:, :, i] = w.reshape(len(boxes), k)[:, :n_clusters]
     union = inside.any(axis=0)
     return Overlaps(
         inside=inside,
         n_in=n_in[:, :n_clusters].astype(np.int64),
+        n_own=n_own[:, :n_clusters].astype(np.int64),
         n_image=np.bincount(labels, minlength=n_clusters).astype(np.int64),
         n_union=np.bincount(labels[union], minlength=n_clusters).astype(np.int64),
+        sum_m=sums,
     )
 
 
@@ -134,22 +170,41 @@ def classify_polygons(
     points_base: F64,
     clusters: Clusters,
     thresholds: MatchThresholds,
+    camera: CameraModel | None = None,
+    base_to_camera: F64 | None = None,
+    sensor_origin_m: F64 | None = None,
 ) -> Matches:
     """Validate each person box by its best cluster (module docstring); bounds not checked.
 
     `uv`, `labels` and `points_base` describe the clustered points that project into the
-    image: pixels, cluster id and base_link position.
+    image: pixels, cluster id and base_link position. With `camera` and `base_to_camera`
+    the clusters whose feet agree with the box's bottom edge are preferred;
+    `sensor_origin_m` (the lidar in base_link, default its origin) is where the body axis
+    is pushed back from.
     """
     boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
-    tab = overlaps(boxes, uv, labels, len(clusters))
+    tab = overlaps(boxes, uv, labels, len(clusters), points_base)
     frac = tab.fraction
     eligible = frac > thresholds.points_overlap
-    if thresholds.group_boxes:
-        eligible |= tab.union_fraction[None, :] > thresholds.cluster_overlap
+    if thresholds.group_boxes:  # a group: the box needs points that are its own
+        group = tab.union_fraction[None, :] > thresholds.cluster_overlap
+        eligible |= group & (tab.n_own >= thresholds.min_box_points)
     eligible &= tab.n_in >= thresholds.min_box_points
     score = np.where(eligible, tab.n_in * frac, -1.0)
     if score.size == 0:
         return _empty()
+    pair_m = tab.sum_m / np.maximum(tab.n_in, 1)[:, :, None]
+    if camera is not None and base_to_camera is not None and thresholds.feet_tolerance > 0:
+        feet = feet_agree(
+            boxes,
+            pair_m,
+            clusters.ground_z_m,
+            eligible,
+            camera=camera,
+            base_to_camera=base_to_camera,
+            tolerance=thresholds.feet_tolerance,
+        )
+        score = np.where(feet, score + score.max() + 1.0, score)
     best = np.argmax(score, axis=1)
     rows = np.arange(len(boxes))
     box_id = np.flatnonzero(score[rows, best] > 0)
@@ -157,10 +212,11 @@ def classify_polygons(
     overlap = frac[box_id, cluster_id]
     whole = overlap > thresholds.cluster_overlap
     # points mode: the centroid of the cluster's points inside the box
-    weights = tab.inside[box_id] & (labels[None, :] == cluster_id[:, None])
-    n_in = weights.sum(axis=1)
-    in_box = (weights.astype(np.float64) @ points_base) / np.maximum(n_in, 1)[:, None]
-    position = np.where(whole[:, None], clusters.centroid_m[cluster_id], in_box)
+    surface = np.where(
+        whole[:, None], clusters.centroid_m[cluster_id], pair_m[box_id, cluster_id]
+    ).reshape(-1, 3)
+    origin = np.zeros(3) if sensor_origin_m is None else np.asarray(sensor_origin_m)
+    position = body_axis(surface, origin, thresholds.body_radius_m)
     n = len(box_id)
     nan = np.full(n, np.nan)
     return Matches(
@@ -168,8 +224,10 @@ def classify_polygons(
         cluster_id=cluster_id.astype(np.int64),
         mode=np.where(whole, MatchMode.CLUSTER.value, MatchMode.POINTS.value),
         overlap=overlap,
-        n_points=np.where(whole, clusters.n_points[cluster_id], n_in).astype(np.int64),
-        position_m=position.reshape(-1, 3),
+        n_points=np.where(
+            whole, clusters.n_points[cluster_id], tab.n_in[box_id, cluster_id]
+        ).astype(np.int64),
+        position_m=position,
         ground_z_m=clusters.ground_z_m[cluster_id],
         box_height_px=boxes[box_id, 3] - boxes[box_id, 1],
         range_m=np.hypot(position[:, 0], position[:, 1]),
@@ -178,6 +236,55 @@ def classify_polygons(
         expected_max_px=nan.copy(),
         in_bounds=np.ones(n, dtype=bool),
     )
+
+
+def body_axis(surface_m: F64, sensor_origin_m: F64, radius_m: float) -> F64:
+    """The body axis behind the centroid of the lidar returns on a body of `radius_m`.
+
+    A lidar samples a round body evenly in azimuth, i.e. evenly across its width as seen
+    from the sensor, so the returns' centroid lies (pi/4) * radius in front of the axis
+    (the mean depth of a half circle sampled evenly across its diameter): move it that
+    far away from the sensor, horizontally.
+    """
+    out = np.array(surface_m, dtype=np.float64).reshape(-1, 3)
+    if radius_m <= 0 or len(out) == 0:
+        return out
+    d = out[:, :2] - sensor_origin_m[:2]
+    norm = np.hypot(d[:, 0], d[:, 1])
+    unit = d / np.maximum(norm, 1e-9)[:, None]
+    out[:, :2] += unit * (np.pi / 4 * radius_m)
+    return out
+
+
+def feet_agree(
+    boxes_xyxy: F64,
+    pair_m: F64,
+    ground_z_m: F64,
+    eligible: Bool,
+    *,
+    camera: CameraModel,
+    base_to_camera: F64,
+    tolerance: float,
+    edge_px: float = 2.0,
+) -> Bool:
+    """(M, K): the box's bottom edge is within `tolerance` box heights of the feet of a person
+    standing at the centroid of the cluster's points in the box (eligible pairs only).
+
+    A box cut by the image's bottom edge shows no feet: every eligible cluster agrees.
+    """
+    out = np.zeros(eligible.shape, dtype=bool)
+    m, k = np.nonzero(eligible)
+    if m.size == 0:
+        return out
+    feet = np.column_stack([pair_m[m, k, :2], ground_z_m[k]])
+    cam = feet @ base_to_camera[:3, :3].T + base_to_camera[:3, 3]
+    uv, valid = camera.project(cam)
+    box = boxes_xyxy[m]
+    cut = box[:, 3] >= camera.height - 1 - edge_px
+    with np.errstate(invalid="ignore"):
+        near = valid & (np.abs(uv[:, 1] - box[:, 3]) <= tolerance * (box[:, 3] - box[:, 1]))
+    out[m, k] = near | cut
+    return out
 
 
 def _empty() -> Matches:

@@ -59,7 +59,8 @@ class Objects:
     """The camera-independent 3D detection of one scan, in base_link.
 
     `label` has one entry per input point: its cluster id or a `PointLabel`; `clustered`
-    the indices of the points with a cluster id. `hulls` maps
+    the indices of the points with a cluster id; `sensor_origin_m` the lidar's position.
+    `hulls` maps
     cluster ids to ground-plane hulls (all clusters with `all_hulls`, else filled in by
     `fuse_camera` for the matched ones).
     """
@@ -70,6 +71,7 @@ class Objects:
     clustered: I64
     clusters: cl.Clusters
     hulls: dict[int, shapely.Geometry]
+    sensor_origin_m: F64
 
 
 def remove_self_and_far(points_base: F64, config: FusionConfig) -> npt.NDArray[np.bool_]:
@@ -131,6 +133,7 @@ def detect_objects(
         clustered=clustered,
         clusters=clusters,
         hulls=hulls,
+        sensor_origin_m=np.asarray(lidar_to_base, dtype=np.float64)[:3, 3].copy(),
     )
 
 
@@ -161,6 +164,8 @@ def thresholds(config: FusionConfig) -> MatchThresholds:
         points_overlap=config.points_overlap,
         group_boxes=config.group_boxes,
         min_box_points=config.min_box_points,
+        feet_tolerance=config.feet_tolerance,
+        body_radius_m=config.body_radius_m,
     )
 
 
@@ -190,6 +195,9 @@ def fuse_camera(
         points_base=xyz,
         clusters=objects.clusters,
         thresholds=thresholds(config),
+        camera=camera,
+        base_to_camera=base_to_camera,
+        sensor_origin_m=objects.sensor_origin_m,
     )
     found = check_bounds(
         found,

@@ -56,6 +56,17 @@ def profile_figure(profile: Profile, title: str | None = None) -> Figure:
         bottom += height
     for xi, n in zip(x, profile.table["n_samples"], strict=True):
         ax.text(float(xi), 1.01, f"n={n}", ha="center", va="bottom", fontsize=7)
+        if n == 0:
+            ax.text(
+                float(xi),
+                0.5,
+                "no samples",
+                ha="center",
+                va="center",
+                fontsize=7,
+                rotation=90,
+                color="#777777",
+            )
     ax.set_xticks(x, bins)
     ax.set_xlabel("pedestrian density (persons in the front camera)")
     ax.set_ylabel("fraction of frames")

@@ -23,6 +23,7 @@ from csc.style import save
 
 FRAMES = "frames.parquet"
 ODOMETRY = "odometry.parquet"
+INCOMPLETE = ".csc-incomplete"  # csc.extract.tables.INCOMPLETE: tables being replaced
 
 
 class ProfileError(CscError):
@@ -46,6 +47,12 @@ def extracted_drives(data_dir: Path) -> list[Path]:
     drives = sorted(
         p.parent for p in data_dir.glob(f"*/{FRAMES}") if (p.parent / ODOMETRY).is_file()
     )
+    for folder in drives:
+        if (folder / INCOMPLETE).exists():
+            raise ProfileError(
+                f"{folder}: its extraction was interrupted while writing the tables; re-run "
+                "`csc extract` (it redoes only the unfinished drives)"
+            )
     if not drives:
         raise ProfileError(
             f"{data_dir}: no extracted drives (no <drive>/{FRAMES} and {ODOMETRY}); "
