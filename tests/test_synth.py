@@ -174,20 +174,51 @@ def test_lidar_points_of_a_person_fall_in_their_true_box(shared_drive: SynthResu
     assert checked >= 20
 
 
-def test_true_box_is_where_the_sprite_was_drawn(shared_drive: SynthResult) -> None:
-    _, records = _read(shared_drive.bag)
-    images = {r.frame_index: r for r in records if isinstance(r, ImageRecord)}
-    persons = pd.read_parquet(shared_drive.truth_persons)
-    big = persons[(persons.y2 - persons.y1 > 60) & (persons.hidden == 0)].head(8)
-    assert len(big) >= 3
-    from csc.synth.camera import Camera  # the background alone, to diff against
+@pytest.mark.parametrize(("ahead_m", "left_m"), [(6.0, 1.5), (12.0, -2.0), (25.0, 3.0)])
+def test_true_box_is_where_the_sprite_was_drawn(ahead_m: float, left_m: float) -> None:
+    """One person rendered into the scene: the pixels that change are the true box."""
+    from csc.synth.camera import Camera
+    from csc.synth.lidar import MAX_RANGE_M
+    from csc.synth.pedestrians import People
+    from csc.synth.raycast import near
+    from csc.synth.rig import default_rig
+    from csc.synth.sprites import load_sprites
+    from csc.synth.world import build_world, campus_route
 
-    for row in big.itertuples():
-        frame = images[row.frame_index].decode().astype(np.int16)
-        # the sprite changes the frame inside its box much more than just outside it
-        box = frame[row.y1 : row.y2, row.x1 : row.x2]
-        assert box.std() > 20
-    assert Camera is not None
+    route = campus_route()
+    world = build_world(route)
+    camera = Camera(default_rig(960, 604), world, reduce=4)
+    s_car = SHARED_START_M
+    x, y, yaw = (float(v) for v in route.pose(s_car))
+    px, py = route.to_world(s_car + ahead_m, left_m)
+
+    def people(n: int) -> People:
+        one = np.ones(n)
+        return People(
+            person_id=np.arange(n, dtype=np.int64),
+            x_m=np.atleast_1d(px)[:n] * one,
+            y_m=np.atleast_1d(py)[:n] * one,
+            s_m=(s_car + ahead_m) * one,
+            d_m=left_m * one,
+            height_m=1.75 * one,
+            radius_m=0.25 * one,
+            sprite=np.zeros(n, dtype=np.int64),
+        )
+
+    walls, poles = near(np.array([x, y, 0.0], np.float32), world.walls, world.poles, MAX_RANGE_M)
+    kind = world.pole_kind[np.hypot(world.poles.x - x, world.poles.y - y) < MAX_RANGE_M]
+    scene = {"walls": walls, "poles": poles, "pole_kind": kind, "sprites": load_sprites()}
+    empty, none_drawn = camera.render((x, y, yaw), people=people(0), **scene)
+    image, drawn = camera.render((x, y, yaw), people=people(1), **scene)
+    assert none_drawn == [] and len(drawn) == 1
+    changed = np.abs(image.astype(np.int16) - empty.astype(np.int16)).max(axis=2) > 8
+    ys, xs = np.nonzero(changed)
+    got = (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+    x1, y1, x2, y2 = drawn[0].box
+    inter = max(0, min(x2, got[2]) - max(x1, got[0])) * max(0, min(y2, got[3]) - max(y1, got[1]))
+    union = (x2 - x1) * (y2 - y1) + (got[2] - got[0]) * (got[3] - got[1]) - inter
+    assert inter / union > 0.85, (drawn[0].box, got)
+    assert changed[y1:y2, x1:x2].sum() == changed.sum()  # nothing drawn outside the box
 
 
 def test_detector_finds_near_people(shared_drive: SynthResult) -> None:
