@@ -7,7 +7,7 @@ from pathlib import Path
 
 import cv2
 
-MAX_WIDTH_PX = 1100
+MAX_WIDTH_PX = 900
 
 
 def shrink(src: Path, dest: Path) -> Path:
