@@ -543,6 +543,10 @@ def figures(
     ] = None,
     config: ConfigOption = None,
     pdf: Annotated[bool, typer.Option(help="Also write each figure as PDF.")] = False,
+    evaluation: Annotated[
+        Path | None,
+        typer.Option(help="bench.pedestrians' per_bin.csv: draw 3D precision/recall vs range."),
+    ] = None,
 ) -> None:
     """Every figure and table of the paper's results, rebuilt from extracted drives."""
     from csc.controller.replay import check_scales
@@ -554,7 +558,13 @@ def figures(
     zones = load_segments(_segments_file(segments, data))
     dirs = FigureDirs(data, profiles, replay_dir, out)
     written = build_figures(
-        dirs, zones, cfg, scales=scales, pdf=pdf, say=lambda m: typer.echo(m, err=True)
+        dirs,
+        zones,
+        cfg,
+        scales=scales,
+        pdf=pdf,
+        evaluation=evaluation,
+        say=lambda m: typer.echo(m, err=True),
     )
     typer.echo(f"wrote {len(written)} figures and tables into {out}:")
     for path in written:

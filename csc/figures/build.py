@@ -30,7 +30,7 @@ from csc.atomic import write_csv, write_text
 from csc.config import Config
 from csc.controller.plot import histogram_figure, timeline_figure
 from csc.controller.replay import replay_all
-from csc.figures.plots import binding_figure
+from csc.figures.plots import binding_figure, evaluation_figure
 from csc.figures.tables import lookup_table, to_latex, to_markdown
 from csc.fusion.sanity_plot import sanity_figure
 from csc.profile.plot import profile_figure
@@ -73,9 +73,14 @@ def build_figures(
     *,
     scales: Sequence[float] = DEFAULT_SCALES,
     pdf: bool = False,
+    evaluation: Path | None = None,
     say: Callable[[str], None] = lambda _m: None,
 ) -> list[Path]:
-    """Every figure and table; returns the files written under `dirs.out`."""
+    """Every figure and table; returns the files written under `dirs.out`.
+
+    EVALUATION, if given, is `bench.pedestrians`' `per_bin.csv` (3D precision and recall
+    against range on synthetic ground truth), drawn as `pedestrians_eval.png`.
+    """
     written: list[Path] = []
     samples = load_samples(dirs.data, segments, config)
     tables: dict[str, pd.DataFrame] = {}
@@ -123,6 +128,14 @@ def build_figures(
     written.append(save(histogram_figure(timelines, scales), dirs.out / "histogram.png", pdf=pdf))
     metrics = pd.read_csv(result.metrics_csv)
     written.append(save(binding_figure(metrics), dirs.out / "binding.png", pdf=pdf))
+    if evaluation is not None:
+        written.append(
+            save(
+                evaluation_figure(_read_evaluation(evaluation)),
+                dirs.out / "pedestrians_eval.png",
+                pdf=pdf,
+            )
+        )
     overlay = best_overlay(dirs.data)
     if overlay is not None:
         written.append(_jpeg_to_png(overlay, dirs.out / "overlay.png"))
@@ -200,3 +213,19 @@ def _jpeg_to_png(src: Path, dest: Path) -> Path:
         if ok:
             tmp.write_bytes(data.tobytes())
     return dest
+
+
+def _read_evaluation(path: Path) -> pd.DataFrame:
+    from csc.errors import CscError  # noqa: PLC0415
+
+    try:
+        table = pd.read_csv(path)
+    except (OSError, ValueError) as err:
+        raise CscError(f"{path}: unreadable evaluation table ({err})") from None
+    needed = {"range_low_m", "range_high_m", "recall", "precision"}
+    if not needed <= set(table.columns):
+        raise CscError(
+            f"{path}: not an evaluation table (needs {', '.join(sorted(needed))}); "
+            "it is written by `python -m bench pedestrians`"
+        )
+    return table

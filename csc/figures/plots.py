@@ -39,18 +39,24 @@ def binding_figure(metrics: pd.DataFrame) -> Figure:
     return fig
 
 
-def evaluation_figure(per_bin: pd.DataFrame, title: str) -> Figure:
-    """Precision and recall of the 3D pedestrians per range bin, with counts."""
-    fig = figure(SINGLE_COLUMN_IN)
-    ax = fig.add_subplot()
-    mid = (per_bin["range_low_m"] + per_bin["range_high_m"]) / 2
-    ax.plot(mid, per_bin["recall"], "o-", color="#1b9e77", label="recall")
-    ax.plot(mid, per_bin["precision"], "s-", color="#d95f02", label="precision")
-    for x, n in zip(mid, per_bin["n_true"], strict=True):
-        ax.annotate(f"n={n}", (x, 0.02), ha="center", fontsize=6, color="#555555")
-    ax.set_xlabel("range from the vehicle (m)")
-    ax.set_ylabel("share")
-    ax.set_ylim(0, 1.05)
-    ax.set_title(title)
-    ax.legend(frameon=False, loc="lower left")
+def evaluation_figure(per_bin: pd.DataFrame) -> Figure:
+    """Recall (left) and precision (right) of the 3D pedestrians against range, one line per
+    run of `bench.pedestrians` (true boxes, detector boxes), before the sanity check."""
+    raw = per_bin[per_bin["check"] == "raw"] if "check" in per_bin else per_bin
+    runs = list(dict.fromkeys(raw["run"])) if "run" in raw else [""]
+    fig = figure((SINGLE_COLUMN_IN[0] * 2, SINGLE_COLUMN_IN[1]))
+    axes = fig.subplots(1, 2, sharey=True)
+    colours = ("#1b9e77", "#7570b3", "#d95f02", "#666666")
+    for i, run in enumerate(runs):
+        part = raw[raw["run"] == run] if run else raw
+        mid = (part["range_low_m"] + part["range_high_m"]) / 2
+        for ax, col in zip(axes, ("recall", "precision"), strict=True):
+            ax.plot(mid, part[col], "o-", color=colours[i % len(colours)], label=run or col)
+    for ax, col in zip(axes, ("recall", "precision"), strict=True):
+        ax.axvline(15.0, color="black", lw=0.6, ls=":")
+        ax.set_xlabel("range from the vehicle (m)")
+        ax.set_title(f"3D pedestrians: {col}")
+        ax.set_ylim(0, 1.05)
+    axes[0].set_ylabel("share")
+    axes[1].legend(loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
     return fig
