@@ -58,6 +58,8 @@ def draw_overlay(
             cv2.rectangle(out, (x1, y1), (x2, y2), colour, 1)
     uv, labels = fusion.cloud[:, 3:5], fusion.cloud_label
     m = fusion.matches
+    font = max(0.5, out.shape[1] / 1900)  # readable on a 960 px frame and on 1920 px
+    placed: list[tuple[int, int, int, int]] = []
     for i in range(len(m)):
         colour = _bgr(PALETTE[i % len(PALETTE)])
         x1, y1, x2, y2 = boxes[m.box_id[i]]
@@ -68,6 +70,15 @@ def draw_overlay(
         _dots(out, uv[sel], colour, radius_px)
         p1 = (round(x1), round(y1))
         cv2.rectangle(out, p1, (round(x2), round(y2)), colour, 2)
-        label = f"{m.range_m[i]:.1f} m {m.mode[i]}"
-        cv2.putText(out, label, (p1[0], max(p1[1] - 6, 12)), 0, 0.6, colour, 2, cv2.LINE_AA)
+        label = f"{m.range_m[i]:.1f} m"
+        (tw, th), _ = cv2.getTextSize(label, 0, font, 1)
+        x, y = p1[0], max(p1[1] - 4, th + 2)
+        while any(_overlaps((x, y - th, x + tw, y), r) for r in placed) and y > th + 2:
+            y -= th + 3  # stack labels of neighbouring boxes instead of overprinting them
+        placed.append((x, y - th, x + tw, y))
+        cv2.putText(out, label, (x, y), 0, font, colour, 1, cv2.LINE_AA)
     return out
+
+
+def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
