@@ -97,11 +97,6 @@ def is_current(folder: Path, key: Mapping[str, Any]) -> dict[str, Any] | None:
     return manifest if all((folder / name).is_file() for name in names) else None
 
 
-def invalidate(folder: Path) -> None:
-    """Remove the manifest (csc.extract.tables.write_tables does so before replacing tables)."""
-    (folder / MANIFEST).unlink(missing_ok=True)
-
-
 def write(folder: Path, manifest: Mapping[str, Any]) -> None:
     text = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
     write_atomic(folder / MANIFEST, lambda tmp: tmp.write_text(text, encoding="utf-8"))
