@@ -270,7 +270,7 @@ def extract(
         bool, typer.Option("--no-detect", help="List the frames without detecting persons.")
     ] = False,
 ) -> None:
-    """Read each drive once into tables under OUT/<drive>/ (odometry, frames, detections, scans).
+    """Read each drive once into tables under OUT/<drive>/ (odometry, frames, persons, 3D).
 
     A drive whose manifest.json matches its inputs, config and csc version is skipped.
     A drive that fails is reported and the others go on; the exit status is then 1.
