@@ -50,7 +50,7 @@ from csc.bags.records import (
     Record,
     TransformRecord,
 )
-from csc.bags.writer import BagWriter, bag_path
+from csc.bags.writer import STORAGES, BagWriter, bag_path
 from csc.config import Config, ExtractConfig
 from csc.errors import CscError
 from csc.extract import ExtractOptions, extract_drives
@@ -58,7 +58,6 @@ from csc.extract.tables import INCOMPLETE, MANIFEST
 from tests.factory import write_bag, write_usyd_drive
 from tests.test_extract import FakeFactory, drive_records
 
-STORAGES = ("ros1", "mcap", "sqlite3")
 STEM = "2018-03-08-14-30-00_Dataset_year"
 ODO_COLUMNS = ("t", "t_receive", "speed_mps", "yaw_rate", "x", "y")
 OUTCOMES = ("recovered", "refused", "traceback", "hang", "wrong")
