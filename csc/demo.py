@@ -56,9 +56,14 @@ class DemoResult:
 def _synth_one(drive: DemoDrive, folder: Path, minutes: float) -> str:
     from csc.synth import SynthParams, synthesize  # noqa: PLC0415
 
-    done = folder / f"{drive.stem}.segments.geojson"
-    if done.is_file() and any(folder.glob(f"{drive.stem}.truth.scans.parquet")):
+    done = folder / f".{drive.stem}.synth-done"  # written once synthesize has returned
+    if done.is_file():
         return f"{drive.week}: already synthesised"
+    for partial in folder.glob(f"{drive.stem}*"):  # an interrupted earlier run's files
+        if partial.is_dir():
+            shutil.rmtree(partial)
+        else:
+            partial.unlink()
     params = SynthParams(stem=drive.stem, start_m=drive.start_m)
     r = synthesize(
         folder,
@@ -68,6 +73,7 @@ def _synth_one(drive: DemoDrive, folder: Path, minutes: float) -> str:
         storage=drive.storage,
         params=params,
     )
+    done.touch()
     kind = f"{drive.layout}/{drive.storage}"
     return f"{drive.week}: {r.duration_s:.0f} s {kind} drive in {r.seconds:.0f} s"
 

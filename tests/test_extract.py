@@ -26,10 +26,11 @@ from csc.bags.records import (
 from csc.bags.writer import BagWriter, H264Writer
 from csc.config import Config, DetectorConfig, ExtractConfig
 from csc.extract import DriveOutput, FrameBoxes, ScanStage, extract_drive
-from csc.extract.odometry import curvature, join_by_time, yaw_from_quaternion
+from csc.extract.odometry import curvature, yaw_from_quaternion
 from csc.extract.pipeline import FrameSampler, auto_reduce
 from csc.extract.scans import NearestFrames
 from csc.extract.tables import TABLES
+from csc.timejoin import join_by_time
 from tests.factory import T0, camera_info, level, sample_records, write_bag
 
 STEM = "2018-03-08-14-30-00_Dataset_year"

@@ -14,10 +14,11 @@ from hypothesis import strategies as st
 from csc.config import Config, ProfileConfig
 from csc.profile.binning import DensityBins, SpeedBins
 from csc.profile.paper import paper_table
-from csc.profile.samples import drive_samples, interpolate_at
+from csc.profile.samples import drive_samples
 from csc.profile.store import ProfileError, load_samples, profile_for, write_profile
 from csc.profile.table import TABLE_COLUMNS, build_profile
 from csc.segments import parse_segments
+from csc.timejoin import join_by_time
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -91,7 +92,7 @@ def test_a_known_speed_law_is_given_back() -> None:
 def test_interpolation_respects_gaps_and_span() -> None:
     t = np.array([0.0, 1.0, 2.0, 10.0, 11.0])
     v = np.array([0.0, 10.0, 20.0, 100.0, 110.0])
-    got = interpolate_at(np.array([-0.5, 0.5, 2.0, 5.0, 10.5, 11.5]), t, v)
+    got = join_by_time(np.array([-0.5, 0.5, 2.0, 5.0, 10.5, 11.5]), t, v, max_gap_s=1.0)
     assert got[1] == pytest.approx(5.0)
     assert got[2] == pytest.approx(20.0)
     assert got[4] == pytest.approx(105.0)

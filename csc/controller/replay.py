@@ -35,6 +35,7 @@ from csc.profile.store import (
     fit_sanity_check,
     front_camera,
     read_sanity,
+    read_table,
 )
 from csc.segments import Segments
 from csc.style import save
@@ -76,28 +77,17 @@ def built_profiles(profiles_dir: Path) -> dict[str, pd.DataFrame]:
     return tables
 
 
-def _read_table(path: Path, columns: Sequence[str], what: str) -> pd.DataFrame:
-    try:
-        table = pd.read_parquet(path)
-    except FileNotFoundError:
-        raise ReplayError(f"{path}: no {what} table; re-run `csc extract` on this drive") from None
-    except (OSError, ValueError) as err:
-        raise ReplayError(f"{path}: unreadable {what} table ({err}); re-run csc extract") from None
-    missing = [c for c in columns if c not in table]
-    if missing:
-        raise ReplayError(f"{path}: {what} table lacks {', '.join(missing)}; re-run csc extract")
-    return table
-
-
 def load_drive(folder: Path) -> tuple[DriveInputs, list[str]]:
     notes = []
-    odometry = _read_table(folder / ODOMETRY, ("t", "speed_kph", "yaw_rate"), "odometry")
+    odometry = read_table(
+        folder / ODOMETRY, ("t", "speed_kph", "yaw_rate"), ("lat", "lon"), what="odometry"
+    )
     if len(odometry) < 2:
         raise ReplayError(f"{folder / ODOMETRY}: the drive has no odometry to replay")
-    frames = _read_table(folder / FRAMES, ("t", "n_persons"), "frames")
+    frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",), what="frames")
     ped_path = folder / PEDESTRIANS
     if ped_path.is_file():
-        peds = _read_table(ped_path, PED_COLUMNS, "pedestrians")
+        peds = read_table(ped_path, PED_COLUMNS, None, what="pedestrians")
     else:
         peds = pd.DataFrame({c: pd.Series(dtype=float) for c in PED_COLUMNS})
         notes.append(f"{folder.name}: no {PEDESTRIANS}: proximity layer undefined")

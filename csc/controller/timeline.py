@@ -35,8 +35,9 @@ from csc.controller.final import (
 from csc.controller.legal import legal_kph
 from csc.controller.path import along_path, curvature_from_yaw_rate
 from csc.controller.proximity import SpeedLaw, proximity_kph
-from csc.profile.samples import interpolate_at
+from csc.profile.samples import MAX_GAP_S
 from csc.segments import Segments, label_rows
+from csc.timejoin import join_by_time
 
 F64 = npt.NDArray[np.float64]
 SCAN_HOLD_S = 0.15  # a VLP-16 scan (10 Hz) stands for the steps until the next one
@@ -142,8 +143,8 @@ def prepare(
     odo = drive.odometry.sort_values("t")
     t = step_grid(odo, cfg.step_s)
     t_o = odo["t"].to_numpy(np.float64)
-    driver = interpolate_at(t, t_o, odo["speed_kph"].to_numpy(np.float64))
-    yaw = interpolate_at(t, t_o, odo["yaw_rate"].to_numpy(np.float64))
+    driver = join_by_time(t, t_o, odo["speed_kph"].to_numpy(np.float64), max_gap_s=MAX_GAP_S)
+    yaw = join_by_time(t, t_o, odo["yaw_rate"].to_numpy(np.float64), max_gap_s=MAX_GAP_S)
     curvature = curvature_from_yaw_rate(np.nan_to_num(yaw), np.nan_to_num(driver) / 3.6)
     lat = _column(odo, "lat", t)
     lon = _column(odo, "lon", t)
@@ -233,4 +234,5 @@ def timeline(steps: Steps, scales: Sequence[float], config: Config) -> pd.DataFr
 def _column(table: pd.DataFrame, name: str, t: F64) -> F64:
     if name not in table:
         return np.full(t.shape, np.nan)
-    return interpolate_at(t, table["t"].to_numpy(np.float64), table[name].to_numpy(np.float64))
+    t_table = table["t"].to_numpy(np.float64)
+    return join_by_time(t, t_table, table[name].to_numpy(np.float64), max_gap_s=MAX_GAP_S)

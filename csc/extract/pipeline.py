@@ -50,6 +50,7 @@ from csc.extract.tables import (
     remove_leftovers,
     write_tables,
 )
+from csc.timejoin import join_by_time
 
 log = logging.getLogger(__name__)
 
@@ -438,7 +439,7 @@ class _Pass:
         t, speed, yaw_rate = col("t"), col("speed_mps"), col("yaw_rate")
         quat = np.stack([col("qx"), col("qy"), col("qz"), col("qw")], axis=1)
         fixes = np.stack([self.gps.numpy("lat"), self.gps.numpy("lon")], axis=1)
-        latlon = odometry.join_by_time(t, self.gps.numpy("t"), fixes, max_gap_s=cfg.gps_max_gap_s)
+        latlon = join_by_time(t, self.gps.numpy("t"), fixes, max_gap_s=cfg.gps_max_gap_s)
         columns = {
             "t": t,
             "t_receive": col("t_receive"),

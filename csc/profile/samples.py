@@ -14,35 +14,10 @@ import numpy.typing as npt
 import pandas as pd
 
 from csc.segments import UNLABELLED, Segments, label_rows
+from csc.timejoin import join_by_time
 
 SAMPLE_COLUMNS = ("drive", "t", "n_persons", "speed_kph", "lat", "lon", "road_type")
 MAX_GAP_S = 1.0
-
-
-def interpolate_at(
-    t_query: npt.NDArray[np.float64],
-    t: npt.NDArray[np.float64],
-    values: npt.NDArray[np.float64],
-    max_gap_s: float = MAX_GAP_S,
-) -> npt.NDArray[np.float64]:
-    """VALUES (sampled at sorted T, NaNs ignored) at T_QUERY; NaN where no data is near."""
-    ok = np.isfinite(values) & np.isfinite(t)
-    if not ok.all():
-        t, values = t[ok], values[ok]
-    out = np.full(t_query.shape, np.nan)
-    if t.size == 0:
-        return out
-    if t.size > 1 and not (t[1:] >= t[:-1]).all():  # tables are written sorted: rarely taken
-        order = np.argsort(t, kind="stable")
-        t, values = t[order], values[order]
-    right = np.clip(np.searchsorted(t, t_query, side="left"), 0, t.size - 1)
-    left = np.clip(right - 1, 0, t.size - 1)
-    exact = t[right] == t_query
-    inside = (t_query >= t[0]) & (t_query <= t[-1])
-    near = exact | ((t[right] - t[left]) <= max_gap_s)
-    keep = inside & near
-    out[keep] = np.interp(t_query[keep], t, values)
-    return out
 
 
 def drive_samples(
@@ -56,7 +31,7 @@ def drive_samples(
     f = frames[frames["camera"] == camera] if "camera" in frames else frames
     t_f = f["t"].to_numpy(np.float64)
     t_o = odometry["t"].to_numpy(np.float64)
-    speed = interpolate_at(t_f, t_o, odometry["speed_kph"].to_numpy(np.float64))
+    speed = join_by_time(t_f, t_o, odometry["speed_kph"].to_numpy(np.float64), max_gap_s=MAX_GAP_S)
     lat = _column_at(t_f, odometry, "lat")
     lon = _column_at(t_f, odometry, "lon")
     if segments is None:
@@ -84,4 +59,5 @@ def _column_at(
 ) -> npt.NDArray[np.float64]:
     if name not in table:
         return np.full(t_query.shape, np.nan)
-    return interpolate_at(t_query, table["t"].to_numpy(np.float64), table[name].to_numpy(float))
+    t = table["t"].to_numpy(np.float64)
+    return join_by_time(t_query, t, table[name].to_numpy(np.float64), max_gap_s=MAX_GAP_S)

@@ -61,20 +61,30 @@ def extracted_drives(data_dir: Path) -> list[Path]:
     return drives
 
 
-def _read(path: Path, columns: Sequence[str], optional: Sequence[str] = ()) -> pd.DataFrame:
+def read_table(
+    path: Path, columns: Sequence[str], optional: Sequence[str] | None = (), *, what: str = ""
+) -> pd.DataFrame:
+    """An extracted table with its required COLUMNS and those of OPTIONAL it has (None: all).
+
+    A missing, unreadable or incomplete table is one line naming it and saying to re-run
+    csc extract.
+    """
+    kind = f"{what} table" if what else "table"
     try:
-        have = set(pq.read_schema(path).names)
-        wanted = [c for c in dict.fromkeys((*columns, *optional)) if c in have]
+        have = pq.read_schema(path).names
+        extra = have if optional is None else optional
+        wanted = [c for c in dict.fromkeys((*columns, *extra)) if c in have]
         arrow = pq.read_table(path, columns=wanted)
         # numpy columns straight from arrow: a third of the time of to_pandas on 50 Hz tables
         table = pd.DataFrame({c: arrow.column(c).to_numpy() for c in wanted}, copy=False)
+    except FileNotFoundError:
+        raise ProfileError(f"{path}: no {kind}; re-run `csc extract` on this drive") from None
     except (OSError, ValueError) as err:
-        raise ProfileError(
-            f"{path}: unreadable table ({err}); re-run `csc extract --force`"
-        ) from None
+        msg = f"{path}: unreadable {kind} ({err}); re-run `csc extract --force`"
+        raise ProfileError(msg) from None
     missing = [c for c in columns if c not in table]
     if missing:
-        raise ProfileError(f"{path}: missing column(s) {', '.join(missing)}; re-run csc extract")
+        raise ProfileError(f"{path}: {kind} lacks {', '.join(missing)}; re-run csc extract")
     return table
 
 
@@ -88,8 +98,10 @@ def load_samples(data_dir: Path, segments: Segments | None, config: Config) -> p
     camera = front_camera(config)
     parts = []
     for folder in extracted_drives(data_dir):
-        frames = _read(folder / FRAMES, ("t", "n_persons"), ("camera",))
-        odometry = _read(folder / ODOMETRY, ("t", "speed_kph"), ("lat", "lon"))
+        frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",), what="frames")
+        odometry = read_table(
+            folder / ODOMETRY, ("t", "speed_kph"), ("lat", "lon"), what="odometry"
+        )
         parts.append(drive_samples(folder.name, frames, odometry, segments, camera))
     return pd.concat(parts, ignore_index=True)
 
@@ -146,7 +158,7 @@ def all_matches(data_dir: Path) -> pd.DataFrame:
         path = folder / PEDESTRIANS
         if path.is_file():
             needed = ("t", "box_height_px", "camera_range_m")
-            table = _read(path, needed, tuple(pq.read_schema(path).names))
+            table = read_table(path, needed, None, what="pedestrians")
             parts.append(table.assign(drive=folder.name))
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
 
