@@ -10,7 +10,17 @@ import importlib
 import sys
 
 # In pipeline order; a module is skipped (with a line saying so) until it exists.
-BENCHMARKS = ("reader", "synth", "detect", "extract", "fusion", "pedestrians", "profile", "replay")
+BENCHMARKS = (
+    "reader",
+    "synth",
+    "detect",
+    "extract",
+    "fusion",
+    "pedestrians",
+    "profile",
+    "replay",
+    "validity",
+)
 
 
 def main(argv: list[str]) -> int:

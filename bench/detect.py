@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from csc.assets import asset_path
+from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import Detections, Detector, load_detector
 from csc.detect.decode import iou_matrix
@@ -39,7 +39,8 @@ from csc.detect.preprocess import read_image
 
 TARGET_RATIO = 1.5
 THREADS = 2
-PHOTOS = ("bus.jpg", "person.jpg")
+PHOTOS = tuple(n for n in ("bus.jpg", "person.jpg") if is_fetched(n))  # person.jpg: optional
+INPUT_PX = 416  # the size the earlier figures were measured at; 608 is the default now
 U8 = NDArray[np.uint8]
 Engine = Callable[[Sequence[U8]], list[Detections]]
 
@@ -151,8 +152,8 @@ def machine_line(device: str) -> str:
 def build_engines(
     batch: int, device: str, *, eager: bool
 ) -> tuple[dict[str, Engine], dict[str, Detector]]:
-    base = DetectorConfig(batch_size=batch, device=device)
-    bf16 = DetectorConfig(batch_size=batch, device=device, bf16=True)
+    base = DetectorConfig(batch_size=batch, device=device, input_size=INPUT_PX)
+    bf16 = DetectorConfig(batch_size=batch, device=device, bf16=True, input_size=INPUT_PX)
     ours = {"csc fp32": load_detector(base), "csc bf16": load_detector(bf16)}
     if eager:  # plain torch convs, without oneDNN's packed, fused kernels
         ours["csc fp32 eager"] = load_detector(base, pack=False)
@@ -168,7 +169,7 @@ def run(n_frames: int, runs: int, device: str, *, eager: bool = False) -> list[R
     print("csc detector benchmark (issue 4: YOLOv3 in torch vs OpenCV 4 DNN)")
     print(f"machine  {machine_line(device)}")
     print(
-        f"yolov3-tiny COCO weights, input 416, {THREADS} threads, {n_frames} frames "
+        f"yolov3-tiny COCO weights, input {INPUT_PX}, {THREADS} threads, {n_frames} frames "
         f"({', '.join(PHOTOS)} cycled), best of {runs}, csc on {device}"
     )
     rows: list[Row] = []

@@ -116,7 +116,10 @@ class DetectorConfig:
         0.45, "IoU above which overlapping boxes are merged", _unit_interval
     )
     input_size: int = _key(
-        416, "network input width and height in pixels (a multiple of 32)", _multiple_of_32
+        608,
+        "network input width and height in pixels (a multiple of 32); 608 finds people "
+        "20-25 m away that 416 misses (docs/detector.md)",
+        _multiple_of_32,
     )
     camera_hz: float = _key(5.0, "frames per second fed to the detector", _positive)
     batch_size: int = _key(8, "frames per detector batch", _positive)
@@ -169,7 +172,18 @@ class ControllerConfig:
     )
     decel_mps2: float = _key(1.5, "comfortable deceleration a (Autoware: 1.0-2.5)", _positive)
     reaction_time_s: float = _key(0.3, "reaction time t_r (Autoware: 0.3)", _non_negative)
-    stop_margin_m: float = _key(2.0, "distance m kept to a pedestrian when stopped", _non_negative)
+    stop_margin_m: float = _key(
+        2.0,
+        "distance m kept between the front bumper and a pedestrian when stopped "
+        "(Autoware's crosswalk module: 2.0)",
+        _non_negative,
+    )
+    front_offset_m: float = _key(
+        3.5,
+        "base_link (the rear axle, where the odometry is) to the front bumper: ranges are "
+        "from base_link, so the room to stop is r - front_offset_m - stop_margin_m",
+        _non_negative,
+    )
     ttc_s: float = _key(3.0, "time to collision for --method ttc", _positive)
     wheelbase_m: float = _key(2.7, "wheelbase L of the bicycle model", _positive)
     half_width_m: float = _key(0.9, "half the vehicle's width", _positive)

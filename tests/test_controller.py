@@ -21,13 +21,13 @@ from csc.controller.proximity import SpeedLaw, effective_range_m, proximity_kph
 from csc.controller.timeline import DriveInputs, drop_short_runs, prepare, timeline
 from csc.profile.binning import DensityBins
 
-CFG = ControllerConfig()  # a = 1.5 m/s², t_r = 0.3 s, m = 2 m, half width 0.9 m
+CFG = ControllerConfig()  # a = 1.5 m/s², t_r = 0.3 s, m = 2 m, f = 3.5 m, half width 0.9 m
 LAW = SpeedLaw.of(CFG)
 BINS = DensityBins.of([0, 3, 6, 9])
 
 
-def braking_kph(r: float, a: float = 1.5, tr: float = 0.3, m: float = 2.0) -> float:
-    return 3.6 * (-a * tr + math.sqrt((a * tr) ** 2 + 2 * a * max(0.0, r - m)))
+def braking_kph(r: float, a: float = 1.5, tr: float = 0.3, m: float = 2.0, f: float = 3.5) -> float:
+    return 3.6 * (-a * tr + math.sqrt((a * tr) ** 2 + 2 * a * max(0.0, r - f - m)))
 
 
 def one_step(x: float, y: float, scale: float = 3.0, curvature: float = 0.0) -> float:
@@ -41,7 +41,8 @@ def one_step(x: float, y: float, scale: float = 3.0, curvature: float = 0.0) -> 
 
 def test_pedestrian_on_the_path_at_10_m_gives_the_formula() -> None:
     assert one_step(10.0, 0.0) == pytest.approx(braking_kph(10.0))
-    assert braking_kph(10.0) == pytest.approx(16.09, abs=0.01)
+    # room = 10 - 3.5 - 2 = 4.5 m: v = -0.45 + sqrt(0.45² + 2·1.5·4.5) = 3.2517 m/s
+    assert braking_kph(10.0) == pytest.approx(11.706, abs=0.01)
     # inside the half-width still counts as on the path (d = 0)
     assert one_step(10.0, -0.9) == pytest.approx(braking_kph(10.0))
 
@@ -62,12 +63,12 @@ def test_behind_beyond_range_and_none_are_undefined() -> None:
 
 
 def test_within_the_stop_margin_the_speed_is_zero() -> None:
-    assert one_step(1.5, 0.0) == 0.0
+    assert one_step(5.4, 0.0) == 0.0  # 5.4 m from base_link: 1.9 m from the bumper
 
 
 def test_ttc_form() -> None:
     law = SpeedLaw.of(ControllerConfig(method="ttc", ttc_s=2.0))
-    assert law.speed_mps(12.0)[()] == pytest.approx(5.0)
+    assert law.speed_mps(15.5)[()] == pytest.approx(5.0)  # (15.5 - 3.5 - 2) / 2
 
 
 def test_curved_path_arc_length_and_offset() -> None:

@@ -7,6 +7,7 @@ same photos, its own preprocessing (`blobFromImage`) and NMS (`NMSBoxes`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import cv2
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from csc.assets import asset_path
+from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import Detections, Detector, load_detector
 from csc.detect.darknet import onednn_available
@@ -24,6 +25,11 @@ from csc.errors import DetectorError
 
 F32 = NDArray[np.float32]
 PHOTOS = ("bus.jpg", "person.jpg")
+# person.jpg is optional (Debian's darknet package): its tests skip where it is not fetched
+needs_person_jpg = pytest.mark.skipif(
+    not is_fetched("person.jpg"),
+    reason="person.jpg not fetched (optional: Debian package darknet, needs apt-get)",
+)
 
 # OpenCV 4.14 DNN, yolov3-tiny at 416, score >= 0.25, NMS 0.45: x1, y1, x2, y2, score
 BUS_PERSONS = np.array(
@@ -79,15 +85,15 @@ def assert_matches(
 
 @pytest.fixture(scope="module")
 def detector() -> Detector:
-    return load_detector(DetectorConfig())
+    return load_detector(DetectorConfig(input_size=416))  # the OpenCV references are at 416
 
 
 @pytest.fixture(scope="module")
 def photos() -> dict[str, NDArray[np.uint8]]:
-    return {name: read_image(asset_path(name)) for name in PHOTOS}
+    return {name: read_image(asset_path(name)) for name in PHOTOS if is_fetched(name)}
 
 
-@pytest.mark.parametrize("name", PHOTOS)
+@pytest.mark.parametrize("name", ["bus.jpg", pytest.param("person.jpg", marks=needs_person_jpg)])
 def test_same_persons_as_opencv(
     detector: Detector, photos: dict[str, NDArray[np.uint8]], name: str
 ) -> None:
@@ -124,15 +130,16 @@ def test_known_answer_bus(detector: Detector, photos: dict[str, NDArray[np.uint8
 
 def test_batches_give_the_per_frame_answers(photos: dict[str, NDArray[np.uint8]]) -> None:
     """Frames of different sizes, batched by batch_size (with a short last batch)."""
-    frames = [photos["bus.jpg"], photos["person.jpg"], photos["bus.jpg"][:540, :405]]
-    batched = load_detector(DetectorConfig(batch_size=2)).detect(frames)
-    single = load_detector(DetectorConfig(batch_size=1))
+    bus = photos["bus.jpg"]
+    frames = [bus, np.ascontiguousarray(bus[200:, ::-1]), bus[:540, :405]]
+    batched = load_detector(DetectorConfig(input_size=416, batch_size=2)).detect(frames)
+    single = load_detector(DetectorConfig(input_size=416, batch_size=1))
     assert len(batched) == 3
     for frame, got in zip(frames, batched, strict=True):
         (want,) = single.detect([frame])
         np.testing.assert_allclose(got.boxes_xyxy, want.boxes_xyxy, atol=0.05)
         np.testing.assert_allclose(got.scores, want.scores, atol=1e-4)
-    assert load_detector(DetectorConfig()).detect([]) == []
+    assert load_detector(DetectorConfig(input_size=416)).detect([]) == []
 
 
 @pytest.mark.parametrize(
@@ -143,7 +150,7 @@ def test_eager_torch_gives_the_packed_answer(
 ) -> None:
     """The default (oneDNN packed, fused convs on channels_last) against plain torch."""
     assert detector.packed == onednn_available()
-    eager = load_detector(DetectorConfig(channels_last=channels_last), pack=pack)
+    eager = load_detector(DetectorConfig(input_size=416, channels_last=channels_last), pack=pack)
     assert not eager.packed
     for image in photos.values():
         (want,) = detector.detect([image])
@@ -156,7 +163,7 @@ def test_eager_torch_gives_the_packed_answer(
 def test_bf16_keeps_count_and_boxes(
     detector: Detector, photos: dict[str, NDArray[np.uint8]], pack: bool
 ) -> None:
-    bf16 = load_detector(DetectorConfig(bf16=True), pack=pack)
+    bf16 = load_detector(DetectorConfig(input_size=416, bf16=True), pack=pack)
     assert bf16.packed == (pack and onednn_available())
     for image in photos.values():
         (want,) = detector.detect([image])
@@ -173,12 +180,13 @@ def test_letterbox_maps_boxes_back_to_the_image(
     square = np.full((1080, 1080, 3), 128, np.uint8)
     square[:, 135:945] = image
     (want,) = detector.detect([square])
-    (got,) = load_detector(DetectorConfig(letterbox=True)).detect([image])
+    (got,) = load_detector(DetectorConfig(input_size=416, letterbox=True)).detect([image])
     shifted = want.boxes_xyxy - np.array([135, 0, 135, 0], np.float32)
     assert len(got) >= 2
     assert_matches(got, shifted.clip(0, 1080), want.scores, min_iou=0.95, score_tol=0.03)
 
 
+@needs_person_jpg
 def test_gray_and_bgra_frames_are_converted(
     detector: Detector, photos: dict[str, NDArray[np.uint8]]
 ) -> None:
@@ -190,9 +198,10 @@ def test_gray_and_bgra_frames_are_converted(
     assert len(from_bgra) == 1
 
 
+@needs_person_jpg
 def test_more_classes_on_request(photos: dict[str, NDArray[np.uint8]]) -> None:
     """person.jpg also holds a dog and a horse (a `sheep` to YOLOv3-tiny)."""
-    multi = load_detector(DetectorConfig(classes=["person", "dog", "sheep"]))
+    multi = load_detector(DetectorConfig(input_size=416, classes=["person", "dog", "sheep"]))
     (found,) = multi.detect([photos["person.jpg"]])
     names = [multi.class_names[i] for i in found.class_ids]
     assert sorted(set(names)) == ["dog", "person", "sheep"]
@@ -225,13 +234,13 @@ def test_bad_frames_are_clear_errors(detector: Detector) -> None:
 
 def test_model_choice_errors(tmp_path: Path) -> None:
     with pytest.raises(DetectorError, match="needs your own weights: pass --weights"):
-        load_detector(DetectorConfig(model="yolov3"))
+        load_detector(DetectorConfig(input_size=416, model="yolov3"))
     with pytest.raises(DetectorError, match="'unicorn' is not among the model's classes"):
-        load_detector(DetectorConfig(classes=["unicorn"]))
+        load_detector(DetectorConfig(input_size=416, classes=["unicorn"]))
     names = tmp_path / "two.names"
     names.write_text("person\nbike\n")
     with pytest.raises(DetectorError, match=r"80 classes but .*two\.names lists 2"):
-        load_detector(DetectorConfig(), names=names)
+        load_detector(DetectorConfig(input_size=416), names=names)
 
 
 def test_cuda_without_gpu_is_a_clear_error() -> None:
@@ -240,4 +249,51 @@ def test_cuda_without_gpu_is_a_clear_error() -> None:
     if torch.cuda.is_available():
         pytest.skip("this machine has a GPU")
     with pytest.raises(DetectorError, match="sees no CUDA GPU; use --device cpu"):
-        load_detector(dataclasses.replace(DetectorConfig(), device="cuda"))
+        load_detector(dataclasses.replace(DetectorConfig(input_size=416), device="cuda"))
+
+
+@functools.lru_cache(maxsize=1)
+def _footage_people() -> tuple[tuple[NDArray[np.uint8], list[tuple[int, int, int, int]]], ...]:
+    """Frames of vtest.avi and the boxes of their lone, whole people (the sprites' rule)."""
+    from csc.synth import sprites
+
+    frames = sprites.read_footage(asset_path(sprites.FOOTAGE))
+    background = sprites.footage_background(frames)
+    picks = range(100, len(frames), 100)
+    return tuple((frames[k], sprites.lone_people(frames[k], background)) for k in picks)
+
+
+@pytest.mark.parametrize(("cfg_fix", "ratio_range"), [(True, (0.85, 1.2)), (False, (0.3, 0.65))])
+def test_boxes_span_whole_people_with_the_trained_anchor_masks(
+    tmp_path: Path, cfg_fix: bool, ratio_range: tuple[float, float]
+) -> None:
+    """Real walkers of OpenCV's footage, their silhouettes from a background model.
+
+    With the masks the released weights were trained on (`mask = 1,2,3`, the fetched cfg
+    as csc stores it) a box is as tall as the person; with the later copies' `0,1,2` it
+    covers about half of them, centred on the torso (OpenCV's DNN agrees: same cfg).
+    """
+    from csc import assets
+
+    cfg = asset_path("yolov3-tiny.cfg")
+    if not cfg_fix:
+        text = cfg.read_bytes()
+        assert assets.trained_tiny_masks(text.replace(b"1,2,3", b"0,1,2")) == text
+        cfg = tmp_path / "corrected.cfg"
+        cfg.write_bytes(text.replace(b"mask = 1,2,3", b"mask = 0,1,2"))
+    net = load_detector(DetectorConfig(input_size=416), cfg=cfg)
+    ratios = []
+    for frame, people in _footage_people():
+        (found,) = net.detect([frame])
+        for x1, y1, x2, y2 in people:
+            truth = np.array([[x1, y1, x2, y2]], dtype=np.float32)
+            iou = iou_matrix(found.boxes_xyxy, truth)[:, 0] if len(found) else np.zeros(0)
+            inside = (found.boxes_xyxy[:, 0] >= x1 - 4) & (found.boxes_xyxy[:, 2] <= x2 + 4)
+            cands = np.flatnonzero(inside | (iou > 0.3))
+            if cands.size:
+                best = cands[np.argmax(iou[cands])]
+                b = found.boxes_xyxy[best]
+                ratios.append(float(b[3] - b[1]) / (y2 - y1))
+    assert len(ratios) >= 8
+    lo, hi = ratio_range
+    assert lo <= float(np.median(ratios)) <= hi, ratios

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -47,15 +49,24 @@ def test_missing_model_says_which_command_fetches_it(
 
 
 def test_detect_prints_the_bus_persons() -> None:
+    """At the default 608 px input; the same persons as OpenCV 4 DNN at 608."""
     result = runner.invoke(app, ["detect", str(asset_path("bus.jpg"))])
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
     assert lines[0].endswith("bus.jpg  3 detections")
-    assert lines[1].split()[:2] == ["person", "0.984"]
-    x1, y1, x2, y2 = (float(v) for v in lines[1].split()[2:])
-    assert (
-        abs(x1 - 41.8) < 2 and abs(y1 - 385.5) < 2 and abs(x2 - 223.2) < 2 and abs(y2 - 915.7) < 2
+    net = cv2.dnn.readNetFromDarknet(
+        str(asset_path("yolov3-tiny.cfg")), str(asset_path("yolov3-tiny.weights"))
     )
+    image = cv2.imread(str(asset_path("bus.jpg")))
+    net.setInput(cv2.dnn.blobFromImage(image, 1 / 255, (608, 608), swapRB=True, crop=False))
+    rows = np.concatenate(net.forward(net.getUnconnectedOutLayersNames()))
+    best = rows[np.argmax(rows[:, 5])]
+    h, w = image.shape[:2]
+    cx, cy, bw, bh = best[0] * w, best[1] * h, best[2] * w, best[3] * h
+    score, *box = (float(v) for v in lines[1].split()[1:])
+    assert lines[1].split()[0] == "person" and score == pytest.approx(best[5], abs=0.002)
+    want = (cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2)
+    assert box == pytest.approx(want, abs=1.0)
 
 
 def test_detect_unreadable_image_is_one_line(tmp_path: Path) -> None:

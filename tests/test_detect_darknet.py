@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from csc.assets import asset_path
+from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import load_detector
 from csc.detect.cfg import (
@@ -40,6 +40,11 @@ from csc.errors import DetectorError
 from tests.test_detect import assert_matches, opencv_persons, opencv_rows
 
 YOLOV3_INPUT_PX = 128
+# yolov3.cfg is optional (Debian's darknet package): its tests skip where it is not fetched
+needs_yolov3_cfg = pytest.mark.skipif(
+    not is_fetched("yolov3.cfg"),
+    reason="yolov3.cfg not fetched (optional: Debian package darknet, needs apt-get)",
+)
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +91,7 @@ def test_tiny_shapes_keep_13_by_13_through_the_stride_1_maxpool() -> None:
     assert (shapes[20].channels, shapes[20].height) == (128 + 256, 26)
 
 
+@needs_yolov3_cfg
 def test_yolov3_cfg_parses_to_its_layers() -> None:
     cfg = parse_cfg(asset_path("yolov3.cfg"))
     assert len(cfg.layers) == 107
@@ -116,6 +122,7 @@ def test_weights_round_trip_byte_for_byte(tmp_path: Path) -> None:
     assert copy.read_bytes() == original.read_bytes()
 
 
+@needs_yolov3_cfg
 def test_generated_yolov3_weights_round_trip(generated: tuple[Path, Path, DarknetWeights]) -> None:
     cfg_path, weights_path, want = generated
     cfg = parse_cfg(cfg_path)
@@ -139,6 +146,7 @@ def test_old_header_with_32_bit_seen(tmp_path: Path) -> None:
     assert read_weights(old, cfg).header == Header(0, 1, 0, 7)
 
 
+@needs_yolov3_cfg
 def test_full_yolov3_same_outputs_as_opencv(yolov3: tuple[Path, Path]) -> None:
     """Every anchor's decoded row of all three heads, before thresholds, and the boxes."""
     cfg_path, weights_path = yolov3
@@ -207,6 +215,7 @@ def test_truncated_weights_file_is_one_clear_line(tmp_path: Path) -> None:
     assert f"yolov3-tiny.cfg needs {len(original)}" in message and "\n" not in message
 
 
+@needs_yolov3_cfg
 def test_weights_of_another_cfg_are_refused(yolov3: tuple[Path, Path]) -> None:
     _, yolov3_weights = yolov3
     with pytest.raises(DetectorError, match="weights file is too long"):

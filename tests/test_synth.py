@@ -6,6 +6,7 @@ import json
 import math
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -26,7 +27,7 @@ from csc.bags.records import (
 from csc.cli import app
 from csc.config import Config
 from csc.synth import SynthError, SynthParams, SynthResult, synthesize
-from csc.synth.driver import Driver, DriverParams, table_kph
+from csc.synth.driver import Driver, DriverParams, person_limit_mps, table_kph
 from csc.synth.route import RoadType
 
 SHARED_START_M = 440.0  # in Science Road, the shared space
@@ -326,13 +327,36 @@ def test_driver_follows_the_table_for_fixed_counts(road: RoadType, n_visible: in
     }.get((road, n_visible), table_kph(RoadType.SHARED, n_visible))
 
 
-def test_driver_lags_behind_a_change_of_target() -> None:
-    driver = Driver(DriverParams(noise_kph=0.0), np.random.default_rng(0), 20.0 / 3.6)
-    state = driver.step(0.02, road=RoadType.SHARED, n_visible=12)
-    assert state.speed_mps * 3.6 > 19.0  # not an instantaneous jump to 8.5
-    for _ in range(int(5 / 0.02)):
-        state = driver.step(0.02, road=RoadType.SHARED, n_visible=12)
-    assert state.speed_mps * 3.6 == pytest.approx(8.5, abs=0.2)
+def test_driver_lags_behind_a_change_of_target_alike_up_and_down() -> None:
+    """The crowd changes the table's speed: the driver follows with one time constant."""
+    params = DriverParams(noise_kph=0.0)
+    dt = 0.02
+
+    def after(seconds: float, v0_kph: float, n_visible: int) -> float:
+        driver = Driver(params, np.random.default_rng(0), v0_kph / 3.6)
+        for _ in range(round(seconds / dt)):
+            state = driver.step(dt, road=RoadType.SHARED, n_visible=n_visible)
+        return state.speed_mps * 3.6
+
+    assert after(dt, 20.0, 12) > 19.0  # not an instantaneous jump to 8.5
+    # one time constant: 63 % of the way, down (20 -> 8.5) and up (8.5 -> 14.7) alike
+    down = (20.0 - after(params.lag_s, 20.0, 12)) / (20.0 - 8.5)
+    up = (after(params.lag_s, 8.5, 0) - 8.5) / (14.7 - 8.5)
+    assert down == pytest.approx(1 - math.exp(-1), abs=0.03)
+    assert up == pytest.approx(1 - math.exp(-1), abs=0.03)
+    assert after(8.0, 20.0, 12) == pytest.approx(8.5, abs=0.2)
+
+
+def test_driver_brakes_quickly_for_a_person_ahead() -> None:
+    """A person in the corridor: the braking-distance cap, followed with the short lag."""
+    params = DriverParams(noise_kph=0.0)
+    driver = Driver(params, np.random.default_rng(0), 14.7 / 3.6)
+    cap = person_limit_mps(params.person_gap_m + 2.0, params)  # sqrt(2·2·2) = 2.83 m/s
+    for _ in range(round(params.brake_lag_s / 0.02)):
+        state = driver.step(0.02, road=RoadType.SHARED, n_visible=0, limit_mps=cap)
+    done = (14.7 / 3.6 - state.speed_mps) / (14.7 / 3.6 - cap)
+    assert done == pytest.approx(1 - math.exp(-1), abs=0.05)
+    assert person_limit_mps(params.person_gap_m - 1.0, params) == 0.0  # too close: stop
 
 
 def test_driver_slows_for_the_turn_and_the_bump(tmp_path: Path) -> None:
@@ -413,3 +437,47 @@ def test_crowd_stays_bounded_over_a_long_drive() -> None:
         sizes.append(len(crowd.people()))
     assert max(sizes) < 400 and min(sizes[100:]) > 0
     assert (np.abs(crowd.people().s_m - s) < 230).all()
+
+
+def _one_crosser(d_m: float, *, bold: bool) -> Any:
+    """A crowd holding one crosser waiting at SHARED_START_M + 100 m, `d_m` left of the path."""
+    from csc.synth.pedestrians import Crowd, Kind
+    from csc.synth.world import campus_route
+
+    crowd = Crowd(campus_route(), seed=3, start_s_m=SHARED_START_M, density_scale=0.0)
+    crowd.a = {k: v[:0] for k, v in crowd.a.items()}
+    row = {"id": 7, "s": SHARED_START_M + 100.0, "d": d_m, "kind": Kind.CROSSER, "goal": -d_m}
+    row |= {"height": 1.7, "radius": 0.3, "bold": float(bold), "lo": 0.0, "hi": 1e6}
+    for key, column in crowd.a.items():
+        crowd.a[key] = np.array([row.get(key, 0.0)], dtype=column.dtype)
+    crowd.next_cell = 10**6  # nobody else spawns
+    return crowd
+
+
+@pytest.mark.parametrize(
+    ("speed_mps", "bold", "starts_at_m"),
+    [
+        # car arrives in (45 - 6.5) / 4 = 9.6 s > clears in (6 + 1.7) / 1.3 + 1 = 6.9 s: ahead
+        (4.0, False, 45.0),
+        # at 8 m/s it arrives in 4.8 s: the crosser waits until the car has passed
+        (8.0, False, -3.0),
+        # a bold crosser steps out when the car is 4·8 = 32 m away, whatever the gap
+        (8.0, True, 32.0),
+    ],
+)
+def test_crossers_accept_a_gap_or_wait_for_the_car(
+    speed_mps: float, bold: bool, starts_at_m: float
+) -> None:
+    from csc.synth.pedestrians import Kind
+
+    crowd = _one_crosser(6.0, bold=bold)
+    person_s = SHARED_START_M + 100.0
+    s_car, dt = SHARED_START_M, 0.1
+    started = None
+    while s_car < person_s + 10 and started is None:
+        crowd.step(dt, s_car_m=s_car, speed_mps=speed_mps)
+        if crowd.a["kind"][0] == Kind.CROSSING:
+            started = person_s - s_car
+        s_car += speed_mps * dt
+    assert started is not None
+    assert started == pytest.approx(starts_at_m, abs=speed_mps * dt + 0.01)

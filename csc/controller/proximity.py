@@ -3,10 +3,13 @@
 A pedestrian at distance s along the intended path and d beyond its half-width has the
 effective range r = s + k·d (k: the lateral scaling factor; higher k counts people beside
 the path as farther away, so the controller is less conservative). With deceleration a,
-reaction time t_r and stop margin m:
+reaction time t_r, stop margin m (front bumper to the pedestrian) and front offset f
+(base_link, the rear axle, to the front bumper; r is measured from base_link):
 
-    braking:  v = -a·t_r + sqrt((a·t_r)² + 2·a·max(0, r - m))
-    ttc:      v = max(0, r - m) / TTC
+    braking:  v = -a·t_r + sqrt((a·t_r)² + 2·a·max(0, r - f - m))
+    ttc:      v = max(0, r - f - m) / TTC
+
+The defaults and their sources are in docs/controller.md.
 
 Only pedestrians ahead (s > 0) with s within `max_range_m` count; with none, the layer is
 undefined (NaN).
@@ -34,6 +37,7 @@ class SpeedLaw:
     reaction_time_s: float
     stop_margin_m: float
     ttc_s: float
+    front_offset_m: float = 0.0
 
     @classmethod
     def of(cls, config: ControllerConfig) -> SpeedLaw:
@@ -43,10 +47,13 @@ class SpeedLaw:
             config.reaction_time_s,
             config.stop_margin_m,
             config.ttc_s,
+            config.front_offset_m,
         )
 
     def speed_mps(self, range_m: npt.ArrayLike) -> F64:
-        room = np.maximum(0.0, np.asarray(range_m, dtype=np.float64) - self.stop_margin_m)
+        """The proximity speed (m/s) at effective range `range_m` (m, from base_link)."""
+        r = np.asarray(range_m, dtype=np.float64)
+        room = np.maximum(0.0, r - self.front_offset_m - self.stop_margin_m)
         if self.method == "ttc":
             return room / self.ttc_s
         at = self.decel_mps2 * self.reaction_time_s

@@ -6,8 +6,10 @@ figures group shared and semi-shared together); `semi_shared_mix` moves them tow
 regular column (0: shared, 1: regular). The driver's command is that target plus a slow
 random drift (an Ornstein–Uhlenbeck process, ±`noise_kph`), capped by what the road
 ahead allows: a sharp turn (lateral acceleration), a speed bump, or a person directly
-ahead (braking distance). The speed follows the command through a first-order lag,
-quicker when braking, within acceleration limits.
+ahead (braking distance). The speed follows the command through a first-order lag within
+acceleration limits: an unhurried one toward the table's speed as the crowd changes (a
+driver adjusts to the density over seconds, up and down alike), a quick one when braking
+for a person, a turn or a bump.
 """
 
 from __future__ import annotations
@@ -30,8 +32,8 @@ DENSITY_EDGES = (0, 3, 6, 9)  # lower edges: 0-2, 3-5, 6-8, 9+
 class DriverParams:
     """How the simulated human drives."""
 
-    lag_s: float = 2.0  # time constant toward a higher command
-    brake_lag_s: float = 0.6  # ... toward a lower one
+    lag_s: float = 1.5  # time constant toward the table's speed, up or down
+    brake_lag_s: float = 0.6  # ... toward a lower speed that a person, turn or bump demands
     noise_kph: float = 1.0  # standard deviation of the drift around the table's speed
     noise_tau_s: float = 5.0  # its correlation time
     semi_shared_mix: float = 0.0
@@ -108,8 +110,10 @@ class Driver:
             1 - decay * decay
         ) * float(self.rng.standard_normal())
         target = table_kph(road, n_visible, semi_shared_mix=p.semi_shared_mix)
-        command = min(max(0.0, target + self.drift_kph) / 3.6, limit_mps)
-        tau = p.lag_s if command > self.speed_mps else p.brake_lag_s
+        cruise = max(0.0, target + self.drift_kph) / 3.6
+        command = min(cruise, limit_mps)
+        braking = limit_mps < cruise and command < self.speed_mps
+        tau = p.brake_lag_s if braking else p.lag_s
         accel = (command - self.speed_mps) / tau
         accel = min(max(accel, -p.max_decel_mps2), p.max_accel_mps2)
         self.speed_mps = max(0.0, self.speed_mps + accel * dt_s)

@@ -9,7 +9,10 @@ a drive is deterministic and memory stays bounded) and dropped once far behind.
   stretch;
 * groups are 2–5 walkers moving together about 0.7 m apart;
 * standers wait beside the path;
-* crossers wait at the kerb and cross the path when the car comes near;
+* crossers wait at the kerb; when the car comes within `DECIDE_M` they cross ahead of it
+  if they clear its corridor before it arrives (gap acceptance), else they wait until it
+  has passed and cross behind it; a bold few (`BOLD_SHARE`) step out when it is close,
+  and the driver must slow or stop for them;
 * anyone on the path steps aside when the car is close behind or ahead of them.
 """
 
@@ -56,12 +59,18 @@ class Density:
 
 DENSITY: dict[RoadType, Density] = {
     RoadType.REGULAR: Density(0.30, 0.10, 0.05, 0.04, ((3.4, 8.5), (-9.2, -7.0)), 3),
-    RoadType.SEMI_SHARED: Density(0.9, 0.3, 0.18, 0.2, ((2.3, 6.8), (-7.8, -2.3)), 4),
-    RoadType.SHARED: Density(1.5, 0.45, 0.25, 0.32, ((-14.5, 12.5),), 5),
+    RoadType.SEMI_SHARED: Density(0.6, 0.2, 0.15, 0.14, ((2.3, 6.8), (-7.8, -2.3)), 4),
+    RoadType.SHARED: Density(0.8, 0.25, 0.2, 0.18, ((-14.5, 12.5),), 5),
 }
 STEP_ASIDE_TO_M = 2.4
 STEP_ASIDE_WITHIN_M = 2.2
 STEP_ASIDE_AHEAD_M = 18.0
+CROSS_SPEED_MPS = 1.3
+DECIDE_M = 45.0  # a crosser decides when the car is this close (path distance)
+ACCEPT_MARGIN_S = 1.0  # ... and crosses ahead when it clears the corridor this much earlier
+CORRIDOR_M = 1.7  # half-width a crosser must clear (the driver's corridor)
+STOP_GAP_M = 6.5  # base_link to a person in front when the car has stopped for them
+BOLD_SHARE = 0.2  # crossers who step out in front of a close car
 
 
 @dataclass(frozen=True)
@@ -92,7 +101,9 @@ class People:
         )
 
 
-_COLUMNS = ("id", "s", "d", "vs", "vd", "kind", "height", "radius", "sprite", "lo", "hi", "goal")
+_COLUMNS = (
+    "id", "s", "d", "vs", "vd", "kind", "height", "radius", "sprite", "lo", "hi", "goal", "bold"
+)  # fmt: skip
 
 
 class Crowd:
@@ -200,6 +211,7 @@ class Crowd:
             "lo": lo,
             "hi": hi,
             "goal": 0.0,
+            "bold": 0.0,
             **self._body(rng),
         }
 
@@ -220,6 +232,7 @@ class Crowd:
             "lo": lo,
             "hi": hi,
             "goal": goal,
+            "bold": float(rng.random() < BOLD_SHARE),
             **self._body(rng),
         }
 
@@ -229,12 +242,10 @@ class Crowd:
         a = self.a
         s, d, vs, vd, kind = a["s"], a["d"], a["vs"], a["vd"], a["kind"]
         ahead = s - s_car_m
-        # crossers start when the car is near enough that it must give way
-        trigger = max(20.0, 5.5 * speed_mps)
-        start = (kind == Kind.CROSSER) & (ahead > 8.0) & (ahead < trigger)
+        start = self._crossers_starting(ahead, d, speed_mps)
         kind[start] = Kind.CROSSING
         crossing = kind == Kind.CROSSING
-        vd[crossing] = np.sign(a["goal"][crossing] - d[crossing]) * 1.3
+        vd[crossing] = np.sign(a["goal"][crossing] - d[crossing]) * CROSS_SPEED_MPS
         # anyone else on the path steps aside when the car comes close
         in_path = (np.abs(d) < STEP_ASIDE_WITHIN_M) & (ahead > -4.0) & (ahead < STEP_ASIDE_AHEAD_M)
         aside = in_path & ~crossing
@@ -253,6 +264,19 @@ class Crowd:
             self.a = {k: v[keep] for k, v in self.a.items()}
         self._spawn_until(s_car_m)
 
+    def _crossers_starting(
+        self, ahead: npt.NDArray[np.float64], d: npt.NDArray[np.float64], speed_mps: float
+    ) -> npt.NDArray[np.bool_]:
+        """Which waiting crossers step out now (gap acceptance; see the module docstring)."""
+        waiting = self.a["kind"] == Kind.CROSSER
+        car_arrives_s = (ahead - STOP_GAP_M) / max(speed_mps, 0.5)
+        clear_s = (np.abs(d) + CORRIDOR_M) / CROSS_SPEED_MPS + ACCEPT_MARGIN_S
+        deciding = (ahead > 8.0) & (ahead < DECIDE_M)
+        ahead_of_car = deciding & (car_arrives_s > clear_s)
+        bold = (self.a["bold"] > 0) & (ahead > 8.0) & (ahead < max(15.0, 4.0 * speed_mps))
+        behind_car = ahead < -3.0
+        return np.asarray(waiting & (ahead_of_car | bold | behind_car), dtype=np.bool_)
+
     def people(self) -> People:
         a = self.a
         x, y = self.route.to_world(a["s"], a["d"])
@@ -267,11 +291,17 @@ class Crowd:
             sprite=a["sprite"].astype(np.int64),
         )
 
-    def nearest_ahead_m(self, s_car_m: float, corridor_half_width_m: float) -> float:
-        """Path distance to the nearest person in (or stepping into) the car's corridor ahead."""
+    def nearest_ahead(self, s_car_m: float, corridor_half_width_m: float) -> tuple[int, float]:
+        """(id, path distance) of the nearest person in (or stepping into) the corridor ahead.
+
+        (-1, inf) when there is nobody.
+        """
         a = self.a
         ahead = a["s"] - s_car_m
         in_corridor = np.abs(a["d"]) < corridor_half_width_m
         entering = (a["kind"] == Kind.CROSSING) & (np.abs(a["d"]) < corridor_half_width_m + 2.5)
-        sel = (in_corridor | entering) & (ahead > 0.0)
-        return float(ahead[sel].min()) if sel.any() else math.inf
+        sel = np.flatnonzero((in_corridor | entering) & (ahead > 0.0))
+        if not sel.size:
+            return -1, math.inf
+        k = sel[np.argmin(ahead[sel])]
+        return int(a["id"][k]), float(ahead[k])

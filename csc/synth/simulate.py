@@ -83,6 +83,16 @@ class SynthParams:
     driver: DriverParams = field(default_factory=DriverParams)
 
 
+@dataclass(frozen=True, slots=True)
+class Caps:
+    """What caps the driver's command at one frame (inf: no cap; person_id -1: nobody)."""
+
+    person_id: int
+    gap_m: float  # path distance from base_link to the nearest person in the corridor
+    person_mps: float  # the speed the braking distance to that person allows
+    feature_mps: float  # ... that the turns and bumps ahead allow
+
+
 @dataclass(frozen=True)
 class SynthResult:
     """What `synthesize` wrote."""
@@ -319,11 +329,14 @@ def _run(
                         pose=pose,
                         rng=rng,
                     )
-                    gap = crowd.nearest_ahead_m(s_m, params.driver.corridor_half_width_m)
-                    limit_mps = min(
+                    gap_id, gap = crowd.nearest_ahead(s_m, params.driver.corridor_half_width_m)
+                    caps = Caps(
+                        gap_id,
+                        gap,
                         person_limit_mps(gap, params.driver),
                         feature_limit_mps(route, s_m, state.speed_mps, params.driver),
                     )
+                    limit_mps = min(caps.person_mps, caps.feature_mps)
                     state = driver.step(dt, road=road, n_visible=n_visible, limit_mps=limit_mps)
                     lat, lon = to_lat_lon(x, y)
                     _frame_out(
@@ -342,6 +355,7 @@ def _run(
                         s_m=s_m,
                         pose=pose,
                         state=state,
+                        caps=caps,
                         lat=float(lat),
                         lon=float(lon),
                     )
@@ -464,6 +478,7 @@ def _frame_out(
     s_m: float,
     pose: tuple[float, float, float],
     state: Any,
+    caps: Caps,
     lat: float,
     lon: float,
 ) -> None:
@@ -513,6 +528,10 @@ def _frame_out(
         yaw=yaw,
         lat=lat,
         lon=lon,
+        gap_person_id=caps.person_id,
+        gap_m=caps.gap_m,
+        person_limit_kph=caps.person_mps * 3.6,
+        feature_limit_kph=caps.feature_mps * 3.6,
     )
     for p in drawn:
         x1, y1, x2, y2 = p.box

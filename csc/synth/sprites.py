@@ -1,15 +1,29 @@
-"""Real person photos, cut into sprites that the camera pastes at each pedestrian's place.
+"""Real pedestrians, cut out of real footage, that the camera pastes at each person's place.
 
-The crop rectangles were found once by inspection (and checked with YOLOv3-tiny, which
-finds a person in each): three people of `bus.jpg` (Ultralytics' street photo; its
-fourth, half-hidden person at the left edge is left out) and the woman of `person.jpg`
-(Darknet's sample photo). Each sprite comes mirrored too, so there are eight.
+The people come from `vtest.avi`, OpenCV's sample video of a campus plaza filmed by a
+static camera (795 frames at 768 × 576; fetched from the `opencv-python-headless` sdist on
+PyPI, so every platform has it). A static camera makes clean silhouettes: the background
+is the per-pixel median of the video, and a person is a connected blob of pixels that
+differ from it. A blob becomes a sprite when it looks like one whole, unoccluded person:
+
+* 55–160 px tall, width / height in `ASPECT_RANGE`, filling at least 35 % of its box;
+* clear of the frame's edges and of every other blob (no groups, no half people);
+* frames `FRAME_STEP` apart, so one walker gives a few different strides, not copies.
+
+Each sprite is the blob's tight box of real pixels with the silhouette as its alpha
+(feathered by one pixel), so the scene shows through around the body: the detector sees a
+person on the campus, not a photo pasted over it. Each comes mirrored too. Cutting takes
+a few seconds, so the result is cached beside the fetched video (`SPRITES_VERSION` names
+the rule; change it with the rule).
 """
 
 from __future__ import annotations
 
 import functools
+import os
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -20,20 +34,25 @@ from csc.assets import AssetError, asset_path
 U8 = npt.NDArray[np.uint8]
 F32 = npt.NDArray[np.float32]
 
-# (photo, (x1, y1, x2, y2)) in the photo's pixels
-PERSON_CROPS: tuple[tuple[str, tuple[int, int, int, int]], ...] = (
-    ("bus.jpg", (52, 392, 240, 905)),  # beige coat, sunglasses, facing the camera
-    ("bus.jpg", (222, 400, 348, 860)),  # black coat, red shirt
-    ("bus.jpg", (668, 390, 810, 880)),  # walking, dark clothes (cut by the photo's edge)
-    ("person.jpg", (186, 94, 278, 376)),  # blue jacket, from behind
-)
-FEATHER = 0.06  # fraction of the sprite's width over which its edges fade in
+FOOTAGE = "vtest.avi"
+SPRITES_VERSION = 2
+BACKGROUND_EVERY = 8  # frames sampled for the median background
+FRAME_STEP = 20  # frames between the cuts
+DIFF_THRESHOLD = 28  # max channel difference from the background for a person pixel
+HEIGHT_RANGE_PX = (55, 160)
+ASPECT_RANGE = (0.22, 0.5)  # width / height of a whole walking person
+MIN_FILL = 0.35  # share of the box the silhouette covers
+EDGE_MARGIN_PX = 3
+CLEAR_PX = 6  # no other blob within this distance of the box
+MAX_SPRITES = 60  # before mirroring
 
 
 @dataclass(frozen=True)
 class Sprite:
+    """One person: real pixels and the silhouette (alpha) they are cut out with."""
+
     bgr: U8
-    alpha: F32  # (h, w) in [0, 1]: the crop's edges feathered into the scene
+    alpha: F32  # (h, w) in [0, 1]: 1 on the person, 0 on the background
     levels: tuple[tuple[U8, F32], ...] = ()  # halvings of (bgr, alpha), for quick scaling
 
     def level_for(self, height_px: int) -> tuple[U8, F32]:
@@ -49,45 +68,133 @@ class Sprite:
         return float(self.bgr.shape[1] / self.bgr.shape[0])
 
 
-def _feather(h: int, w: int) -> F32:
-    ramp = max(2.0, FEATHER * w)
-    x = np.minimum(np.arange(w) + 0.5, w - np.arange(w) - 0.5) / ramp
-    y = np.minimum(np.arange(h) + 0.5, h - np.arange(h) - 0.5) / ramp
-    return np.asarray(np.clip(np.minimum(y[:, None], x[None, :]), 0.0, 1.0), dtype=np.float32)
+def _read_frames(path: Path) -> list[U8]:
+    cap = cv2.VideoCapture(str(path))
+    frames: list[U8] = []
+    try:
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            frames.append(np.asarray(frame, dtype=np.uint8))
+    finally:
+        cap.release()
+    if not frames:
+        raise AssetError(
+            f"{path}: no frames could be decoded; run `csc models fetch --model photos`"
+        )
+    return frames
+
+
+def _person_mask(frame: U8, background: U8) -> U8:
+    """1 where the frame differs from the background, opened and closed to whole blobs."""
+    diff = cv2.absdiff(frame, background).max(axis=2)
+    mask = (diff > DIFF_THRESHOLD).astype(np.uint8)
+    mask = cv2.morphologyEx(
+        mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    )
+    close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 7))
+    return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, close), dtype=np.uint8)
+
+
+def lone_people(frame: U8, background: U8) -> list[tuple[int, int, int, int]]:
+    """Boxes (x1, y1, x2, y2) of the whole, lone people of one frame (module docstring)."""
+    height, width = background.shape[:2]
+    lo_h, hi_h = HEIGHT_RANGE_PX
+    lo_a, hi_a = ASPECT_RANGE
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(_person_mask(frame, background))
+    boxes = []
+    for i in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[i])
+        if not (lo_h <= h <= hi_h and lo_a <= w / h <= hi_a and area >= MIN_FILL * w * h):
+            continue
+        m = EDGE_MARGIN_PX
+        if x < m or y < m or x + w > width - m or y + h > height - m:
+            continue
+        c = CLEAR_PX
+        around = labels[max(0, y - c) : y + h + c, max(0, x - c) : x + w + c]
+        if ((around != i) & (around > 0)).sum() > 10:
+            continue
+        boxes.append((x, y, x + w, y + h))
+    return boxes
+
+
+def cut_people(frames: list[U8], background: U8) -> list[tuple[U8, F32]]:
+    """(bgr, alpha) of every whole, lone person, in frames `FRAME_STEP` apart."""
+    out: list[tuple[U8, F32]] = []
+    for k in range(0, len(frames), FRAME_STEP):
+        frame = frames[k]
+        mask = _person_mask(frame, background)
+        for x1, y1, x2, y2 in lone_people(frame, background):
+            blob = mask[y1:y2, x1:x2]
+            _, labels, stats, _ = cv2.connectedComponentsWithStats(blob)
+            largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+            silhouette = (labels == largest).astype(np.float32)
+            alpha = np.asarray(cv2.GaussianBlur(silhouette, (3, 3), 0), dtype=np.float32)
+            out.append((np.ascontiguousarray(frame[y1:y2, x1:x2]), alpha))
+            if len(out) == MAX_SPRITES:
+                return out
+    return out
+
+
+def footage_background(frames: list[U8]) -> U8:
+    """The static camera's background: the per-pixel median of every 8th frame."""
+    return np.asarray(np.median(np.stack(frames[::BACKGROUND_EVERY]), axis=0), dtype=np.uint8)
+
+
+def read_footage(path: Path) -> list[U8]:
+    """Every frame of the footage, decoded in order (BGR)."""
+    return _read_frames(path)
+
+
+def _cache_path(footage: Path) -> Path:
+    return footage.with_name(f".{footage.stem}.sprites-v{SPRITES_VERSION}.npz")
+
+
+def _cut_from_footage(footage: Path) -> list[tuple[U8, F32]]:
+    cache = _cache_path(footage)
+    if cache.is_file() and cache.stat().st_mtime >= footage.stat().st_mtime:
+        with np.load(cache) as data:
+            n = len(data.files) // 2
+            return [(data[f"bgr{k}"], data[f"alpha{k}"]) for k in range(n)]
+    frames = read_footage(footage)
+    people = cut_people(frames, footage_background(frames))
+    if not people:
+        raise AssetError(f"{footage}: no whole person could be cut out of the footage")
+    arrays: dict[str, npt.NDArray[Any]] = {}
+    for k, (bgr, alpha) in enumerate(people):
+        arrays[f"bgr{k}"], arrays[f"alpha{k}"] = bgr, alpha
+    tmp = cache.with_name(f"{cache.name}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, **arrays)  # type: ignore[arg-type]  # numpy stubs: allow_pickle kw
+    tmp.replace(cache)
+    return people
+
+
+def _pyramid(bgr: U8, alpha: F32) -> Sprite:
+    levels: list[tuple[U8, F32]] = []
+    b, a = bgr, alpha
+    while b.shape[0] > 40:
+        size = (max(1, b.shape[1] // 2), b.shape[0] // 2)
+        b = np.asarray(cv2.resize(b, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+        a = np.asarray(cv2.resize(a, size, interpolation=cv2.INTER_AREA), dtype=np.float32)
+        levels.append((b, a))
+    return Sprite(bgr, alpha, tuple(levels))
 
 
 @functools.lru_cache(maxsize=1)
 def load_sprites() -> tuple[Sprite, ...]:
-    """Every crop and its mirror image (needs the `photos` assets in the cache)."""
+    """Every person cut from the footage, and their mirror images (needs `photos` fetched)."""
     out = []
-    for name, (x1, y1, x2, y2) in PERSON_CROPS:
-        photo = cv2.imread(str(asset_path(name)), cv2.IMREAD_COLOR)
-        if photo is None:
-            raise AssetError(
-                f"{asset_path(name)}: unreadable image; run `csc models fetch --model photos`"
-            )
-        crop: U8 = np.ascontiguousarray(photo[y1:y2, x1:x2], dtype=np.uint8)
-        alpha = _feather(*crop.shape[:2])
-        mirrored: U8 = np.ascontiguousarray(crop[:, ::-1])
-        for bgr in (crop, mirrored):
-            levels: list[tuple[U8, F32]] = []
-            b: U8 = bgr
-            a: F32 = alpha
-            while b.shape[0] > 40:
-                size = (max(1, b.shape[1] // 2), b.shape[0] // 2)
-                b = np.asarray(cv2.resize(b, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
-                a = np.asarray(cv2.resize(a, size, interpolation=cv2.INTER_AREA), dtype=np.float32)
-                levels.append((b, a))
-            out.append(Sprite(bgr, alpha, tuple(levels)))
+    for bgr, alpha in _cut_from_footage(asset_path(FOOTAGE)):
+        out.append(_pyramid(bgr, alpha))
+        mirrored = np.ascontiguousarray(bgr[:, ::-1]), np.ascontiguousarray(alpha[:, ::-1])
+        out.append(_pyramid(*mirrored))
     return tuple(out)
 
 
 def sprite_aspects() -> tuple[float, ...]:
-    """Width / height of each sprite, without loading the photos."""
-    aspects = []
-    for _, (x1, y1, x2, y2) in PERSON_CROPS:
-        aspects += [(x2 - x1) / (y2 - y1)] * 2
-    return tuple(aspects)
+    """Width / height of each sprite (cuts them on first use)."""
+    return tuple(s.aspect for s in load_sprites())
 
 
 def paste(

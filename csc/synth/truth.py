@@ -39,6 +39,13 @@ FRAMES_SCHEMA = pa.schema(
         ("yaw", pa.float64()),
         ("lat", pa.float64()),
         ("lon", pa.float64()),
+        # what caps the driver's command: the nearest person in its corridor ahead
+        # (path distance from base_link, inf: none; id -1: none) and the speed that the
+        # braking distance to them allows (inf: no cap)
+        ("gap_person_id", pa.int64()),
+        ("gap_m", pa.float64()),
+        ("person_limit_kph", pa.float64()),
+        ("feature_limit_kph", pa.float64()),
     ]
 )
 PERSONS_SCHEMA = pa.schema(
