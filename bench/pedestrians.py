@@ -46,7 +46,8 @@ from csc.extract.pedestrians import PEDESTRIANS, FusionStage
 from csc.extract.pipeline import FrameSampler
 from csc.extract.scans import FrameBoxes, NearestFrames, measurement_time
 from csc.fusion.evaluate import RANGE_BINS_M, median_error_m, pair, per_bin, summary
-from csc.fusion.sanity import SanityError, apply_sanity, fit_sanity
+from csc.fusion.sanity import SanityError, apply_sanity
+from csc.profile.store import fit_sanity_check
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / ".bench" / "pedestrians"
@@ -248,16 +249,11 @@ def score(matches: pd.DataFrame, truth: pd.DataFrame) -> tuple[pd.DataFrame, dic
 
 def sane_only(matches: pd.DataFrame, config: Config) -> pd.DataFrame:
     """The matches the sanity check keeps, fitted over these matches (as `csc profile`)."""
-    f = config.fusion
     try:
-        fit = fit_sanity(
-            matches["box_height_px"].to_numpy(),
-            matches["camera_range_m"].to_numpy(),
-            form=f.sanity_fit,
-            z_limit=f.sanity_z_limit,
-            iterations=f.sanity_iterations,
-        )
+        fit = fit_sanity_check(matches, config)
     except SanityError:
+        fit = None
+    if fit is None:
         return matches.iloc[:0]
     checked = apply_sanity(matches, fit)
     return checked[checked["sane"]].reset_index(drop=True)

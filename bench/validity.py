@@ -102,12 +102,19 @@ class Target:
 
 
 # -- 1. profiles -----------------------------------------------------------------------------
+def true_count(frames: pd.DataFrame) -> str:
+    """The truth column of the count the driver follows: `n_counted` (the people in view
+    within the driver's counting range), or `n_visible` in drives written before it."""
+    return "n_counted" if "n_counted" in frames else "n_visible"
+
+
 def true_count_profile(frames: pd.DataFrame, config: ProfileConfig) -> pd.DataFrame:
-    """The profile of the true counts: mean truth `speed_kph` per density bin of `n_visible`,
-    over the truth FRAMES on shared or semi-shared road (whole drives, no filter)."""
+    """The profile of the true counts: mean truth `speed_kph` per density bin of the count
+    the driver follows, over the truth FRAMES on shared or semi-shared road (whole drives,
+    no filter)."""
     on = frames[frames["road_type"].astype(str).isin(SHARED_ROADS)]
     prof = build_profile(
-        on["n_visible"].to_numpy(np.int64),
+        on[true_count(on)].to_numpy(np.int64),
         on["speed_kph"].to_numpy(np.float64),
         config,
         "+".join(SHARED_ROADS),
@@ -137,13 +144,14 @@ def shared_counts(frames: pd.DataFrame, truth_frames: pd.DataFrame) -> pd.DataFr
     """The detector's person count (`n_persons`) beside the true visible count
     (`n_visible`) of the extracted FRAMES (with `truth_index`) whose truth frame is on
     shared or semi-shared road."""
+    count = true_count(truth_frames)
     joined = frames[["truth_index", "n_persons"]].merge(
-        truth_frames[["frame_index", "n_visible", "road_type"]],
+        truth_frames[["frame_index", count, "road_type"]],
         left_on="truth_index",
         right_on="frame_index",
     )
     on = joined[joined["road_type"].astype(str).isin(SHARED_ROADS)]
-    return on[["n_persons", "n_visible"]].reset_index(drop=True)
+    return on[["n_persons", count]].rename(columns={count: "n_visible"}).reset_index(drop=True)
 
 
 # -- 2. binding shares -----------------------------------------------------------------------

@@ -137,6 +137,30 @@ def test_sanity_fit_round_trips_through_json_and_rejects_outliers() -> None:
         SanityFit.from_dict({**fit.to_dict(), "form": "cubic"})
 
 
+def test_cut_boxes_are_left_out_of_the_fit_and_judged_one_sided() -> None:
+    """A close person with their feet out of the frame: a short box, yet no mismatch."""
+    rng = np.random.default_rng(1)
+    r = rng.uniform(3, 25, 200)
+    h = 1010 * rng.uniform(1.55, 1.9, 200) / r
+    whole = fit_sanity(h, r)
+    # close people cut by the image's bottom edge: boxes 40-60 % of a whole person's
+    cut_r = np.full(20, 2.5)
+    cut_h = 1010 * 1.7 / cut_r * rng.uniform(0.4, 0.6, 20)
+    rr, hh = np.concatenate([r, cut_r]), np.concatenate([h, cut_h])
+    cut = np.concatenate([np.zeros(200, bool), np.ones(20, bool)])
+    fit = fit_sanity(hh, rr, exclude=cut)
+    assert fit.coef == whole.coef and fit.n_matches == 200  # the cut boxes took no part
+    frame = pd.DataFrame({"box_height_px": hh, "camera_range_m": rr, "box_cut": cut})
+    frame.loc[len(frame)] = [3.0 * 1010 * 1.7 / 2.5, 2.5, True]  # cut, yet far too tall
+    frame.loc[len(frame)] = [0.5 * 1010 * 1.7 / 2.5, 2.5, False]  # whole and too short
+    checked = apply_sanity(frame, fit)
+    assert checked["sane"].iloc[200:220].all()  # short because cut: accepted
+    assert checked["zscore"].iloc[200:220].lt(-fit.z_limit).all()  # ... though |z| is large
+    assert not checked["sane"].iloc[220] and not checked["sane"].iloc[221]
+    without = apply_sanity(frame.drop(columns="box_cut"), fit)  # no column: two-sided
+    assert not without["sane"].iloc[200:220].any()
+
+
 @settings(max_examples=50, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),

@@ -161,7 +161,7 @@ class FusionStage:
 
 
 def _dtype(column: str) -> str:
-    return {"camera": "string", "mode": "string"}.get(
+    return {"camera": "string", "mode": "string", "box_cut": "bool"}.get(
         column,
         "int64" if column in ("cluster_id", "box_id", "n_points", "frame_index") else "float64",
     )

@@ -30,6 +30,7 @@ from csc.atomic import write_csv, write_text
 from csc.config import Config
 from csc.controller.plot import histogram_figure, timeline_figure
 from csc.controller.replay import replay_all
+from csc.figures.findings import findings_markdown, profile_against_paper, sweep_summary
 from csc.figures.plots import binding_figure, evaluation_figure
 from csc.figures.tables import lookup_table, to_latex, to_markdown
 from csc.fusion.sanity_plot import sanity_figure
@@ -39,6 +40,7 @@ from csc.profile.store import (
     all_matches,
     extracted_drives,
     fit_sanity_check,
+    group_name,
     load_samples,
     profile_for,
     write_profile,
@@ -128,6 +130,11 @@ def build_figures(
     written.append(save(histogram_figure(timelines, scales), dirs.out / "histogram.png", pdf=pdf))
     metrics = pd.read_csv(result.metrics_csv)
     written.append(save(binding_figure(metrics), dirs.out / "binding.png", pdf=pdf))
+    shared = tables.get(group_name(PROFILE_GROUPS[0][1]))
+    findings = findings_markdown(
+        profile_against_paper(shared) if shared is not None else None, sweep_summary(metrics)
+    )
+    written.append(write_text(dirs.out / "findings.md", findings))
     if evaluation is not None:
         written.append(
             save(

@@ -136,7 +136,9 @@ class Matches:
     `overlap` is the fraction of the cluster's in-image points inside the box; `n_points`
     the points taken as the pedestrian; `range_m` the horizontal distance from base_link,
     `camera_range_m` the distance from the camera; `expected_*_px` the box heights a
-    person of the configured heights would give there; `in_bounds` the check's verdict.
+    person of the configured heights would give there; `in_bounds` the check's verdict;
+    `box_cut` whether the box touches the image's top or bottom edge (its height is then
+    only a lower bound of the person's).
     """
 
     box_id: I64
@@ -152,6 +154,7 @@ class Matches:
     expected_min_px: F64
     expected_max_px: F64
     in_bounds: Bool
+    box_cut: Bool
 
     def __len__(self) -> int:
         return len(self.box_id)
@@ -235,6 +238,7 @@ def classify_polygons(
         expected_min_px=nan.copy(),
         expected_max_px=nan.copy(),
         in_bounds=np.ones(n, dtype=bool),
+        box_cut=np.zeros(n, dtype=bool),
     )
 
 
@@ -303,6 +307,7 @@ def _empty() -> Matches:
         expected_min_px=f,
         expected_max_px=f,
         in_bounds=np.empty(0, dtype=bool),
+        box_cut=np.empty(0, dtype=bool),
     )
 
 
@@ -353,4 +358,5 @@ def check_bounds(
         expected_min_px=lo,
         expected_max_px=hi,
         in_bounds=~(too_short | too_tall),
+        box_cut=cut,
     )

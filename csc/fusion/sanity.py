@@ -14,6 +14,11 @@ height is proportional to 1/range. Two forms of the line of best fit:
 rejects the matches whose residual is beyond `z_limit` standard deviations of the kept
 matches' residuals; with `iterations` > 1 the next fit uses only the kept matches (1 is
 the paper's single pass). The final z-score of every match is against the last fit.
+
+A box cut by the image's top or bottom edge (`box_cut`: a person close to a wide-angle
+camera often has their feet or head out of the frame) shows only part of the person, so
+its height says nothing about the fit: cut boxes are left out of the fit, and judged
+one-sided — rejected only when even the cut box is too tall for its range.
 """
 
 from __future__ import annotations
@@ -116,13 +121,19 @@ def fit_sanity(
     form: str = "loglog",
     z_limit: float = 2.0,
     iterations: int = 2,
+    exclude: npt.ArrayLike | None = None,
 ) -> SanityFit:
-    """Fit box height against range; see the module docstring for the forms and passes."""
+    """Fit box height against range; see the module docstring for the forms and passes.
+
+    Rows where `exclude` is true (cut boxes) take no part in the fit.
+    """
     if form not in FORMS:
         raise SanityError(f"sanity fit: form {form!r} is not one of {', '.join(FORMS)}")
     h = np.asarray(box_height_px, dtype=np.float64)
     r = np.asarray(range_m, dtype=np.float64)
     usable = np.isfinite(h) & np.isfinite(r) & (h > 0) & (r > 0)
+    if exclude is not None:
+        usable &= ~np.asarray(exclude, dtype=bool)
     if usable.sum() < 3:
         raise SanityError(
             f"sanity fit: {int(usable.sum())} usable matches (box height > 0 and range > 0); "
@@ -169,10 +180,18 @@ def apply_sanity(
     *,
     height_column: str = "box_height_px",
     range_column: str = "camera_range_m",
+    cut_column: str = "box_cut",
 ) -> pd.DataFrame:
-    """A copy of `frame` with `zscore` (residual / std) and `sane` (|z| <= limit) columns."""
+    """A copy of `frame` with `zscore` (residual / std) and `sane` columns.
+
+    `sane` is |z| <= limit, or z <= limit for a cut box (the column `cut_column`, if any).
+    """
     z = fit.zscore(frame[height_column].to_numpy(), frame[range_column].to_numpy())
     out = frame.copy()
     out["zscore"] = z
-    out["sane"] = np.abs(z) <= fit.z_limit
+    sane = np.abs(z) <= fit.z_limit
+    if cut_column in frame:
+        cut = frame[cut_column].to_numpy(dtype=bool)
+        sane = np.where(cut, z <= fit.z_limit, sane)
+    out["sane"] = sane
     return out

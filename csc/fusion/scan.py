@@ -41,8 +41,13 @@ PEDESTRIAN_COLUMNS = (
     "box_id",
     "n_points",
     "camera_range_m",
+    "box_cut",
 )
-"""`pedestrians.parquet` columns written per scan; the sanity check adds `zscore`, `sane`."""
+"""`pedestrians.parquet` columns written per scan; the sanity check adds `zscore`, `sane`.
+
+`box_cut`: the person box touches the image's top or bottom edge, so its height is only a
+lower bound of the person's (the sanity check judges such a box one-sided).
+"""
 
 
 class PointLabel(IntEnum):
@@ -263,6 +268,7 @@ def pedestrian_rows(matches: Matches, *, t_s: float, camera: str) -> pd.DataFram
             "box_id": matches.box_id,
             "n_points": matches.n_points,
             "camera_range_m": matches.camera_range_m,
+            "box_cut": matches.box_cut,
         }
     )
     return frame.loc[:, list(PEDESTRIAN_COLUMNS)]

@@ -174,6 +174,7 @@ def fit_sanity_check(matches: pd.DataFrame, config: Config) -> SanityFit | None:
         form=f.sanity_fit,
         z_limit=f.sanity_z_limit,
         iterations=f.sanity_iterations,
+        exclude=matches["box_cut"].to_numpy(dtype=bool) if "box_cut" in matches else None,
     )
 
 

@@ -1,7 +1,11 @@
 """The human driver: target speed from the paper's table, with lag, noise and caution.
 
-Target: the paper's speed profile (DESIGN.md) for the road type and the number of people
-visible in the front camera. Semi-shared roads use the shared column (the paper's
+Target: the paper's speed profile for the road type and the number of people visible in
+the front camera within `count_range_m` (25 m). The paper's table is indexed by a
+detector's count, and a detector at the camera's resolution finds people out to about
+that range (the synth's 960 × 604 frames at YOLOv3-tiny's 608 px input: recall 0.75 at
+20–25 m, 0.57 at 25–30 m, 0.15 at 30–40 m); people farther away do not change how fast a
+driver passes through a crowd. Semi-shared roads use the shared column (the paper's
 figures group shared and semi-shared together); `semi_shared_mix` moves them toward the
 regular column (0: shared, 1: regular). The driver's command is that target plus a slow
 random drift (an Ornstein–Uhlenbeck process, ±`noise_kph`), capped by what the road
@@ -15,6 +19,7 @@ for a person, a turn or a bump.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,8 +47,14 @@ class DriverParams:
     person_gap_m: float = 6.5  # base_link to a person ahead when stopped (≈ 3 m from the bumper)
     corridor_half_width_m: float = 1.7  # a person this close to the path is "directly ahead"
     lookahead_m: float = 80.0
+    count_range_m: float = 25.0  # people in view this close are the crowd the driver counts
     max_accel_mps2: float = 1.2
     max_decel_mps2: float = 4.0
+
+
+    def counted(self, ranges_m: Iterable[float]) -> int:
+        """How many of the people in view (horizontal ranges from base_link) the driver counts."""
+        return sum(1 for r in ranges_m if r <= self.count_range_m)
 
 
 def density_bin(n_visible: int) -> int:
@@ -88,6 +99,7 @@ def person_limit_mps(gap_m: float, params: DriverParams) -> float:
 @dataclass(frozen=True)
 class DriverState:
     speed_mps: float
+    n_counted: int  # the people the target is for
     target_kph: float  # the table's speed for the road and the count
     command_kph: float  # what the driver aims at: target + drift, capped by the road ahead
 
@@ -117,4 +129,4 @@ class Driver:
         accel = (command - self.speed_mps) / tau
         accel = min(max(accel, -p.max_decel_mps2), p.max_accel_mps2)
         self.speed_mps = max(0.0, self.speed_mps + accel * dt_s)
-        return DriverState(self.speed_mps, target, command * 3.6)
+        return DriverState(self.speed_mps, n_visible, target, command * 3.6)

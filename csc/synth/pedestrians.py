@@ -5,13 +5,14 @@ lazily in 10 m cells as the car approaches (each cell from its own seeded genera
 a drive is deterministic and memory stays bounded) and dropped once far behind.
 
 * walkers follow the path on sidewalks (regular), on the pavers beside the vehicle way
-  (semi-shared) or anywhere, the path included (shared); they turn at the ends of their
-  stretch;
+  (semi-shared) or anywhere in shared space, where a third of them walk on the path itself
+  ("people were frequently directly in front of the vehicle", as the paper found); they
+  turn at the ends of their stretch;
 * groups are 2–5 walkers moving together about 0.7 m apart;
 * standers wait beside the path;
 * crossers wait at the kerb; when the car comes within `DECIDE_M` they cross ahead of it
   if they clear its corridor before it arrives (gap acceptance), else they wait until it
-  has passed and cross behind it; a bold few (`BOLD_SHARE`) step out when it is close,
+  has passed and cross behind it; a bold third (`BOLD_SHARE`) step out when it is close,
   and the driver must slow or stop for them;
 * anyone on the path steps aside when the car is close behind or ahead of them.
 """
@@ -55,22 +56,24 @@ class Density:
     groups: float
     bands: tuple[tuple[float, float], ...]  # lateral bands people walk and stand in
     max_group: int
+    on_path_share: float = 0.0  # of walkers and groups: on the path itself (|d| < ON_PATH_M)
 
 
 DENSITY: dict[RoadType, Density] = {
     RoadType.REGULAR: Density(0.30, 0.10, 0.05, 0.04, ((3.4, 8.5), (-9.2, -7.0)), 3),
     RoadType.SEMI_SHARED: Density(0.6, 0.2, 0.15, 0.14, ((2.3, 6.8), (-7.8, -2.3)), 4),
-    RoadType.SHARED: Density(0.8, 0.25, 0.2, 0.18, ((-14.5, 12.5),), 5),
+    RoadType.SHARED: Density(0.8, 0.25, 0.2, 0.18, ((-14.5, 12.5),), 5, on_path_share=0.35),
 }
+ON_PATH_M = 2.5
 STEP_ASIDE_TO_M = 2.4
 STEP_ASIDE_WITHIN_M = 2.2
-STEP_ASIDE_AHEAD_M = 18.0
+STEP_ASIDE_AHEAD_M = 14.0
 CROSS_SPEED_MPS = 1.3
 DECIDE_M = 45.0  # a crosser decides when the car is this close (path distance)
 ACCEPT_MARGIN_S = 1.0  # ... and crosses ahead when it clears the corridor this much earlier
 CORRIDOR_M = 1.7  # half-width a crosser must clear (the driver's corridor)
 STOP_GAP_M = 6.5  # base_link to a person in front when the car has stopped for them
-BOLD_SHARE = 0.2  # crossers who step out in front of a close car
+BOLD_SHARE = 0.35  # crossers who step out in front of a close car
 
 
 @dataclass(frozen=True)
@@ -186,6 +189,8 @@ class Crowd:
         return {"sprite": sprite, "height": height, "radius": 0.5 * height * aspects[sprite]}
 
     def _band_offset(self, rng: np.random.Generator, stretch: Stretch, dens: Density) -> float:
+        if dens.on_path_share > 0 and rng.random() < dens.on_path_share:
+            return float(rng.uniform(-ON_PATH_M, ON_PATH_M))
         widths = np.array([b - a for a, b in dens.bands])
         a, b = dens.bands[int(rng.choice(len(widths), p=widths / widths.sum()))]
         d = float(rng.uniform(a, b))

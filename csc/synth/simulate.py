@@ -319,7 +319,7 @@ def _run(
                         people=people,
                         sprites=sprites,
                     )
-                    n_visible = len(drawn)
+                    n_visible = params.driver.counted(r.range_m for r in drawn)
                     scan = lidar.scan(
                         world=world,
                         walls=walls,
@@ -517,6 +517,7 @@ def _frame_out(
         t=t,
         frame_index=k,
         n_visible=len(drawn),
+        n_counted=state.n_counted,
         road_type=str(route.road_type_at(s_m)),
         stretch_road_type=str(route.stretch_at(s_m).road_type),
         target_kph=state.target_kph,

@@ -28,6 +28,7 @@ FRAMES_SCHEMA = pa.schema(
         ("t", pa.float64()),
         ("frame_index", pa.int64()),
         ("n_visible", pa.int64()),
+        ("n_counted", pa.int64()),  # the people the driver's speed follows (within 25 m)
         ("road_type", pa.string()),
         ("stretch_road_type", pa.string()),
         ("target_kph", pa.float64()),
