@@ -51,7 +51,6 @@ class DriverParams:
     max_accel_mps2: float = 1.2
     max_decel_mps2: float = 4.0
 
-
     def counted(self, ranges_m: Iterable[float]) -> int:
         """How many of the people in view (horizontal ranges from base_link) the driver counts."""
         return sum(1 for r in ranges_m if r <= self.count_range_m)
