@@ -64,7 +64,8 @@ def test_profile_from_true_counts_gives_back_the_driver_table(pipeline: Pipeline
     steady for 3 lag constants), the profile of the true counts is the paper's table."""
     truth = _truth_frames(pipeline)
     shared = truth[truth["zone_road"] == "shared"].reset_index(drop=True)
-    bins = np.searchsorted([0, 3, 6, 9], shared["n_visible"].to_numpy(), side="right")
+    counted = shared["n_counted"]  # the people in view within 25 m: what the driver follows
+    bins = np.searchsorted([0, 3, 6, 9], counted.to_numpy(), side="right")
     # frames since the bin last changed, at 10 Hz
     change = np.flatnonzero(np.diff(bins)) + 1
     since = np.arange(len(bins)) - np.maximum.accumulate(
@@ -72,7 +73,7 @@ def test_profile_from_true_counts_gives_back_the_driver_table(pipeline: Pipeline
     )
     steady = (since >= 60) & (shared["command_kph"] >= shared["target_kph"] - 3.0).to_numpy()
     prof = build_profile(
-        shared["n_visible"][steady], shared["speed_kph"][steady], ProfileConfig(), "shared"
+        counted[steady], shared["speed_kph"][steady], ProfileConfig(), "shared"
     ).table
     checked = prof[prof["n_samples"] >= 200]
     assert len(checked) >= 1, prof
