@@ -23,6 +23,7 @@ from typer.testing import CliRunner
 from csc import assets
 from csc.assets import ASSETS, AssetError, PipSettings, missing_line
 from csc.cli import app
+from csc.synth.sprites import SPRITES_VERSION
 
 OPTIONAL = [a for a in ASSETS.values() if a.optional]
 REQUIRED = [a for a in ASSETS.values() if not a.optional]
@@ -97,6 +98,27 @@ def test_setup_without_apt_fetches_the_required_and_reports_the_optional(
     for line in listed.stdout.splitlines():
         optional = "(optional:" in line
         assert ("missing" if optional else "fetched") in line, line
+
+    # with only those assets: a short synthetic drive, written and extracted end to end
+    def csc(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "csc", *args],
+            env=env,
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=600,
+            check=False,
+        )
+
+    synth = csc("synth", "bags", "--minutes", "0.1", "--seed", "3")
+    assert synth.returncode == 0, synth.stderr
+    extract = csc("extract", "bags", "--out", "data")
+    assert extract.returncode == 0, extract.stderr
+    (drive,) = (tmp_path / "data").iterdir()
+    assert (drive / "frames.parquet").is_file() and (drive / "pedestrians.parquet").is_file()
+    sprites = f".vtest.sprites-v{SPRITES_VERSION}.npz"
+    assert (cache / "assets" / "photos" / sprites).is_file()  # cut once, then reused
 
 
 def test_unreachable_index_is_one_line_and_exit_1(tmp_path: Path) -> None:
