@@ -60,23 +60,14 @@ def _truth_frames(p: Pipeline) -> pd.DataFrame:
 
 
 def test_profile_from_true_counts_gives_back_the_driver_table(pipeline: Pipeline) -> None:
-    """Where the driver follows the table (no caution for a person ahead, the density bin
-    steady for 3 lag constants), the profile of the true counts is the paper's table."""
+    """The whole drive, no steady-state filter: the profile of the count the driver follows
+    (people in view within 25 m) is the paper's table, within 1 kph in every bin with 200
+    samples or more: braking for people and the lag toward a new count cost little."""
     truth = _truth_frames(pipeline)
     shared = truth[truth["zone_road"] == "shared"].reset_index(drop=True)
-    counted = shared["n_counted"]  # the people in view within 25 m: what the driver follows
-    bins = np.searchsorted([0, 3, 6, 9], counted.to_numpy(), side="right")
-    # frames since the bin last changed, at 10 Hz
-    change = np.flatnonzero(np.diff(bins)) + 1
-    since = np.arange(len(bins)) - np.maximum.accumulate(
-        np.where(np.isin(np.arange(len(bins)), change), np.arange(len(bins)), 0)
-    )
-    steady = (since >= 60) & (shared["command_kph"] >= shared["target_kph"] - 3.0).to_numpy()
-    prof = build_profile(
-        counted[steady], shared["speed_kph"][steady], ProfileConfig(), "shared"
-    ).table
+    prof = build_profile(shared["n_counted"], shared["speed_kph"], ProfileConfig(), "shared").table
     checked = prof[prof["n_samples"] >= 200]
-    assert len(checked) >= 1, prof
+    assert list(checked["density_bin"]) == ["0-2", "3-5"], prof
     for row in checked.itertuples():
         assert row.mean_kph == pytest.approx(PAPER_SHARED_KPH[row.density_bin], abs=1.0), prof
 

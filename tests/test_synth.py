@@ -150,7 +150,8 @@ def test_lidar_points_of_a_person_fall_in_their_true_box(shared_drive: SynthResu
             others = frame[frame.person_id != row.person_id]
             if (np.hypot(others.x - row.x, others.y - row.y) < 1.5).any() or row.hidden > 0:
                 continue
-            near = (np.hypot(base[:, 0] - row.x, base[:, 1] - row.y) < 0.45) & (base[:, 2] > 0.1)
+            body = np.hypot(base[:, 0] - row.x, base[:, 1] - row.y) < row.radius_m + 0.05
+            near = body & (base[:, 2] > 0.1)
             near &= base[:, 2] < 2 * row.z + 0.05  # not a tree canopy above the person
             if near.sum() < 5:
                 continue

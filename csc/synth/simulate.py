@@ -550,6 +550,7 @@ def _frame_out(
             z=cz,
             range_m=p.range_m,
             height_m=float(people.height_m[p.index]),
+            radius_m=float(people.radius_m[p.index]),
             hidden=p.hidden,
         )
 

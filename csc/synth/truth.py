@@ -63,6 +63,7 @@ PERSONS_SCHEMA = pa.schema(
         ("z", pa.float64()),
         ("range_m", pa.float64()),
         ("height_m", pa.float64()),
+        ("radius_m", pa.float64()),  # the body's cylinder: what the lidar sees
         ("hidden", pa.float64()),
     ]
 )
