@@ -482,3 +482,11 @@ def test_crossers_accept_a_gap_or_wait_for_the_car(
         s_car += speed_mps * dt
     assert started is not None
     assert started == pytest.approx(starts_at_m, abs=speed_mps * dt + 0.01)
+
+
+def test_the_driver_counts_the_people_in_view_within_25_m() -> None:
+    """The paper's table is by a detector's count: people beyond its reach do not count."""
+    params = DriverParams()
+    assert params.count_range_m == 25.0
+    assert params.counted([3.0, 12.5, 24.9, 25.0, 25.1, 40.0, 59.0]) == 4
+    assert params.counted([]) == 0
