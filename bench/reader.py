@@ -9,6 +9,12 @@ What it measures, and why:
   of their throughputs, csc / bare, is the cost of csc's layer on top of rosbags; the
   target is >= 0.7. Both run with the page cache warm (one untimed warm-up read each),
   interleaved, best of `--runs`.
+* ROS1-profile MCAP (issue 20). The ROS1 bag converted as `mcap convert --compression
+  lz4` does it (profile `ros1`, `ros1msg` schemas, the bag's message bytes, lz4 chunks
+  of 8 MiB; written here with Foxglove's `mcap` library) is read by csc's own MCAP
+  reader: its one pass is timed against csc's pass over the ROS1 bag itself, the same
+  content; the target is >= 0.8 of the bag's throughput (seconds for the bag / for the
+  MCAP).
 * Peak memory. csc's pass runs in a fresh process on a bag and on one of half its
   duration: a streaming reader's peak RSS must not grow with the bag's length. The bare
   pass's peak is printed for reference.
@@ -38,7 +44,11 @@ from typing import Any
 import cv2
 import numpy as np
 import numpy.typing as npt
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 from rosbags.highlevel import AnyReader
+from rosbags.interfaces import ConnectionExtRosbag1
+from rosbags.rosbag1 import Reader as Ros1Reader
 from rosbags.typesys import Stores, get_typestore
 
 from csc.bags import open_drive
@@ -60,6 +70,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / ".bench"
 SYNTH_VERSION = 1  # bump when the synthetic drive changes, so cached bags are rewritten
 TARGET_RATIO = 0.7
+TARGET_ROS1_MCAP = 0.8  # ROS1-profile MCAP throughput / the same drive's ROS1 bag's
+MCAP_CHUNK_BYTES = 8 << 20  # `mcap convert`'s default chunk size
 MB = 1e6
 
 # -- the synthetic drive ----------------------------------------------------------------
@@ -259,22 +271,30 @@ class BagSpec:
     storage: str
     duration_s: float
     small: bool = False
+    compression: str = "lz4"  # the chunks of a ros1-mcap
 
     @property
     def path(self) -> Path:
+        if self.storage == "ros1-mcap":  # `mcap convert` of the ROS1 bag of the same name
+            codec = "" if self.compression == "lz4" else f"-{self.compression}"
+            return CACHE / f"{self.name}{codec}.mcap"
         return bag_path(CACHE / self.name, self.storage)
 
     @property
     def meta_path(self) -> Path:
-        return CACHE / f"{self.name}.{self.storage}.json"
+        name = self.path.stem if self.storage == "ros1-mcap" else self.name
+        return CACHE / f"{name}.{self.storage}.json"
 
     def meta(self) -> dict[str, Any]:
-        return {
+        meta = {
             "version": SYNTH_VERSION,
             "storage": self.storage,
             "duration_s": self.duration_s,
             "small": self.small,
         }
+        if self.storage == "ros1-mcap":
+            meta |= {"chunk_bytes": MCAP_CHUNK_BYTES, "compression": self.compression}
+        return meta
 
 
 def disk_bytes(path: Path) -> int:
@@ -304,11 +324,42 @@ def write_bag(spec: BagSpec, assets: Assets) -> None:
     CACHE.mkdir(exist_ok=True)
     _remove(spec.meta_path)
     _remove(spec.path)
-    with BagWriter(spec.path, storage=spec.storage) as writer:
-        writer.write_tf_static(TOPICS.tf_static, static_transforms(), t_s=T0_S)
-        for t_s, i, maker in schedule(spec.duration_s, spec.small):
-            writer.write(maker(t_s, i, assets))
+    if spec.storage == "ros1-mcap":
+        ros1 = BagSpec(spec.name, "ros1", spec.duration_s, spec.small)
+        ensure_bag(ros1, assets)
+        mcap_convert(ros1.path, spec.path, spec.compression)
+    else:
+        with BagWriter(spec.path, storage=spec.storage) as writer:
+            writer.write_tf_static(TOPICS.tf_static, static_transforms(), t_s=T0_S)
+            for t_s, i, maker in schedule(spec.duration_s, spec.small):
+                writer.write(maker(t_s, i, assets))
     spec.meta_path.write_text(json.dumps({**spec.meta(), "bytes": disk_bytes(spec.path)}))
+
+
+def mcap_convert(bag: Path, out: Path, compression: str = "lz4") -> None:
+    """The ROS1 bag as `mcap convert --compression C` writes it: profile ros1, one ros1msg
+    schema per type with the bag's own definition, one ros1 channel per connection
+    (metadata: the connection header's other fields), the message bytes as they are."""
+    codec = CompressionType[compression.upper()]
+    with Ros1Reader(bag) as reader, out.open("wb") as f:
+        writer = McapWriter(f, chunk_size=MCAP_CHUNK_BYTES, compression=codec)
+        writer.start(profile="ros1", library="csc bench.reader (mcap convert)")
+        schemas: dict[tuple[str, str], int] = {}
+        channels: dict[int, int] = {}
+        for conn in reader.connections:
+            key = (conn.topic, conn.digest)
+            if key not in schemas:
+                name = conn.msgtype.replace("/msg/", "/")  # the bag's own spelling
+                schemas[key] = writer.register_schema(name, "ros1msg", conn.msgdef.data.encode())
+            ext = conn.ext
+            metadata = {"md5sum": conn.digest, "topic": conn.topic}
+            if isinstance(ext, ConnectionExtRosbag1):
+                metadata["callerid"] = ext.callerid or ""
+                metadata["latching"] = str(ext.latching or 0)
+            channels[conn.id] = writer.register_channel(conn.topic, "ros1", schemas[key], metadata)
+        for seq, (conn, t_ns, data) in enumerate(reader.messages()):
+            writer.add_message(channels[conn.id], t_ns, data, t_ns, sequence=seq)
+        writer.finish()  # type: ignore[no-untyped-call]
 
 
 def ensure_bag(spec: BagSpec, assets: Assets) -> float:
@@ -320,8 +371,9 @@ def ensure_bag(spec: BagSpec, assets: Assets) -> float:
     return time.perf_counter() - start
 
 
-def bag_specs(mb: float, assets: Assets, mcap: bool) -> list[BagSpec]:
-    """The full-length ROS1 bag, the half-length one, and optionally an MCAP twin."""
+def bag_specs(mb: float, assets: Assets, mcap: bool, ros1_mcap: str | None = None) -> list[BagSpec]:
+    """The full-length ROS1 bag, the half-length one, and optionally an MCAP twin and the
+    ROS1 bag's `mcap convert` output (chunks compressed with `ros1_mcap`)."""
     duration = round(mb * MB / assets.bytes_per_s(), 1)
     stem = f"usyd-{mb:g}mb"
     specs = [
@@ -330,6 +382,8 @@ def bag_specs(mb: float, assets: Assets, mcap: bool) -> list[BagSpec]:
     ]
     if mcap:
         specs.append(BagSpec(stem, "mcap", duration))
+    if ros1_mcap:
+        specs.append(BagSpec(stem, "ros1-mcap", duration, compression=ros1_mcap))
     return specs
 
 
@@ -404,6 +458,19 @@ def time_passes(path: Path, runs: int) -> tuple[Timing, Timing]:
             best[k] = min(best[k], _seconds(fn))
     size = disk_bytes(path)
     return Timing(best[0], counts[0], size), Timing(best[1], counts[1], size)
+
+
+def time_ros1_mcap(bag: Path, mcap: Path, runs: int) -> tuple[Timing, Timing]:
+    """Best of `runs` of csc's pass over the ROS1 bag and over its ROS1-profile MCAP."""
+    passes: list[Callable[[], int]] = [lambda: csc_pass(bag), lambda: csc_pass(mcap)]
+    counts = [fn() for fn in passes]  # warm-up
+    if counts[0] != counts[1]:
+        raise RuntimeError(f"{mcap}: csc read {counts[1]} messages, {counts[0]} from {bag}")
+    best = [float("inf")] * len(passes)
+    for _ in range(runs):
+        for k, fn in enumerate(passes):
+            best[k] = min(best[k], _seconds(fn))
+    return Timing(best[0], counts[0], disk_bytes(bag)), Timing(best[1], counts[1], disk_bytes(mcap))
 
 
 # -- peak memory, one fresh process per pass ---------------------------------------------
@@ -506,16 +573,37 @@ def print_bags(specs: Sequence[BagSpec], wrote: Sequence[float]) -> None:
         print(bag_line(spec, len(schedule(spec.duration_s, spec.small)) + 1, wrote_s))
 
 
+def ros1_mcap_lines(bag: Timing, mcap: Timing, compression: str) -> list[str]:
+    ratio = bag.seconds / mcap.seconds
+    verdict = "ok" if ratio >= TARGET_ROS1_MCAP else "BELOW TARGET"
+    rows = [("ros1 .bag csc", bag), ("ros1-mcap csc", mcap)]
+    lines = [
+        f"  {name:<22} {t.seconds:8.3f} {t.mb_per_s:9.1f} {t.msgs_per_s:10,.0f}" for name, t in rows
+    ]
+    lines.append(
+        f"  {'ros1-mcap / .bag':<22} {ratio:8.2f}   (same drive, {compression} MCAP of"
+        f" {mcap.bag_bytes / MB:.1f} MB; target >= {TARGET_ROS1_MCAP}: {verdict})"
+    )
+    return lines
+
+
 def print_throughput(specs: Sequence[BagSpec], runs: int) -> None:
     print(f"\nthroughput (best of {runs}, page cache warm; MB/s = bag size / seconds)")
     print(f"  {'pass':<22} {'seconds':>8} {'MB/s':>9} {'msgs/s':>10}")
+    ros1 = {spec.name: spec for spec in specs if spec.storage == "ros1"}
     for spec in specs:
-        bare, csc = time_passes(spec.path, runs)
-        for line in timing_lines(spec.storage, bare, csc):
+        if spec.storage == "ros1-mcap":
+            timings = time_ros1_mcap(ros1[spec.name].path, spec.path, runs)
+            lines = ros1_mcap_lines(*timings, spec.compression)
+        else:
+            lines = timing_lines(spec.storage, *time_passes(spec.path, runs))
+        for line in lines:
             print(line)
 
 
-def print_memory(full: BagSpec, half: BagSpec, short: BagSpec, long: BagSpec) -> None:
+def print_memory(
+    full: BagSpec, half: BagSpec, short: BagSpec, long: BagSpec, ros1_mcap: BagSpec | None = None
+) -> None:
     topics = csc_topics(full.path)
     small_topics = csc_topics(long.path)
     rows = [
@@ -526,6 +614,8 @@ def print_memory(full: BagSpec, half: BagSpec, short: BagSpec, long: BagSpec) ->
         ("csc odom+gps", short, measure_memory("csc", short.path, small_topics)),
         ("bare odom+gps", long, measure_memory("bare", long.path, small_topics)),
     ]
+    if ros1_mcap is not None:  # the full drive's `mcap convert` output
+        rows.append(("csc ros1-mcap", ros1_mcap, measure_memory("csc", ros1_mcap.path, topics)))
     print("\npeak RSS (ROS1, one fresh process per pass; baseline = RSS after imports, in MB)")
     print(f"  {'pass':<14} {'drive':>8} {'bag':>10} {'baseline':>9} {'peak':>9} {'growth':>9}")
     for name, spec, mem in rows:
@@ -541,22 +631,27 @@ def print_memory(full: BagSpec, half: BagSpec, short: BagSpec, long: BagSpec) ->
     )
 
 
-def run(mb: float, runs: int, mcap: bool) -> None:
+def run(
+    mb: float, runs: int, mcap: bool, ros1_mcap: str | None = "lz4", memory: bool = True
+) -> None:
     """Write (or reuse) the bags, then print the machine, the bags and both tables."""
     start = time.perf_counter()
     print('csc reader benchmark (issue "bag readers")')
     print(f"machine  {machine_line()}")
     assets = make_assets()
-    specs = bag_specs(mb, assets, mcap)
+    specs = bag_specs(mb, assets, mcap, ros1_mcap)
     short, long = small_specs()
-    specs += [short, long]
+    if memory:
+        specs += [short, long]
     wrote = [ensure_bag(spec, assets) for spec in specs]
     if any(wrote):
         os.sync()  # flush the new bags now, not during the timed passes
-    full, half, *others = specs[:-2]
+    full, half, *others = specs[:-2] if memory else specs
     print_bags(specs, wrote)
     print_throughput([full, *others], runs)
-    print_memory(full, half, short, long)
+    if memory:
+        converted = next((s for s in others if s.storage == "ros1-mcap"), None)
+        print_memory(full, half, short, long, converted)
     print(f"\nbenchmark wall time {time.perf_counter() - start:.1f} s")
 
 
@@ -572,6 +667,19 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         default=True,
         help="also time an MCAP copy of the drive (default on)",
     )
+    parser.add_argument(
+        "--ros1-mcap",
+        choices=("lz4", "zstd", "none", "off"),
+        default="lz4",
+        help="also time the ROS1 bag's `mcap convert` output, chunks compressed so "
+        "(default lz4; off: not)",
+    )
+    parser.add_argument(
+        "--memory",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also measure peak memory (default on; the 10/40-minute drives)",
+    )
     parser.add_argument("--child", choices=("csc", "bare"), help=argparse.SUPPRESS)
     parser.add_argument("--path", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--topics", default="", help=argparse.SUPPRESS)
@@ -583,7 +691,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.child:
         child_main(args.child, args.path, args.topics.split(","))
     else:
-        run(args.mb, args.runs, args.mcap)
+        ros1_mcap = None if args.ros1_mcap == "off" else args.ros1_mcap
+        run(args.mb, args.runs, args.mcap, ros1_mcap, args.memory)
     return 0
 
 

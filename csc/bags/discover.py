@@ -1,8 +1,9 @@
 """Find drives under the paths a user gives, and open each with the adapter its layout needs.
 
-The layout is detected, not configured: a bag with camera videos beside it is the USyd
-layout; otherwise the file tells (`.bag` ROS1, `.mcap` / `.db3` or a folder with
-`metadata.yaml` ROS2).
+The layout is detected, not configured: a bag (`.bag`, `.mcap` of either profile, ROS2
+folder) with camera videos beside it is the USyd layout; otherwise the file tells (`.bag`
+ROS1, a `.mcap` whose header names the `ros1` profile ROS1-profile MCAP, other `.mcap` /
+`.db3` or a folder with `metadata.yaml` ROS2).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from csc.bags import usyd
-from csc.bags.drive import Drive, RosbagDrive
+from csc.bags.drive import Drive, RosbagDrive, is_ros1_mcap
 from csc.bags.records import Role
 from csc.config import Config
 from csc.errors import BagError
@@ -30,7 +31,7 @@ def _ros2_storage_is(storage: str) -> Callable[[Path, Config], bool]:
     def detect(path: Path, config: Config) -> bool:
         if _is_ros2_folder(path):
             return any(path.glob(f"*{suffix}"))
-        return path.suffix == suffix
+        return path.suffix == suffix and not is_ros1_mcap(path)
 
     return detect
 
@@ -47,6 +48,7 @@ class Adapter:
 ADAPTERS: tuple[Adapter, ...] = (
     Adapter("usyd", usyd.detect, usyd.UsydDrive),
     Adapter("ros1", lambda p, c: p.suffix == ".bag" and p.is_file(), RosbagDrive),
+    Adapter("ros1-mcap", lambda p, c: is_ros1_mcap(p), RosbagDrive),
     Adapter("ros2-mcap", _ros2_storage_is("mcap"), RosbagDrive),
     Adapter("ros2-sqlite3", _ros2_storage_is("sqlite3"), RosbagDrive),
 )

@@ -1,8 +1,10 @@
 """A recorded drive read in one pass: the interface every bag adapter implements.
 
-`RosbagDrive` reads ROS1 `.bag` and ROS2 sqlite3 / MCAP bags through rosbags' AnyReader.
-It resolves the config's topics against the bag (`TopicPlan`), then yields records of
-all the planned topics in bag-time order from a single pass over the file.
+`RosbagDrive` reads ROS1 `.bag`, ROS2 sqlite3 / MCAP bags (rosbags' AnyReader) and
+ROS1-profile MCAP (`mcap convert` output, csc.bags.mcap_ros1) through one
+`MessageSource`. It resolves the config's topics against the bag (`TopicPlan`), then
+yields records of all the planned topics in bag-time order from a single pass over the
+file. Message types are compared normalised: `pkg/Type` is `pkg/msg/Type`.
 """
 
 from __future__ import annotations
@@ -14,11 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, Self
 
-from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
-
 from csc.bags import convert
+from csc.bags.mcap_ros1 import Ros1McapSource, mcap_profile
 from csc.bags.records import Record, Role
+from csc.bags.source import MessageSource, RosbagsSource, TopicInfo
 from csc.config import Config
 from csc.errors import BagError, FrameDecodeError, MessageTypeError, MissingTopicError
 
@@ -34,15 +35,6 @@ RAW_IMAGE_TYPE = "sensor_msgs/msg/Image"
 FRAME_INFO_TYPE = "gmsl_frame_msg/msg/FrameInfo"
 
 Handler = Callable[[Any, float], Iterable[Record]]
-
-
-@dataclass(frozen=True)
-class TopicInfo:
-    """One topic of a bag."""
-
-    topic: str
-    msgtype: str
-    count: int
 
 
 @dataclass(frozen=True)
@@ -131,7 +123,7 @@ def _short(msgtype: str) -> str:
 
 
 class RosbagDrive:
-    """ROS1 `.bag` or ROS2 (sqlite3, MCAP) bag with image topics in the bag."""
+    """ROS1 `.bag`, ROS1-profile MCAP or ROS2 (sqlite3, MCAP) bag with image topics in it."""
 
     layout = "ros1"
 
@@ -146,35 +138,23 @@ class RosbagDrive:
         self.name = drive_name(path)
         self.config = config
         self.stats = ReadStats()
-        self.is_ros1 = path.suffix == ".bag"
-        if not self.is_ros1:
-            self.layout = "ros2-mcap" if _ros2_storage(path) == "mcap" else "ros2-sqlite3"
-        store = Stores.ROS1_NOETIC if self.is_ros1 else Stores.LATEST
-        self._reader = AnyReader([path], default_typestore=get_typestore(store))
+        self.layout = bag_layout(path)
         try:
-            self._reader.open()
-        except Exception as err:  # rosbags raises several types for damaged files
+            self._source = open_source(path)
+        except Exception as err:  # the readers raise several types for damaged files
             raise BagError(_open_error(path, err)) from None
         try:
             self._survey(required)
-        except BaseException:  # no Drive is returned, so nobody else can close the reader
-            self._reader.close()
+        except BaseException:  # no Drive is returned, so nobody else can close the source
+            self._source.close()
             raise
-        typestore = self._reader.typestore
-        self._deserialize = (
-            typestore.deserialize_ros1 if self.is_ros1 else typestore.deserialize_cdr
-        )
 
     # -- topic plan --------------------------------------------------------------------
     def _survey(self, required: Collection[Role]) -> None:
         """Topics, time span and the topic plan of the open bag."""
-        self.topics = {
-            topic: TopicInfo(topic, info.msgtype or "?", info.msgcount)
-            for topic, info in self._reader.topics.items()
-        }
-        empty = not any(i.count for i in self.topics.values())
-        self.start_s = 0.0 if empty else self._reader.start_time * 1e-9
-        self.end_s = 0.0 if empty else self._reader.end_time * 1e-9
+        self.topics = self._source.topics
+        self.start_s = self._source.start_s
+        self.end_s = self._source.end_s
         self.plan = self._resolve(required)
 
     def _missing(self, role: str, topic: str) -> MissingTopicError:
@@ -289,17 +269,15 @@ class RosbagDrive:
     def records(self) -> Iterator[Record]:
         """Every record of the planned topics, in bag-time order, from one pass."""
         handlers = self._handlers()
-        conns = [c for c in self._reader.connections if c.topic in handlers]
         log.info("%s: %s layout, reading %s", self.path, self.layout, ", ".join(sorted(handlers)))
-        if not conns:
+        if not any(topic in self.topics for topic in handlers):
             return
-        stats, deserialize = self.stats, self._deserialize
+        stats, deserialize = self.stats, self._source.deserialize
         try:
-            for conn, t_ns, data in self._reader.messages(connections=conns):
-                topic = conn.topic
+            for topic, msgtype, t_ns, data in self._source.messages(handlers.keys()):
                 stats.messages[topic] += 1
                 try:
-                    msg = deserialize(data, conn.msgtype)
+                    msg = deserialize(data, msgtype)
                 except Exception:  # a damaged message: skip it, keep the drive
                     stats.skip(topic, "undeserialisable message")
                     continue
@@ -314,21 +292,41 @@ class RosbagDrive:
                 yield from out
         except BagError:
             raise
-        except Exception as err:  # rosbags: corrupt chunk, truncated file, bad compression
+        except Exception as err:  # corrupt chunk, truncated file, bad compression
             raise BagError(
                 f"{self.path}: corrupt or truncated bag ({_one_line(err, named=True)}); "
                 "re-copy the file or leave this drive out"
             ) from None
 
     def close(self) -> None:
-        if self._reader.stack is not None:
-            self._reader.close()
+        self._source.close()
 
     def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def is_ros1_mcap(path: Path) -> bool:
+    """A bare `.mcap` file of the `ros1` profile (what `mcap convert` writes)."""
+    return path.suffix == ".mcap" and path.is_file() and mcap_profile(path) == "ros1"
+
+
+def bag_layout(path: Path) -> str:
+    """The layout name of a bag file or folder (the USyd layout aside)."""
+    if path.suffix == ".bag":
+        return "ros1"
+    if is_ros1_mcap(path):
+        return "ros1-mcap"
+    return "ros2-mcap" if _ros2_storage(path) == "mcap" else "ros2-sqlite3"
+
+
+def open_source(path: Path) -> MessageSource:
+    """The bag's messages: csc's reader for ROS1-profile MCAP, rosbags' for the rest."""
+    if is_ros1_mcap(path):
+        return Ros1McapSource(path)
+    return RosbagsSource(path)
 
 
 def _ros2_storage(path: Path) -> str:
