@@ -61,8 +61,10 @@ import numpy.typing as npt
 import pandas as pd
 
 from bench.pedestrians import Truth, fuse_true_boxes, print_table, sane_only, score, truth_rows
-from csc.config import Config, ProfileConfig
-from csc.profile.paper import DENSITY_BINS, PAPER_KPH
+from csc.config import Config, ControllerConfig, ProfileConfig
+from csc.controller.metrics import replay_metrics
+from csc.detect.decode import iou_matrix
+from csc.figures.findings import SHARED_ROADS, profile_against_paper, sweep_summary
 from csc.profile.table import build_profile
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,8 +72,6 @@ CACHE = ROOT / ".bench" / "validity"
 LOOP_STARTS_M = (0.0, 260.0, 520.0)  # as csc.demo.DRIVES
 DEFAULT_SEEDS = (101, 102, 103)
 SCALES = (1.0, 2.0, 3.0, 5.0, 8.0)
-SHARED_ROADS = ("shared", "semi-shared")
-LAYERS = ("legal", "context", "proximity")
 RANGE_2D_M = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0)  # the table's bins
 JUDGED_2D_M = (5.0, 25.0)  # the target's range
 IOU_MATCH = 0.5
@@ -124,12 +124,8 @@ def true_count_profile(frames: pd.DataFrame, config: ProfileConfig) -> pd.DataFr
 
 def against_paper(table: pd.DataFrame) -> pd.DataFrame:
     """TABLE (density_bin, n_samples, mean_kph) with the paper's shared column and the
-    difference (NaN for a bin the paper does not have)."""
-    paper = dict(zip(DENSITY_BINS, PAPER_KPH["shared"], strict=True))
-    out = table.copy()
-    out["paper_kph"] = [paper.get(str(b), np.nan) for b in out["density_bin"]]
-    out["diff_kph"] = out["mean_kph"] - out["paper_kph"]
-    return out
+    difference (NaN for a bin the paper does not have): `csc figures`' own comparison."""
+    return profile_against_paper(table)
 
 
 def profile_ok(table: pd.DataFrame, tolerance_kph: float, min_samples: int) -> bool | None:
@@ -157,23 +153,12 @@ def shared_counts(frames: pd.DataFrame, truth_frames: pd.DataFrame) -> pd.DataFr
 # -- 2. binding shares -----------------------------------------------------------------------
 def binding_shares(timelines: pd.DataFrame) -> pd.DataFrame:
     """Per scale, over shared + semi-shared steps where final and driver are defined:
-    `n_steps`, `share_<layer>` (of the steps that layer binds) and `mean_diff_kph`."""
-    tl = timelines[timelines["road_type"].astype(str).isin(SHARED_ROADS)]
-    final, driver = tl["final_kph"].to_numpy(np.float64), tl["driver_kph"].to_numpy(np.float64)
-    tl = tl[np.isfinite(final) & np.isfinite(driver)]
-    rows = []
-    for scale, part in tl.groupby("scale", sort=True):
-        binding = part["binding"].astype(str)
-        rows.append(
-            {
-                "scale": float(scale),
-                "n_steps": len(part),
-                **{f"share_{layer}": float((binding == layer).mean()) for layer in LAYERS},
-                "mean_diff_kph": float((part["final_kph"] - part["driver_kph"]).mean()),
-            }
-        )
-    columns = ["scale", "n_steps", *(f"share_{x}" for x in LAYERS), "mean_diff_kph"]
-    return pd.DataFrame(rows, columns=columns)
+    `n_steps`, `share_<layer>` (of the steps that layer binds) and `mean_diff_kph`.
+
+    The replay's own metrics of the pooled TIMELINES, pooled as `figures/findings.md` does.
+    """
+    step_s = ControllerConfig().step_s  # durations only; the shares do not depend on it
+    return sweep_summary(replay_metrics(timelines, "all", step_s), SHARED_ROADS)
 
 
 def rises_monotonically(values: Sequence[float], by: float) -> bool:
@@ -186,16 +171,10 @@ def rises_monotonically(values: Sequence[float], by: float) -> bool:
 
 # -- 3. 2D detection -------------------------------------------------------------------------
 def box_iou(a: F64, b: F64) -> F64:
-    """The (len(A), len(B)) IoU of two sets of x1 y1 x2 y2 boxes."""
-    a, b = np.asarray(a, np.float64).reshape(-1, 4), np.asarray(b, np.float64).reshape(-1, 4)
-    w = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
-    h = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
-    inter = np.clip(w, 0, None) * np.clip(h, 0, None)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = area_a[:, None] + area_b[None, :] - inter
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(union > 0, inter / union, 0.0)
+    """The (len(A), len(B)) IoU of two sets of x1 y1 x2 y2 boxes (the detector's NMS IoU)."""
+    a32 = np.asarray(a, np.float32).reshape(-1, 4)
+    b32 = np.asarray(b, np.float32).reshape(-1, 4)
+    return np.asarray(iou_matrix(a32, b32), dtype=np.float64)
 
 
 def match_2d(persons: pd.DataFrame, detections: pd.DataFrame) -> pd.DataFrame:

@@ -520,7 +520,6 @@ def _debian_tools() -> None:
 
 
 def _download_debian(source: Source, into: Path) -> Path:
-    _debian_tools()
     cmd = ["apt-get", "download", source.package]
     done = _run(cmd, into)
     if done.returncode != 0:  # stale or absent package lists: update once, retry

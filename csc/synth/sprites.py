@@ -68,7 +68,69 @@ class Sprite:
         return float(self.bgr.shape[1] / self.bgr.shape[0])
 
 
-def _read_frames(path: Path) -> list[U8]:
+def _person_mask(frame: U8, background: U8) -> U8:
+    """1 where the frame differs from the background, opened and closed to whole blobs."""
+    diff = cv2.absdiff(frame, background).max(axis=2)
+    mask = (diff > DIFF_THRESHOLD).astype(np.uint8)
+    mask = cv2.morphologyEx(
+        mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    )
+    close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 7))
+    return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, close), dtype=np.uint8)
+
+
+Box = tuple[int, int, int, int]
+
+
+def _lone_blobs(frame: U8, background: U8) -> tuple[npt.NDArray[np.int32], list[tuple[int, Box]]]:
+    """The frame's blob labels, and (label, box) of each whole, lone person (module docstring)."""
+    height, width = background.shape[:2]
+    lo_h, hi_h = HEIGHT_RANGE_PX
+    lo_a, hi_a = ASPECT_RANGE
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(_person_mask(frame, background))
+    found = []
+    for i in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[i])
+        if not (lo_h <= h <= hi_h and lo_a <= w / h <= hi_a and area >= MIN_FILL * w * h):
+            continue
+        m = EDGE_MARGIN_PX
+        if x < m or y < m or x + w > width - m or y + h > height - m:
+            continue
+        c = CLEAR_PX
+        around = labels[max(0, y - c) : y + h + c, max(0, x - c) : x + w + c]
+        if ((around != i) & (around > 0)).sum() > 10:
+            continue
+        found.append((i, (x, y, x + w, y + h)))
+    return np.asarray(labels, dtype=np.int32), found
+
+
+def lone_people(frame: U8, background: U8) -> list[Box]:
+    """Boxes (x1, y1, x2, y2) of the whole, lone people of one frame (module docstring)."""
+    return [box for _, box in _lone_blobs(frame, background)[1]]
+
+
+def cut_people(frames: list[U8], background: U8) -> list[tuple[U8, F32]]:
+    """(bgr, alpha) of every whole, lone person, in frames `FRAME_STEP` apart."""
+    out: list[tuple[U8, F32]] = []
+    for k in range(0, len(frames), FRAME_STEP):
+        frame = frames[k]
+        labels, people = _lone_blobs(frame, background)
+        for label, (x1, y1, x2, y2) in people:
+            silhouette = (labels[y1:y2, x1:x2] == label).astype(np.float32)
+            alpha = np.asarray(cv2.GaussianBlur(silhouette, (3, 3), 0), dtype=np.float32)
+            out.append((np.ascontiguousarray(frame[y1:y2, x1:x2]), alpha))
+            if len(out) == MAX_SPRITES:
+                return out
+    return out
+
+
+def footage_background(frames: list[U8]) -> U8:
+    """The static camera's background: the per-pixel median of every 8th frame."""
+    return np.asarray(np.median(np.stack(frames[::BACKGROUND_EVERY]), axis=0), dtype=np.uint8)
+
+
+def read_footage(path: Path) -> list[U8]:
+    """Every frame of the footage, decoded in order (BGR)."""
     cap = cv2.VideoCapture(str(path))
     frames: list[U8] = []
     try:
@@ -84,67 +146,6 @@ def _read_frames(path: Path) -> list[U8]:
             f"{path}: no frames could be decoded; run `csc models fetch --model photos`"
         )
     return frames
-
-
-def _person_mask(frame: U8, background: U8) -> U8:
-    """1 where the frame differs from the background, opened and closed to whole blobs."""
-    diff = cv2.absdiff(frame, background).max(axis=2)
-    mask = (diff > DIFF_THRESHOLD).astype(np.uint8)
-    mask = cv2.morphologyEx(
-        mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
-    )
-    close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 7))
-    return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_CLOSE, close), dtype=np.uint8)
-
-
-def lone_people(frame: U8, background: U8) -> list[tuple[int, int, int, int]]:
-    """Boxes (x1, y1, x2, y2) of the whole, lone people of one frame (module docstring)."""
-    height, width = background.shape[:2]
-    lo_h, hi_h = HEIGHT_RANGE_PX
-    lo_a, hi_a = ASPECT_RANGE
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(_person_mask(frame, background))
-    boxes = []
-    for i in range(1, n):
-        x, y, w, h, area = (int(v) for v in stats[i])
-        if not (lo_h <= h <= hi_h and lo_a <= w / h <= hi_a and area >= MIN_FILL * w * h):
-            continue
-        m = EDGE_MARGIN_PX
-        if x < m or y < m or x + w > width - m or y + h > height - m:
-            continue
-        c = CLEAR_PX
-        around = labels[max(0, y - c) : y + h + c, max(0, x - c) : x + w + c]
-        if ((around != i) & (around > 0)).sum() > 10:
-            continue
-        boxes.append((x, y, x + w, y + h))
-    return boxes
-
-
-def cut_people(frames: list[U8], background: U8) -> list[tuple[U8, F32]]:
-    """(bgr, alpha) of every whole, lone person, in frames `FRAME_STEP` apart."""
-    out: list[tuple[U8, F32]] = []
-    for k in range(0, len(frames), FRAME_STEP):
-        frame = frames[k]
-        mask = _person_mask(frame, background)
-        for x1, y1, x2, y2 in lone_people(frame, background):
-            blob = mask[y1:y2, x1:x2]
-            _, labels, stats, _ = cv2.connectedComponentsWithStats(blob)
-            largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-            silhouette = (labels == largest).astype(np.float32)
-            alpha = np.asarray(cv2.GaussianBlur(silhouette, (3, 3), 0), dtype=np.float32)
-            out.append((np.ascontiguousarray(frame[y1:y2, x1:x2]), alpha))
-            if len(out) == MAX_SPRITES:
-                return out
-    return out
-
-
-def footage_background(frames: list[U8]) -> U8:
-    """The static camera's background: the per-pixel median of every 8th frame."""
-    return np.asarray(np.median(np.stack(frames[::BACKGROUND_EVERY]), axis=0), dtype=np.uint8)
-
-
-def read_footage(path: Path) -> list[U8]:
-    """Every frame of the footage, decoded in order (BGR)."""
-    return _read_frames(path)
 
 
 def _cache_path(footage: Path) -> Path:
