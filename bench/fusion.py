@@ -37,10 +37,10 @@ from csc.config import FusionConfig
 from csc.fusion import clusters as cl
 from csc.fusion import scene as sc
 from csc.fusion.camera import CameraModel, DistortionModel, project_points
-from csc.fusion.classify import Matches, check_bounds, classify_polygons
+from csc.fusion.classify import Matches, MatchThresholds, check_bounds, classify_polygons
 from csc.fusion.extrinsics import Extrinsics, apply, sensor_extrinsics
 from csc.fusion.hulls import concave_hulls
-from csc.fusion.scan import fuse_scan, remove_ground, remove_self_and_far, thresholds
+from csc.fusion.scan import fuse_scan, remove_ground, remove_self_and_far
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_MS = 10.0
@@ -194,7 +194,7 @@ def time_once(case: Case, timed: Timer[Any]) -> None:
             labels=lab,
             points_base=pts[index],
             clusters=found,
-            thresholds=thresholds(cfg),
+            thresholds=MatchThresholds.of(cfg),
         )
         return check_bounds(
             m,

@@ -42,12 +42,12 @@ import pandas as pd
 from csc.bags import open_drive
 from csc.bags.records import CameraInfoRecord, ImageRecord, PointCloudRecord, TransformRecord
 from csc.config import Config
-from csc.extract.pedestrians import PEDESTRIANS, FusionStage
+from csc.extract.pedestrians import FusionStage
 from csc.extract.pipeline import FrameSampler
 from csc.extract.scans import FrameBoxes, NearestFrames, measurement_time
 from csc.fusion.evaluate import RANGE_BINS_M, median_error_m, pair, per_bin, summary
-from csc.fusion.sanity import SanityError, apply_sanity
-from csc.profile.store import fit_sanity_check
+from csc.sanity import SanityError, fit_matches, keep_sane
+from csc.tables import DETECTIONS, FRAMES, PEDESTRIANS, read_table
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / ".bench" / "pedestrians"
@@ -195,7 +195,7 @@ def detector_run(bag: Path, config: Config) -> tuple[pd.DataFrame, pd.DataFrame]
         print(f"  extraction failed: {results[0].error if results else 'no drive'}")
         return None
     folder = out / results[0].drive
-    return pd.read_parquet(folder / PEDESTRIANS), pd.read_parquet(folder / "frames.parquet")
+    return read_table(folder / PEDESTRIANS, (), None), read_table(folder / FRAMES, (), None)
 
 
 def detector_recall(folder: Path, truth: Truth) -> dict[str, float]:
@@ -206,8 +206,8 @@ def detector_recall(folder: Path, truth: Truth) -> dict[str, float]:
     centred on the person but much smaller than the person (OpenCV's Darknet gives the
     same), so IoU >= 0.5 would call nearly all of them misses.
     """
-    det = pd.read_parquet(folder / "detections.parquet")
-    frames = pd.read_parquet(folder / "frames.parquet")
+    det = read_table(folder / DETECTIONS, ("t", "x1", "y1", "x2", "y2"))
+    frames = read_table(folder / FRAMES, ("t",))
     index = truth.frame_index_at(frames["t"].to_numpy(np.float64))
     persons = truth.persons[truth.persons["frame_index"].isin(index[index >= 0])]
     det_frame = truth.frame_index_at(det["t"].to_numpy(np.float64))
@@ -250,13 +250,12 @@ def score(matches: pd.DataFrame, truth: pd.DataFrame) -> tuple[pd.DataFrame, dic
 def sane_only(matches: pd.DataFrame, config: Config) -> pd.DataFrame:
     """The matches the sanity check keeps, fitted over these matches (as `csc profile`)."""
     try:
-        fit = fit_sanity_check(matches, config)
+        fit = fit_matches(matches, config)
     except SanityError:
         fit = None
     if fit is None:
         return matches.iloc[:0]
-    checked = apply_sanity(matches, fit)
-    return checked[checked["sane"]].reset_index(drop=True)
+    return keep_sane(matches, fit)
 
 
 def print_table(table: pd.DataFrame, pooled: dict[str, float], title: str) -> None:

@@ -23,9 +23,8 @@ from csc.atomic import write_parquet
 from csc.config import Config
 from csc.controller.metrics import replay_metrics
 from csc.controller.plot import histogram_figure, timeline_figure
-from csc.controller.replay import context_for, load_drive
-from csc.controller.timeline import prepare, timeline
-from csc.profile.store import front_camera
+from csc.controller.replay import context_table, load_drive
+from csc.controller.timeline import timeline, track_of
 from csc.segments import Segments, parse_segments
 from csc.style import save
 
@@ -86,10 +85,9 @@ def zones() -> Segments:
 def replay_once(folder: Path, scales: Sequence[float], config: Config) -> pd.DataFrame:
     seg = zones()
     drive, _ = load_drive(folder)
-    notes: list[str] = []
-    context = context_for(ROOT / "no-profiles", {"shared", "regular"}, config, notes)
-    steps = prepare(drive, seg, context, config, front_camera(config))
-    tl = timeline(steps, scales, config)
+    context = context_table({}, {"shared", "regular"}, config)
+    track = track_of(drive, seg, config, config.topics.front_camera)
+    tl = timeline(track, context.lookup_kph(track.road_type, track.n_2d), scales, config)
     replay_metrics(tl, drive.name, config.controller.step_s)
     write_parquet(ROOT / "out" / "timeline.parquet", tl)
     return tl

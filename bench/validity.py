@@ -475,23 +475,21 @@ class Built:
 
 def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) -> Built:
     """`csc figures`' chain without the figures: profiles, sanity fit, replay."""
-    from csc.controller.replay import replay_all  # noqa: PLC0415
+    from csc.controller.replay import load_inputs, replay, write_replay  # noqa: PLC0415
     from csc.figures.build import PROFILE_GROUPS  # noqa: PLC0415
     from csc.profile.store import (  # noqa: PLC0415
         ProfileError,
-        all_matches,
-        fit_sanity_check,
         load_samples,
         profile_for,
         write_profile,
-        write_sanity,
     )
+    from csc.sanity import all_matches, sanity_check  # noqa: PLC0415
     from csc.segments import load_segments  # noqa: PLC0415
 
     shutil.copyfile(bag.with_name(f"{bag.stem}.segments.geojson"), data / "segments.geojson")
     segments = load_segments(data / "segments.geojson")
-    profiles, replay = CACHE / "profiles", CACHE / "replay"
-    for old in (profiles, replay):
+    profiles, replay_dir = CACHE / "profiles", CACHE / "replay"
+    for old in (profiles, replay_dir):
         shutil.rmtree(old, ignore_errors=True)
     start = time.perf_counter()
     samples = load_samples(data, segments, config)
@@ -504,21 +502,17 @@ def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) 
             continue
         write_profile(prof, profiles)
         tables[label] = prof.table
-    matches = all_matches(data)
-    fit = fit_sanity_check(matches, config)
+    fit = sanity_check(all_matches(data), config, profiles, refit=True).fit
     if fit is not None:
-        write_sanity(fit, matches, profiles)
         print(f"  sanity fit over {fit.n_matches} matches: {fit.n_rejected} rejected")
     timings.add("profile + sanity fit", time.perf_counter() - start)
     start = time.perf_counter()
-    result = replay_all(data, profiles, segments, scales=SCALES, out_dir=replay, config=config)
+    result = replay(load_inputs(data, profiles, segments, config), config, SCALES)
+    write_replay(result, replay_dir)
     timings.add("replay (5 scales)", time.perf_counter() - start)
     for note in result.notes:
         print(f"  note: {note}")
-    timelines = pd.concat(
-        [pd.read_parquet(p).assign(drive=p.parent.name) for p in result.timelines],
-        ignore_index=True,
-    )
+    timelines = result.all_timelines()
     empty = pd.DataFrame({"density_bin": [], "n_samples": [], "mean_kph": []})
     return Built(tables.get("shared", empty), timelines, profiles)
 
@@ -537,17 +531,17 @@ class DriveTables:
 
 
 def read_drive(stem: str, bag: Path, data: Path, profiles: Path, config: Config) -> DriveTables:
-    from csc.fusion.sanity import apply_sanity  # noqa: PLC0415
-    from csc.profile.store import front_camera, read_sanity  # noqa: PLC0415
+    from csc.sanity import apply_sanity, read_sanity  # noqa: PLC0415
+    from csc.tables import DETECTIONS, FRAMES, PEDESTRIANS, read_table  # noqa: PLC0415
 
     folder = data / stem
     truth = Truth.read(bag)
-    frames = pd.read_parquet(folder / "frames.parquet")
-    frames = frames[frames["camera"] == front_camera(config)].reset_index(drop=True)
+    frames = read_table(folder / FRAMES, (), None)
+    frames = frames[frames["camera"] == config.topics.front_camera].reset_index(drop=True)
     kept = truth.frame_index_at(frames["t"].to_numpy(np.float64))
-    det = pd.read_parquet(folder / "detections.parquet")
+    det = read_table(folder / DETECTIONS, (), None)
     det = det.assign(frame_index=truth.frame_index_at(det["t"].to_numpy(np.float64)))
-    matches = pd.read_parquet(folder / "pedestrians.parquet")
+    matches = read_table(folder / PEDESTRIANS, (), None)
     fit = read_sanity(profiles)
     if fit is not None and len(matches):
         matches = apply_sanity(matches, fit)

@@ -130,8 +130,6 @@ def _inspect_drive(path: Path, cfg: config_mod.Config) -> None:
             typer.echo(f"  note: {note}")
 
 
-# --- models (issue 4: detector) -------------------------------------------------------------
-
 models_app = typer.Typer(
     help="The detector's models and test photos: fetch them, list them.", no_args_is_help=True
 )
@@ -241,11 +239,6 @@ def detect(
             typer.echo(f"  {name}  {score:.3f}  {x1} {y1} {x2} {y2}")
 
 
-# --- end models -------------------------------------------------------------------------------
-
-# --- extract (issue 5: bags to tables) ------------------------------------------------------
-
-
 @app.command()
 @user_errors
 def extract(
@@ -309,11 +302,6 @@ def extract(
         raise typer.Exit(1)
 
 
-# --- end extract ------------------------------------------------------------------------------
-
-# --- synth (issue 3: synthetic drives) --------------------------------------------------------
-
-
 @app.command()
 @user_errors
 def synth(
@@ -358,11 +346,6 @@ def synth(
         f"in {result.seconds:.1f} s"
     )
 
-
-# --- end synth --------------------------------------------------------------------------------
-
-
-# --- profile (issue 6: road types and speed profiles) ------------------------------------------
 
 segments_app = typer.Typer(help="Road-type zones (GeoJSON) of a route.", no_args_is_help=True)
 app.add_typer(segments_app, name="segments")
@@ -411,14 +394,8 @@ def profile(
     pdf: Annotated[bool, typer.Option(help="Also write the figure as PDF.")] = False,
 ) -> None:
     """Build the context layer's speed profile for a road type from extracted drives."""
-    from csc.profile.store import (
-        all_matches,
-        fit_sanity_check,
-        load_samples,
-        profile_for,
-        write_profile,
-        write_sanity,
-    )
+    from csc.profile.store import load_samples, profile_for, write_profile
+    from csc.sanity import SANITY_JSON, SANITY_PNG, all_matches, sanity_check
     from csc.segments import load_segments
 
     cfg = config_mod.load(config)
@@ -435,10 +412,9 @@ def profile(
             f"  {row.ci95_low_kph:.1f}-{row.ci95_high_kph:.1f}{flag}"
         )
     written = [files.table_parquet, files.table_csv, files.tallies_csv, files.figure_png]
-    matches = all_matches(data)
-    fit = fit_sanity_check(matches, cfg)
+    fit = sanity_check(all_matches(data), cfg, out, refit=True).fit
     if fit is not None:
-        written += write_sanity(fit, matches, out)
+        written += [out / SANITY_JSON, out / SANITY_PNG]
         typer.echo(
             f"sanity check over {fit.n_matches} 3D matches ({fit.form} fit): "
             f"{fit.n_rejected} rejected beyond {fit.z_limit:g} standard deviations"
@@ -456,37 +432,33 @@ def segments_show(
     ),
 ) -> None:
     """Draw the zones over the extracted drives' GPS tracks, to check them by eye."""
-    import pandas as pd
-
     from csc.profile.plot import zones_figure
-    from csc.profile.store import ODOMETRY, extracted_drives
     from csc.segments import load_segments
     from csc.style import save
+    from csc.tables import ODOMETRY, extracted_drives, read_table
 
     zones = load_segments(_segments_file(segments, data))
     tracks = {}
     if data.is_dir():
         for folder in extracted_drives(data):
-            odo = pd.read_parquet(folder / ODOMETRY)
+            odo = read_table(folder / ODOMETRY, ("t",), ("lon", "lat"))
             if {"lat", "lon"} <= set(odo.columns):
                 tracks[folder.name] = odo[["lon", "lat"]]
     save(zones_figure(zones, tracks), out)
     typer.echo(f"wrote {out} ({len(zones.zones)} zones, {len(tracks)} GPS tracks)")
 
 
-# --- end profile ------------------------------------------------------------------------------
-
-
-# --- replay (issue 8: the 3-layer controller) ---------------------------------------------------
-
-
 @app.command()
 @user_errors
 def replay(
     scale: Annotated[
-        list[float],
-        typer.Option("--scale", "-k", help="Lateral scaling factor k; repeat to sweep."),
-    ],
+        list[float] | None,
+        typer.Option(
+            "--scale",
+            "-k",
+            help="Lateral scaling factor k; repeat to sweep (default: [controller] scale).",
+        ),
+    ] = None,
     data: DataOption = Path("data"),
     profiles: Annotated[
         Path, typer.Option("--profiles", "-p", help="Folder of built profiles (csc profile).")
@@ -496,21 +468,16 @@ def replay(
     config: ConfigOption = None,
 ) -> None:
     """Replay every extracted drive through the controller, for every --scale, in one run."""
-    from csc.controller.replay import check_scales, replay_all
+    from csc.controller.replay import check_scales, load_inputs, replay, write_replay
     from csc.segments import load_segments
 
-    check_scales(scale)
     cfg = config_mod.load(config)
+    scales = check_scales(scale or [cfg.controller.scale])
     zones = load_segments(_segments_file(segments, data))
-    result = replay_all(
-        data,
-        profiles,
-        zones,
-        scales=scale,
-        out_dir=out,
-        config=cfg,
-        progress=lambda name: typer.echo(f"replaying {name}", err=True),
-    )
+    inputs = load_inputs(data, profiles, zones, cfg)
+    say = functools.partial(typer.echo, err=True)
+    result = replay(inputs, cfg, scales, progress=lambda name: say(f"replaying {name}"))
+    files = write_replay(result, out)
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
     sources = ", ".join(
@@ -518,17 +485,11 @@ def replay(
     )
     typer.echo(f"context layer: {sources or 'no labelled road types'}")
     typer.echo(
-        f"replayed {len(result.drives)} drive(s) at k = {', '.join(f'{k:g}' for k in scale)}"
+        f"replayed {len(result.drives)} drive(s) at k = {', '.join(f'{k:g}' for k in scales)}"
     )
     typer.echo(
-        f"wrote {result.metrics_csv}, {result.histogram_png} and {len(result.timelines)} timelines"
+        f"wrote {files.metrics_csv}, {files.histogram_png} and {len(files.timelines)} timelines"
     )
-
-
-# --- end replay -------------------------------------------------------------------------------
-
-
-# --- figures and demo (issue 9) ---------------------------------------------------------------
 
 
 @app.command()
@@ -600,9 +561,6 @@ def demo(
         ("figures", result.figures),
     ):
         typer.echo(f"  {label:<40} {path}")
-
-
-# --- end figures and demo ---------------------------------------------------------------------
 
 
 def main() -> None:

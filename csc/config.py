@@ -101,6 +101,16 @@ class TopicsConfig:
         _topics,
     )
 
+    @property
+    def front_camera(self) -> str:
+        """The camera whose person count is the density: the first namespace's last part."""
+        return camera_name(self.cameras[0])
+
+
+def camera_name(namespace: str) -> str:
+    """A camera's name in the tables: the last part of its namespace (`/gmsl/A0` -> `A0`)."""
+    return namespace.rstrip("/").rsplit("/", 1)[-1]
+
 
 @dataclass(frozen=True)
 class DetectorConfig:
@@ -164,7 +174,9 @@ class ProfileConfig:
 class ControllerConfig:
     """The 3-layer controller: legal limit, context, proximity."""
 
-    scale: float = _key(3.0, "lateral scaling factor k in r = s + k*d", _positive)
+    scale: float = _key(
+        3.0, "lateral scaling factor k in r = s + k*d: csc replay's --scale default", _positive
+    )
     method: str = _key(
         "braking",
         "proximity speed: braking (allowable braking distance) or ttc (time to collision)",
@@ -185,7 +197,6 @@ class ControllerConfig:
         _non_negative,
     )
     ttc_s: float = _key(3.0, "time to collision for --method ttc", _positive)
-    wheelbase_m: float = _key(2.7, "wheelbase L of the bicycle model", _positive)
     half_width_m: float = _key(0.9, "half the vehicle's width", _positive)
     max_range_m: float = _key(30.0, "pedestrians farther along the path are ignored", _positive)
     default_limit_kph: float = _key(

@@ -54,7 +54,7 @@ from csc.bags.writer import STORAGES, BagWriter, bag_path
 from csc.config import Config, ExtractConfig
 from csc.errors import CscError
 from csc.extract import ExtractOptions, extract_drives
-from csc.extract.tables import INCOMPLETE, MANIFEST
+from csc.tables import INCOMPLETE, MANIFEST
 from tests.factory import write_bag, write_usyd_drive
 from tests.test_extract import FakeFactory, drive_records
 

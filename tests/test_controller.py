@@ -16,9 +16,9 @@ from csc.config import Config, ControllerConfig
 from csc.controller.context import ContextError, context_from_profiles, paper_context
 from csc.controller.final import binding_layer, limit_decrease, minimum_of_layers
 from csc.controller.legal import legal_kph
-from csc.controller.path import along_path, curvature_from_steering, curvature_from_yaw_rate
+from csc.controller.path import along_path, curvature_from_yaw_rate
 from csc.controller.proximity import SpeedLaw, effective_range_m, proximity_kph
-from csc.controller.timeline import DriveInputs, drop_short_runs, prepare, timeline
+from csc.controller.timeline import DriveInputs, drop_short_runs, timeline, track_of
 from csc.profile.binning import DensityBins
 
 CFG = ControllerConfig()  # a = 1.5 m/s², t_r = 0.3 s, m = 2 m, f = 3.5 m, half width 0.9 m
@@ -97,10 +97,13 @@ def test_curved_path_arc_length_and_offset() -> None:
     assert d[0] > 1.0
 
 
-def test_curvature_sources() -> None:
-    assert curvature_from_steering(np.array([math.atan(0.27)]), 2.7)[0] == pytest.approx(0.1)
-    k = curvature_from_yaw_rate(np.array([0.5, 0.5]), np.array([5.0, 0.1]))
-    assert k.tolist() == pytest.approx([0.1, 0.0])
+def test_curvature_is_undefined_when_slow_and_the_path_then_straight() -> None:
+    k = curvature_from_yaw_rate(
+        np.array([0.5, 0.5, 0.5]), np.array([5.0, 0.1, np.nan]), min_speed_mps=0.5
+    )
+    assert k[0] == pytest.approx(0.1) and np.isnan(k[1:]).all()
+    s, d = along_path(np.array([10.0]), np.array([2.0]), k[1:2], 0.9)
+    assert (s[0], d[0]) == pytest.approx((10.0, 1.1))  # a straight path
 
 
 def test_minimum_binding_and_no_pedestrian_case() -> None:
@@ -186,8 +189,10 @@ def test_timeline_of_a_drive_with_one_standing_pedestrian() -> None:
     frames = pd.DataFrame({"t": scans[::2], "camera": "A0", "n_persons": 1})
     drive = DriveInputs("d", odometry, frames, pedestrians)
     config = Config()
-    steps = prepare(drive, None, paper_context(BINS), config, "A0")
-    tl = timeline(steps, [3.0, 5.0], config)
+    track = track_of(drive, None, config, "A0")
+    tl = timeline(
+        track, paper_context(BINS).lookup_kph(track.road_type, track.n_2d), [3.0, 5.0], config
+    )
     assert set(tl["scale"]) == {3.0, 5.0}
     one = tl[tl["scale"] == 3.0].reset_index(drop=True)
     # no segments: unlabelled road, no context; legal is the default limit
@@ -245,18 +250,23 @@ def _zones(path: Path) -> Path:
 
 
 def test_replay_end_to_end_on_tables(tmp_path: Path) -> None:
-    from csc.controller.replay import replay_all
+    """`replay` computes in memory; `write_replay` writes what it computed."""
+    from csc.controller.replay import load_inputs, replay, write_replay
     from csc.segments import load_segments
 
     _drive_tables(tmp_path / "data" / "d1")
     _drive_tables(tmp_path / "data" / "d2", with_pedestrians=False)
     seg = load_segments(_zones(tmp_path / "zones.geojson"))
+    before = sorted(tmp_path.rglob("*"))
+    inputs = load_inputs(tmp_path / "data", tmp_path / "profiles", seg, Config())
+    result = replay(inputs, Config(), [3, 5])
+    assert sorted(tmp_path.rglob("*")) == before  # no file written, none created
+    assert result.context_sources == {"shared": "paper"} and result.drives == ("d1", "d2")
+    tl = result.timelines["d1"]
     out = tmp_path / "replay"
-    result = replay_all(
-        tmp_path / "data", tmp_path / "profiles", seg, scales=[3, 5], out_dir=out, config=Config()
-    )
-    assert result.context_sources == {"shared": "paper"}
-    tl = pd.read_parquet(out / "d1" / "timeline.parquet")
+    files = write_replay(result, out)
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "d1" / "timeline.parquet"), tl)
+    assert files.timelines == (out / "d1" / "timeline.parquet", out / "d2" / "timeline.parquet")
     assert set(tl["scale"]) == {3.0, 5.0}
     assert len(tl) == 2 * 200  # 20 s at 0.1 s, two scales
     assert (tl["legal_kph"] == 20.0).all()
@@ -268,6 +278,7 @@ def test_replay_end_to_end_on_tables(tmp_path: Path) -> None:
     far = tl[tl["t"] < 9.9]
     assert far["proximity_kph"].isna().all() and far["final_kph"].eq(14.7).all()
     metrics = pd.read_csv(out / "metrics.csv")
+    pd.testing.assert_frame_equal(metrics, result.metrics, check_dtype=False)
     row = metrics[(metrics["drive"] == "d2") & (metrics["road_type"] == "shared")].iloc[0]
     assert row["mean_diff_kph"] == pytest.approx(14.7 - 18.0)
     assert row["share_conservative"] == 1.0 and row["share_context"] == 1.0
@@ -302,8 +313,8 @@ def test_replay_cli_errors(tmp_path: Path) -> None:
 
 def test_replay_drops_matches_the_sanity_check_rejects(tmp_path: Path) -> None:
     """Matches on the law h = 900 / r are kept; a 'pole' far taller than its range allows is not."""
-    from csc.controller.replay import replay_all
-    from csc.profile.store import all_matches, fit_sanity_check, read_sanity, write_sanity
+    from csc.controller.replay import load_inputs, replay
+    from csc.sanity import SANITY_JSON, all_matches, read_sanity, sanity_check
     from csc.segments import load_segments
 
     folder = tmp_path / "data" / "d1"
@@ -319,17 +330,17 @@ def test_replay_drops_matches_the_sanity_check_rejects(tmp_path: Path) -> None:
     peds.to_parquet(folder / "pedestrians.parquet")
     config = Config()
     matches = all_matches(tmp_path / "data")
-    fit = fit_sanity_check(matches, config)
-    assert fit is not None and fit.n_rejected >= 1
+    # csc replay before csc profile: fitted over the replayed drives, not saved
+    unsaved = sanity_check(matches, config, tmp_path / "profiles", refit=False)
+    assert unsaved.note is not None and not (tmp_path / "profiles" / SANITY_JSON).exists()
+    fit = sanity_check(matches, config, tmp_path / "profiles", refit=True).fit
+    assert fit is not None and fit == unsaved.fit and fit.n_rejected >= 1
     assert fit.coef[1] == pytest.approx(-1.0, abs=0.05)  # loglog slope: h ∝ 1/r
-    write_sanity(fit, matches, tmp_path / "profiles")
     assert read_sanity(tmp_path / "profiles") == fit
     seg = load_segments(_zones(tmp_path / "zones.geojson"))
-    out = tmp_path / "replay"
-    replay_all(
-        tmp_path / "data", tmp_path / "profiles", seg, scales=[3], out_dir=out, config=config
-    )
-    tl = pd.read_parquet(out / "d1" / "timeline.parquet")
+    inputs = load_inputs(tmp_path / "data", tmp_path / "profiles", seg, config)
+    assert not any("sanity" in n for n in inputs.notes)  # the saved fit is used
+    tl = replay(inputs, config, [3]).timelines["d1"]
     # the pole on the path 6 m ahead would have set proximity; it was rejected
     at = tl[(tl["t"] - pole_t).abs() < 0.01]
     assert at["proximity_kph"].isna().all() or (at["proximity_kph"] > braking_kph(6.0) + 1).all()

@@ -25,11 +25,12 @@ from csc.bags.records import (
 )
 from csc.bags.writer import BagWriter, H264Writer
 from csc.config import Config, DetectorConfig, ExtractConfig
+from csc.controller.path import curvature_from_yaw_rate
 from csc.extract import DriveOutput, FrameBoxes, ScanStage, extract_drive
-from csc.extract.odometry import curvature, yaw_from_quaternion
+from csc.extract.odometry import yaw_from_quaternion
 from csc.extract.pipeline import FrameSampler, auto_reduce
 from csc.extract.scans import NearestFrames
-from csc.extract.tables import TABLES
+from csc.tables import TABLES
 from csc.timejoin import join_by_time
 from tests.factory import T0, camera_info, level, sample_records, write_bag
 
@@ -382,7 +383,9 @@ def test_join_by_time_interpolates_inside_short_gaps_only() -> None:
 
 def test_curvature_yaw_sampler_and_reduce() -> None:
     np.testing.assert_allclose(
-        curvature(np.array([5.0, 0.1, -2.0]), np.array([0.5, 0.5, 0.4]), min_speed_mps=0.5),
+        curvature_from_yaw_rate(
+            np.array([0.5, 0.5, 0.4]), np.array([5.0, 0.1, -2.0]), min_speed_mps=0.5
+        ),
         [0.1, np.nan, -0.2],
     )
     half_turn = np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, math.sin(0.25), math.cos(0.25)]])

@@ -22,7 +22,7 @@ from csc.config import Config, ExtractConfig
 from csc.extract import ExtractOptions, extract_drives
 from csc.extract.manifest import content_hash
 from csc.extract.progress import PlainView, print_summary
-from csc.extract.tables import MANIFEST, TABLES
+from csc.tables import MANIFEST, TABLES
 from tests.factory import write_bag
 from tests.test_extract import FakeFactory, assert_same_table, drive_records, write_topics_drive
 

@@ -15,7 +15,7 @@ from csc.bags.records import GpsRecord, ImageRecord, OdometryRecord
 from csc.config import Config
 from csc.extract import extract_drive
 from csc.extract.pipeline import auto_reduce
-from csc.extract.tables import TABLES
+from csc.tables import TABLES
 from tests.test_extract import assert_same_table
 
 synth = pytest.importorskip("csc.synth")

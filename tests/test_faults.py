@@ -26,8 +26,7 @@ from csc.config import Config, ExtractConfig
 from csc.errors import CscError
 from csc.extract import extract_drives
 from csc.extract.runner import LOCK
-from csc.extract.tables import INCOMPLETE, MANIFEST, TABLES
-from csc.profile.store import ProfileError, extracted_drives
+from csc.tables import INCOMPLETE, MANIFEST, TABLES, DataError, extracted_drives
 from tests import fuzz
 from tests.test_controller import _drive_tables
 from tests.test_extract import write_topics_drive
@@ -155,7 +154,7 @@ def test_an_interrupted_table_write_is_refused_by_profile(tmp_path: Path) -> Non
     data = tmp_path / "data"
     _write_drive(data, "w1", np.array([1, 2, 3]), np.array([10.0, 11.0, 12.0]))
     (data / "w1" / INCOMPLETE).write_bytes(b"")
-    with pytest.raises(ProfileError, match=r"w1: its extraction was interrupted.*csc extract"):
+    with pytest.raises(DataError, match=r"w1: its extraction was interrupted.*csc extract"):
         extracted_drives(data)
 
 

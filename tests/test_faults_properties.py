@@ -9,11 +9,13 @@ the odometry invariants extraction now guarantees (sorted, finite).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from csc.config import FusionConfig
 from csc.controller.path import along_path
 from csc.controller.proximity import SpeedLaw, proximity_kph
 from csc.fusion.classify import MatchThresholds, classify_polygons
@@ -137,7 +139,7 @@ def test_classify_polygons_invariants(
     points = rng.normal(size=(n_points, 3)) + labels[:, None] * 3.0
     xy = rng.uniform(0, 100, (n_boxes, 2))
     boxes = np.hstack([xy, xy + rng.uniform(1, 60, (n_boxes, 2))])
-    th = MatchThresholds(group_boxes=group)
+    th = replace(MatchThresholds.of(FusionConfig()), group_boxes=group)
     clusters = _clusters(labels, points, n_clusters)
     args = {"uv": uv, "labels": labels, "points_base": points, "clusters": clusters}
     m = classify_polygons(boxes, thresholds=th, **args)

@@ -15,8 +15,8 @@ from bench.fusion import true_boxes, usyd_camera, usyd_extrinsics
 from csc.config import FusionConfig
 from csc.fusion import scene as sc
 from csc.fusion.classify import overlaps
-from csc.fusion.sanity import SanityError, SanityFit, apply_sanity, fit_sanity
 from csc.fusion.scan import PEDESTRIAN_COLUMNS, ScanFusion, fuse_scan, pedestrian_rows
+from csc.sanity import SanityError, SanityFit, apply_sanity, fit_sanity
 
 CAM, EX, CFG = usyd_camera(), usyd_extrinsics(), FusionConfig()
 

@@ -48,3 +48,41 @@ def test_cli_help_does_not_import_heavy_libraries() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def _code_strings(tree: ast.AST) -> list[str]:
+    """Every string constant of the code that is not a docstring (bare string statements)."""
+    docs = {
+        id(node.value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
+    }
+    return [
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs
+    ]
+
+
+def _calls(tree: ast.AST) -> set[str]:
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            f = node.func
+            names.add(f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", ""))
+    return names
+
+
+def test_only_csc_tables_names_the_extracted_tables_and_reads_parquet() -> None:
+    """The table contract has one owner: no other module spells a table's file name, reads
+    a parquet file itself or checks a schema."""
+    from csc.tables import EXTRACTED, INCOMPLETE, MANIFEST
+
+    owned = (*EXTRACTED, MANIFEST, INCOMPLETE)
+    for path in CSC.rglob("*.py"):
+        if path == CSC / "tables.py":
+            continue
+        tree = ast.parse(path.read_text())
+        for text in _code_strings(tree):  # a table's name, alone or at the end of a path
+            assert not any(text.split("/")[-1] == name for name in owned), (path, text)
+        assert not _calls(tree) & {"read_parquet", "read_schema", "ParquetFile"}, path

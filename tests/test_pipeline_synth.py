@@ -7,6 +7,7 @@ the module (about a minute of CPU).
 
 from __future__ import annotations
 
+import re
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -86,6 +87,28 @@ def test_extracted_odometry_and_frames_match_the_truth(pipeline: Pipeline) -> No
     assert len(peds) > 50 and (peds["range"] > 0).all()
 
 
+def test_every_extracted_table_is_of_its_schema(pipeline: Pipeline, tmp_path: Path) -> None:
+    """Each table csc extract wrote has exactly the schema's columns and types; a table of
+    another type is one line naming the file and the column."""
+    import pyarrow.parquet as pq
+
+    from csc.tables import EXTRACTED, FRAMES, DataError, read_table, validate
+
+    folder = pipeline.data / pipeline.synth.bag.stem
+    rows = validate(folder)
+    assert set(rows) == set(EXTRACTED) and min(rows.values()) > 0
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    frames = pq.read_table(folder / FRAMES)
+    i = frames.schema.get_field_index("n_persons")
+    pq.write_table(
+        frames.set_column(i, "n_persons", frames["n_persons"].cast("string")), bad / FRAMES
+    )
+    message = f"{bad / FRAMES}: column n_persons is string, the frames table's schema says int32"
+    with pytest.raises(DataError, match=re.escape(message)):
+        read_table(bad / FRAMES, ("t", "n_persons"))
+
+
 def test_with_the_detector_shared_space_speeds_fall_with_density(pipeline: Pipeline) -> None:
     from csc.profile.store import load_samples, profile_for
 
@@ -99,14 +122,11 @@ def test_with_the_detector_shared_space_speeds_fall_with_density(pipeline: Pipel
 def test_replay_context_tracks_the_driver_and_lower_k_is_more_conservative(
     pipeline: Pipeline, tmp_path: Path
 ) -> None:
-    from csc.controller.replay import replay_all
+    from csc.controller.replay import load_inputs, replay
 
-    out = tmp_path / "replay"
-    replay_all(
-        pipeline.data, tmp_path / "no-profiles", pipeline.segments, scales=[1, 3, 8],
-        out_dir=out, config=Config(),
-    )  # fmt: skip
-    tl = pd.read_parquet(out / pipeline.synth.bag.stem / "timeline.parquet")
+    config = Config()
+    inputs = load_inputs(pipeline.data, tmp_path / "no-profiles", pipeline.segments, config)
+    tl = replay(inputs, config, [1, 3, 8]).timelines[pipeline.synth.bag.stem]
     shared = tl[(tl["road_type"] == "shared") & (tl["scale"] == 3.0)]
     mad = (shared["context_kph"] - shared["driver_kph"]).abs().mean()
     print(f"mean |context - driver| on the shared stretch: {mad:.2f} km/h")

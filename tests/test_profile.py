@@ -18,6 +18,7 @@ from csc.profile.samples import drive_samples
 from csc.profile.store import ProfileError, load_samples, profile_for, write_profile
 from csc.profile.table import TABLE_COLUMNS, build_profile
 from csc.segments import parse_segments
+from csc.tables import DataError
 from csc.timejoin import join_by_time
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -186,9 +187,9 @@ def test_profile_files_from_extracted_drives(tmp_path: Path) -> None:
 
 def test_empty_data_folder_is_one_clear_error(tmp_path: Path) -> None:
     (tmp_path / "data").mkdir()
-    with pytest.raises(ProfileError, match="no extracted drives"):
+    with pytest.raises(DataError, match="no extracted drives"):
         load_samples(tmp_path / "data", None, Config())
-    with pytest.raises(ProfileError, match="no such data folder"):
+    with pytest.raises(DataError, match="no such data folder"):
         load_samples(tmp_path / "nope", None, Config())
 
 

@@ -20,7 +20,7 @@ from csc.bags import convert
 from csc.bags.mcap_ros1 import Ros1McapSource, mcap_profile
 from csc.bags.records import Record, Role
 from csc.bags.source import MessageSource, RosbagsSource, TopicInfo
-from csc.config import Config
+from csc.config import Config, camera_name
 from csc.errors import BagError, FrameDecodeError, MessageTypeError, MissingTopicError
 
 log = logging.getLogger(__name__)
@@ -205,7 +205,7 @@ class RosbagDrive:
         cameras = []
         for namespace in cfg.cameras:
             ns = namespace.rstrip("/")
-            camera = ns.rsplit("/", 1)[-1]
+            camera = camera_name(ns)
             infos = [
                 t
                 for t, i in sorted(self.topics.items())

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from csc.controller.proximity import MPS_TO_KPH
+from csc.units import MPS_TO_KPH
 
 F64 = npt.NDArray[np.float64]
 LAYERS = ("legal", "context", "proximity")

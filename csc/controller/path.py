@@ -1,8 +1,8 @@
 """The intended path and where a pedestrian lies along it.
 
-The path is the arc the vehicle would follow with its current curvature κ (bicycle model:
-κ = tan(δ)/L from the wheel angle δ and wheelbase L; without steering, κ = yaw rate /
-speed). In the vehicle frame (x forward, y left, origin on the path) a point gets
+The path is the arc the vehicle would follow with its current curvature κ = yaw rate /
+speed (no steering angle is recorded). In the vehicle frame (x forward, y left, origin on
+the path) a point gets
 
 * `s`: its distance along the arc to the point of the arc nearest to it (negative or
   undefined behind the vehicle), and
@@ -19,20 +19,21 @@ F64 = npt.NDArray[np.float64]
 STRAIGHT_CURVATURE = 1e-4  # 1/m: below this a path is a straight line (radius > 10 km)
 
 
-def curvature_from_steering(wheel_angle_rad: npt.ArrayLike, wheelbase_m: float) -> F64:
-    """Bicycle model: κ = tan(δ) / L (1/m, positive to the left)."""
-    return np.tan(np.asarray(wheel_angle_rad, dtype=np.float64)) / wheelbase_m
-
-
 def curvature_from_yaw_rate(
-    yaw_rate_radps: npt.ArrayLike, speed_mps: npt.ArrayLike, min_speed_mps: float = 0.5
+    yaw_rate_radps: npt.ArrayLike, speed_mps: npt.ArrayLike, *, min_speed_mps: float
 ) -> F64:
-    """κ = yaw rate / speed; 0 (straight ahead) below MIN_SPEED_MPS, where it is unstable."""
+    """κ = yaw rate / speed (1/m, positive to the left): the path's curvature without a
+    steering topic (the USyd bags have none).
+
+    Undefined (NaN) below MIN_SPEED_MPS (`[extract] curvature_min_speed_mps`), where the
+    ratio is dominated by noise, and where the yaw rate or speed is; `along_path` takes an
+    undefined curvature as straight ahead.
+    """
     w = np.asarray(yaw_rate_radps, dtype=np.float64)
     v = np.asarray(speed_mps, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k = w / v
-    return np.where(np.abs(v) >= min_speed_mps, np.nan_to_num(k), 0.0)
+    moving = np.abs(v) >= min_speed_mps
+    safe = np.where(moving, v, 1.0)
+    return np.where(moving, w / safe, np.nan)
 
 
 def along_path(
@@ -42,13 +43,14 @@ def along_path(
 
     s < 0 means the point is behind the vehicle. d = max(0, |offset from the arc| - half
     width). On a curve, s is the arc length to the point's angle around the turn centre
-    (in (-πR, πR]); the part of the circle behind the vehicle gives s < 0.
+    (in (-πR, πR]); the part of the circle behind the vehicle gives s < 0. An undefined
+    (NaN) curvature is a straight path.
     """
     x = np.asarray(x_m, dtype=np.float64)
     y = np.asarray(y_m, dtype=np.float64)
     k = np.asarray(curvature, dtype=np.float64)
     x, y, k = np.broadcast_arrays(x, y, k)
-    straight = np.abs(k) < STRAIGHT_CURVATURE
+    straight = ~(np.abs(k) >= STRAIGHT_CURVATURE)  # NaN: straight
     k_safe = np.where(straight, 1.0, k)
     radius = 1.0 / k_safe  # signed: centre at (0, radius)
     # angle around the centre from the vehicle (at angle -pi/2 seen from a left-turn centre)

@@ -23,9 +23,9 @@ import numpy as np
 import numpy.typing as npt
 
 from csc.config import ControllerConfig
+from csc.units import MPS_TO_KPH
 
 F64 = npt.NDArray[np.float64]
-MPS_TO_KPH = 3.6
 
 
 @dataclass(frozen=True, slots=True)

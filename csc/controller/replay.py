@@ -1,18 +1,21 @@
 """`csc replay`: every extracted drive through the controller, for every scale, in one run.
 
-Reads each drive's tables once (`odometry`, `frames`, `pedestrians` if fused), the built
-profiles (or the paper's table before any is built) and the segments file; writes
-`replay/<drive>/timeline.parquet` (one row per step per scale), the drive's timeline
-figure, `replay/histogram.png` (final − driver per road type and scale) and
-`replay/metrics.csv`.
+Three steps, kept apart:
+
+* `load_inputs` reads each drive's tables once (`odometry`, `frames`, `pedestrians` if
+  fused, the latter sanity-checked), and the built profiles (none: the paper's table);
+* `replay` computes, with no files: each drive's timeline (one row per step per scale),
+  the metrics (final − driver per drive, road type and scale) and the context layer's
+  sources;
+* `write_replay` writes `replay/<drive>/timeline.parquet` and its figure,
+  `replay/metrics.csv`, `replay/histogram.png` and `replay/context.json`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -22,43 +25,82 @@ from csc.atomic import write_csv, write_parquet, write_text
 from csc.config import Config
 from csc.controller.context import ContextTable, context_from_profiles, paper_context
 from csc.controller.metrics import SKIP_ROADS, replay_metrics
-from csc.controller.plot import histogram_figure, timeline_figure
-from csc.controller.timeline import DriveInputs, prepare, timeline
+from csc.controller.timeline import DriveInputs, timeline, track_of
 from csc.errors import CscError
-from csc.fusion.sanity import apply_sanity
 from csc.profile.binning import DensityBins
-from csc.profile.store import (
+from csc.sanity import keep_sane, sanity_check
+from csc.segments import Segments
+from csc.tables import (
     FRAMES,
     ODOMETRY,
-    SANITY_JSON,
+    PEDESTRIANS,
     extracted_drives,
-    fit_sanity_check,
-    front_camera,
-    read_sanity,
+    has_table,
+    read_output_table,
     read_table,
 )
-from csc.segments import Segments
-from csc.style import save
 
-PEDESTRIANS = "pedestrians.parquet"
 PED_COLUMNS = ("t", "x", "y")
+TIMELINE = "timeline.parquet"
 
 
 class ReplayError(CscError):
     """A drive or an option cannot be replayed."""
 
 
-@dataclass(frozen=True, slots=True)
-class ReplayResult:
-    drives: tuple[str, ...]
-    metrics_csv: Path
-    histogram_png: Path
-    timelines: tuple[Path, ...]
-    context_sources: dict[str, str]
+@dataclass(frozen=True)
+class ReplayInputs:
+    """Everything the replay computes from, loaded: no file is read after this.
+
+    `drives` hold only the 3D matches the sanity check accepts; `profiles` are the built
+    profile tables by name (`shared`, `shared+semi-shared`, ...), empty before any is built.
+    """
+
+    drives: tuple[DriveInputs, ...]
+    segments: Segments | None
+    profiles: Mapping[str, pd.DataFrame]
     notes: tuple[str, ...]
 
 
+@dataclass(frozen=True)
+class ReplayResult:
+    """The replay of every drive at every scale, in memory.
+
+    `timelines` maps each drive to its timeline (columns of csc.controller.timeline);
+    `metrics` has one row per drive, road type and scale (csc.controller.metrics);
+    `context_sources` maps each road type to the profile its context speed came from.
+    """
+
+    scales: tuple[float, ...]
+    timelines: Mapping[str, pd.DataFrame]
+    metrics: pd.DataFrame
+    context_sources: Mapping[str, str]
+    notes: tuple[str, ...]
+
+    @property
+    def drives(self) -> tuple[str, ...]:
+        """The drives replayed, in order."""
+        return tuple(self.timelines)
+
+    def all_timelines(self) -> pd.DataFrame:
+        """Every drive's timeline in one table, with a `drive` column."""
+        return pd.concat(
+            [tl.assign(drive=name) for name, tl in self.timelines.items()], ignore_index=True
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayFiles:
+    """What `write_replay` wrote."""
+
+    metrics_csv: Path
+    histogram_png: Path
+    context_json: Path
+    timelines: tuple[Path, ...]
+
+
 def check_scales(scales: Sequence[float]) -> tuple[float, ...]:
+    """The distinct scales of a sweep, in order; none, or one not > 0, is a ReplayError."""
     if not scales:
         raise ReplayError("give at least one --scale (the lateral scaling factor k, e.g. 3)")
     for k in scales:
@@ -71,110 +113,103 @@ def built_profiles(profiles_dir: Path) -> dict[str, pd.DataFrame]:
     """The profile tables under PROFILES_DIR by name (`shared`, `shared+semi-shared`, ...)."""
     tables = {}
     for path in sorted(profiles_dir.glob("*.parquet")) if profiles_dir.is_dir() else []:
-        table = pd.read_parquet(path)
+        table = read_output_table(path, "profile table")
         if {"density_bin", "mean_kph"} <= set(table.columns):
             tables[path.stem] = table
     return tables
 
 
 def load_drive(folder: Path) -> tuple[DriveInputs, list[str]]:
+    """One extracted drive's tables, and a note if it has no pedestrians table."""
     notes = []
-    odometry = read_table(
-        folder / ODOMETRY, ("t", "speed_kph", "yaw_rate"), ("lat", "lon"), what="odometry"
-    )
+    odometry = read_table(folder / ODOMETRY, ("t", "speed_kph", "yaw_rate"), ("lat", "lon"))
     if len(odometry) < 2:
         raise ReplayError(f"{folder / ODOMETRY}: the drive has no odometry to replay")
-    frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",), what="frames")
-    ped_path = folder / PEDESTRIANS
-    if ped_path.is_file():
-        peds = read_table(ped_path, PED_COLUMNS, None, what="pedestrians")
+    frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",))
+    if has_table(folder, PEDESTRIANS):
+        peds = read_table(folder / PEDESTRIANS, PED_COLUMNS, None)
     else:
         peds = pd.DataFrame({c: pd.Series(dtype=float) for c in PED_COLUMNS})
         notes.append(f"{folder.name}: no {PEDESTRIANS}: proximity layer undefined")
     return DriveInputs(folder.name, odometry, frames, peds.reset_index(drop=True)), notes
 
 
-def sanity_checked(
-    drives: list[tuple[DriveInputs, list[str]]],
-    profiles_dir: Path,
-    config: Config,
-    notes: list[str],
-) -> list[tuple[DriveInputs, list[str]]]:
-    """The drives with only the 3D matches the sanity check accepts.
-
-    The fit is `PROFILES/sanity.json` (written by csc profile); without it, the fit is made
-    here over all the drives' matches (and not saved).
-    """
-    peds = [d.pedestrians for d, _ in drives if "camera_range_m" in d.pedestrians]
-    matches = pd.concat(peds, ignore_index=True) if peds else pd.DataFrame()
-    fit = read_sanity(profiles_dir)
-    if fit is None:
-        fit = fit_sanity_check(matches, config)
-        if fit is not None:
-            notes.append(f"no {profiles_dir / SANITY_JSON}: sanity check fitted over this run")
-    if fit is None:
-        return drives
-    out = []
-    for drive, n in drives:
-        p = drive.pedestrians
-        if "camera_range_m" in p and "box_height_px" in p and len(p):
-            p = apply_sanity(p, fit)
-            p = p[p["sane"]].reset_index(drop=True)
-        out.append((dataclasses.replace(drive, pedestrians=p), n))
-    return out
-
-
-def context_for(
-    profiles_dir: Path, roads: set[str], config: Config, notes: list[str]
-) -> ContextTable:
-    bins = DensityBins.of(config.profile.density_bins)
-    tables = built_profiles(profiles_dir)
-    if not tables:
+def load_inputs(
+    data_dir: Path, profiles_dir: Path, segments: Segments | None, config: Config
+) -> ReplayInputs:
+    """Read every extracted drive under DATA_DIR, sanity-check its 3D matches with the fit
+    in PROFILES_DIR (or one made over these drives), and read the built profiles."""
+    notes: list[str] = []
+    loaded = []
+    for folder in extracted_drives(data_dir):
+        drive, drive_notes = load_drive(folder)
+        loaded.append(drive)
+        notes += drive_notes
+    parts = [d.pedestrians.assign(drive=d.name) for d in loaded if len(d.pedestrians)]
+    matches = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+    check = sanity_check(matches, config, profiles_dir, refit=False)
+    if check.note is not None:
+        notes.append(check.note)
+    drives = tuple(replace(d, pedestrians=keep_sane(d.pedestrians, check.fit)) for d in loaded)
+    profiles = built_profiles(profiles_dir)
+    if not profiles:
         notes.append(f"no profiles built in {profiles_dir}: the paper's table is the context layer")
+    return ReplayInputs(drives, segments, profiles, tuple(notes))
+
+
+def context_table(
+    profiles: Mapping[str, pd.DataFrame], roads: set[str], config: Config
+) -> ContextTable:
+    """The context layer for the road types ROADS: the built PROFILES, else the paper's."""
+    bins = DensityBins.of(config.profile.density_bins)
+    if not profiles:
         paper = paper_context(bins)
         keep = {r: v for r, v in paper.kph.items() if r in roads}
         return ContextTable(bins, keep, dict.fromkeys(keep, "paper"))
-    return context_from_profiles(tables, bins, roads, fallback=config.controller.profile_fallback)
+    return context_from_profiles(profiles, bins, roads, fallback=config.controller.profile_fallback)
 
 
-def replay_all(
-    data_dir: Path,
-    profiles_dir: Path,
-    segments: Segments | None,
-    *,
-    scales: Sequence[float],
-    out_dir: Path,
+def replay(
+    inputs: ReplayInputs,
     config: Config,
+    scales: Sequence[float],
+    *,
     progress: Callable[[str], None] = lambda _m: None,
 ) -> ReplayResult:
+    """Every drive of INPUTS through the controller at every scale (no files)."""
     ks = check_scales(scales)
-    camera = front_camera(config)
-    notes: list[str] = []
-    drives = [load_drive(f) for f in extracted_drives(data_dir)]
-    for _, n in drives:
-        notes += n
-    drives = sanity_checked(drives, profiles_dir, config, notes)
-    # Steps without context first: the road types visited decide which profiles are needed.
-    bins = DensityBins.of(config.profile.density_bins)
-    no_context = ContextTable(bins, {}, {})
-    prepared = [prepare(drive, segments, no_context, config, camera) for drive, _ in drives]
-    visited = set().union(*(set(np.unique(s.road_type)) for s in prepared)) - set(SKIP_ROADS)
-    context = context_for(profiles_dir, visited, config, notes)
-    timelines, metrics, paths = [], [], []
-    for (drive, _), bare in zip(drives, prepared, strict=True):
+    camera = config.topics.front_camera
+    # The road types visited decide which profiles are needed, so the tracks come first.
+    tracks = [track_of(drive, inputs.segments, config, camera) for drive in inputs.drives]
+    visited = set().union(*(set(np.unique(tr.road_type)) for tr in tracks)) - set(SKIP_ROADS)
+    context = context_table(inputs.profiles, visited, config)
+    timelines, metrics = {}, []
+    for drive, track in zip(inputs.drives, tracks, strict=True):
         progress(drive.name)
-        steps = dataclasses.replace(bare, context_kph=context.lookup_kph(bare.road_type, bare.n_2d))
-        tl = timeline(steps, ks, config)
-        folder = out_dir / drive.name
-        paths.append(write_parquet(folder / "timeline.parquet", tl))
-        save(timeline_figure(tl, drive.name), folder / "timeline.png")
-        timelines.append(tl)
+        tl = timeline(track, context.lookup_kph(track.road_type, track.n_2d), ks, config)
+        timelines[drive.name] = tl
         metrics.append(replay_metrics(tl, drive.name, config.controller.step_s))
-    all_tl = pd.concat(timelines, ignore_index=True)
-    metrics_csv = write_csv(out_dir / "metrics.csv", pd.concat(metrics, ignore_index=True))
-    hist = save(histogram_figure(all_tl, ks), out_dir / "histogram.png")
-    sources = dict(context.source)
-    write_text(out_dir / "context.json", json.dumps(sources, indent=2) + "\n")
     return ReplayResult(
-        tuple(d.name for d, _ in drives), metrics_csv, hist, tuple(paths), sources, tuple(notes)
+        scales=ks,
+        timelines=timelines,
+        metrics=pd.concat(metrics, ignore_index=True),
+        context_sources=dict(context.source),
+        notes=inputs.notes,
     )
+
+
+def write_replay(result: ReplayResult, out_dir: Path) -> ReplayFiles:
+    """The replay's files under OUT_DIR: timelines and their figures, metrics, histogram."""
+    from csc.controller.plot import histogram_figure, timeline_figure  # noqa: PLC0415
+    from csc.style import save  # noqa: PLC0415  (matplotlib only when drawing)
+
+    paths = []
+    for name, tl in result.timelines.items():
+        paths.append(write_parquet(out_dir / name / TIMELINE, tl))
+        save(timeline_figure(tl, name), out_dir / name / "timeline.png")
+    metrics_csv = write_csv(out_dir / "metrics.csv", result.metrics)
+    all_tl = pd.concat(list(result.timelines.values()), ignore_index=True)
+    hist = save(histogram_figure(all_tl, result.scales), out_dir / "histogram.png")
+    sources = json.dumps(dict(result.context_sources), indent=2) + "\n"
+    context_json = write_text(out_dir / "context.json", sources)
+    return ReplayFiles(metrics_csv, hist, context_json, tuple(paths))

@@ -8,11 +8,13 @@ step:
   frame periods, else undefined);
 * `n_3d` and the proximity input: the 3D pedestrians of the latest lidar scan, held for
   at most `SCAN_HOLD_S`, in the vehicle frame (base_link, x forward, y left);
-* the path's curvature from yaw rate / speed (no steering topic in the USyd bags);
+* the path's curvature from yaw rate / speed (no steering topic in the USyd bags),
+  undefined below `[extract] curvature_min_speed_mps` (the path is then straight ahead);
 * `road_type` and the zone's limit from the segments file (by GPS, or by time range).
 
-Every scale of a sweep reuses everything but the proximity speed, which is the only
-thing the lateral scaling factor changes.
+`track_of` computes what depends on neither the context layer nor the scale (a `Track`);
+`timeline` adds the context speed and, for every scale of a sweep, the proximity speed,
+the only thing the lateral scaling factor changes.
 """
 
 from __future__ import annotations
@@ -25,7 +27,6 @@ import numpy.typing as npt
 import pandas as pd
 
 from csc.config import Config
-from csc.controller.context import ContextTable
 from csc.controller.final import (
     BINDING_NAMES,
     binding_codes,
@@ -38,6 +39,7 @@ from csc.controller.proximity import SpeedLaw, proximity_kph
 from csc.profile.samples import MAX_GAP_S
 from csc.segments import Segments, label_rows
 from csc.timejoin import join_by_time
+from csc.units import MPS_TO_KPH
 
 F64 = npt.NDArray[np.float64]
 SCAN_HOLD_S = 0.15  # a VLP-16 scan (10 Hz) stands for the steps until the next one
@@ -64,27 +66,33 @@ class DriveInputs:
     name: str
     odometry: pd.DataFrame  # t, speed_kph, yaw_rate; lat, lon where GPS exists
     frames: pd.DataFrame  # t, camera, n_persons
-    pedestrians: pd.DataFrame  # t, x, y (vehicle frame); may be empty
+    pedestrians: pd.DataFrame  # t, x, y (vehicle frame), sanity-checked; may be empty
 
 
 @dataclass(frozen=True)
-class Steps:
-    """The scale-independent part of a timeline."""
+class Track:
+    """A drive on the replay's step grid: everything but the context and proximity speeds.
+
+    Per step: time `t` (s), `driver_kph`, the path's `curvature` (1/m, NaN when too slow),
+    `road_type`, `legal_kph`, the front camera's count `n_2d` (NaN when no frame is
+    recent) and the 3D count `n_3d`. Per pedestrian row used: its step `ped_step` and its
+    place along the path `ped_s_m` and beside it `ped_d_m`.
+    """
 
     t: F64
     driver_kph: F64
     curvature: F64
     road_type: npt.NDArray[np.str_]
     legal_kph: F64
-    context_kph: F64
     n_2d: F64
     n_3d: npt.NDArray[np.int64]
-    ped_step: npt.NDArray[np.intp]  # per pedestrian row used: its step
+    ped_step: npt.NDArray[np.intp]
     ped_s_m: F64
     ped_d_m: F64
 
 
 def step_grid(odometry: pd.DataFrame, step_s: float) -> F64:
+    """The replay's time steps (s): every STEP_S over the odometry's span (empty if < 2)."""
     t = odometry["t"].to_numpy(np.float64)
     t = t[np.isfinite(t)]
     if t.size < 2:
@@ -102,6 +110,7 @@ def latest_within(t_steps: F64, t_events: F64, hold_s: float) -> npt.NDArray[np.
 
 
 def front_counts(frames: pd.DataFrame, camera: str, t_steps: F64) -> F64:
+    """CAMERA's latest person count at each step, held 1.5 frame periods (else NaN)."""
     f = frames[frames["camera"] == camera] if "camera" in frames else frames
     f = f.sort_values("t")
     t_f = f["t"].to_numpy(np.float64)
@@ -132,20 +141,17 @@ def pedestrians_per_step(
     return step_of_row.astype(np.intp), order[starts + offsets].astype(np.intp)
 
 
-def prepare(
-    drive: DriveInputs,
-    segments: Segments | None,
-    context: ContextTable,
-    config: Config,
-    camera: str,
-) -> Steps:
+def track_of(drive: DriveInputs, segments: Segments | None, config: Config, camera: str) -> Track:
+    """DRIVE on the step grid, labelled by SEGMENTS (None: unlabelled); CAMERA counts."""
     cfg = config.controller
     odo = drive.odometry.sort_values("t")
     t = step_grid(odo, cfg.step_s)
     t_o = odo["t"].to_numpy(np.float64)
     driver = join_by_time(t, t_o, odo["speed_kph"].to_numpy(np.float64), max_gap_s=MAX_GAP_S)
     yaw = join_by_time(t, t_o, odo["yaw_rate"].to_numpy(np.float64), max_gap_s=MAX_GAP_S)
-    curvature = curvature_from_yaw_rate(np.nan_to_num(yaw), np.nan_to_num(driver) / 3.6)
+    curvature = curvature_from_yaw_rate(
+        yaw, driver / MPS_TO_KPH, min_speed_mps=config.extract.curvature_min_speed_mps
+    )
     lat = _column(odo, "lat", t)
     lon = _column(odo, "lon", t)
     if segments is not None:
@@ -154,19 +160,17 @@ def prepare(
     else:
         road, zone_limit = np.full(t.shape, "").astype(str), np.full(t.shape, np.nan)
     n_2d = front_counts(drive.frames, camera, t)
-    context_kph = context.lookup_kph(road, n_2d)
     step, rows = pedestrians_per_step(drive.pedestrians, t)
     peds = drive.pedestrians
     x = peds["x"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
     y = peds["y"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
     s, d = along_path(x, y, curvature[step], cfg.half_width_m)
-    return Steps(
+    return Track(
         t=t,
         driver_kph=driver,
         curvature=curvature,
         road_type=road,
         legal_kph=legal_kph(zone_limit, cfg.default_limit_kph),
-        context_kph=context_kph,
         n_2d=n_2d,
         n_3d=np.bincount(step, minlength=t.size).astype(np.int64),
         ped_step=step,
@@ -189,43 +193,48 @@ def drop_short_runs(values: F64, min_steps: int) -> F64:
     return out
 
 
-def timeline(steps: Steps, scales: Sequence[float], config: Config) -> pd.DataFrame:
-    """One row per time step per scale (scales outermost), built in one piece."""
+def timeline(
+    track: Track, context_kph: F64, scales: Sequence[float], config: Config
+) -> pd.DataFrame:
+    """One row per time step per scale (scales outermost), built in one piece.
+
+    CONTEXT_KPH is the context layer's speed at each step of TRACK (NaN: none).
+    """
     cfg = config.controller
     law = SpeedLaw.of(cfg)
-    n, m = steps.t.size, len(scales)
+    n, m = track.t.size, len(scales)
     prox = np.empty((m, n))
     final = np.empty((m, n))
     binding = np.empty((m, n), dtype=np.int8)
     for i, scale in enumerate(scales):  # one iteration per scale: arrays over all steps
         p = proximity_kph(
-            steps.ped_step,
-            steps.ped_s_m,
-            steps.ped_d_m,
+            track.ped_step,
+            track.ped_s_m,
+            track.ped_d_m,
             n_steps=n,
             scale=scale,
             law=law,
             max_range_m=cfg.max_range_m,
         )
         prox[i] = drop_short_runs(p, cfg.min_detection_steps)
-        f = minimum_of_layers(steps.legal_kph, steps.context_kph, prox[i])
+        f = minimum_of_layers(track.legal_kph, context_kph, prox[i])
         final[i] = limit_decrease(f, cfg.step_s, cfg.max_decel_mps2, cfg.max_jerk_mps3)
-        binding[i] = binding_codes(steps.legal_kph, steps.context_kph, prox[i])
-    road = pd.Categorical(steps.road_type)
+        binding[i] = binding_codes(track.legal_kph, context_kph, prox[i])
+    road = pd.Categorical(track.road_type)
     return pd.DataFrame(
         {
-            "t": np.tile(steps.t, m),
+            "t": np.tile(track.t, m),
             "scale": np.repeat(np.asarray(scales, dtype=np.float64), n),
             "road_type": pd.Categorical.from_codes(np.tile(road.codes, m), road.categories),
-            "driver_kph": np.tile(steps.driver_kph, m),
-            "legal_kph": np.tile(steps.legal_kph, m),
-            "context_kph": np.tile(steps.context_kph, m),
+            "driver_kph": np.tile(track.driver_kph, m),
+            "legal_kph": np.tile(track.legal_kph, m),
+            "context_kph": np.tile(context_kph, m),
             "proximity_kph": prox.ravel(),
             "final_kph": final.ravel(),
-            "n_2d": np.tile(steps.n_2d, m),
-            "n_3d": np.tile(steps.n_3d, m),
+            "n_2d": np.tile(track.n_2d, m),
+            "n_3d": np.tile(track.n_3d, m),
             "binding": pd.Categorical.from_codes(binding.ravel(), pd.Index(BINDING_NAMES)),
-            "curvature": np.tile(steps.curvature, m),
+            "curvature": np.tile(track.curvature, m),
         },
         columns=list(TIMELINE_COLUMNS),
     )

@@ -17,8 +17,8 @@ from typing import Any
 
 from csc import __version__
 from csc.bags.usyd import find_videos
-from csc.config import Config
-from csc.extract.tables import INCOMPLETE, MANIFEST, TABLES, write_atomic
+from csc.config import Config, camera_name
+from csc.tables import INCOMPLETE, MANIFEST, TABLES, write_atomic
 
 MIB = 1 << 20
 KEY_FIELDS = ("csc_version", "inputs", "config", "detector")
@@ -53,7 +53,7 @@ def input_files(bag: Path, config: Config) -> list[Path]:
         files = sorted(p for p in bag.iterdir() if p.is_file() and not p.name.startswith("."))
     else:
         files = [bag]
-    cameras = {ns.rstrip("/").rsplit("/", 1)[-1] for ns in config.topics.cameras}
+    cameras = {camera_name(ns) for ns in config.topics.cameras}
     videos = find_videos(bag, config.reader.video_suffix)
     files += [videos[c] for c in sorted(videos) if c in cameras and videos[c] not in files]
     return files

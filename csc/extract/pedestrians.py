@@ -23,13 +23,12 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from csc.atomic import atomic_path, write_parquet
+from csc.atomic import atomic_path
 from csc.bags.records import CameraInfoRecord, PointCloudRecord, TransformRecord
 from csc.config import Config
 from csc.errors import CscError
 from csc.extract.scans import FrameBoxes, measurement_time
 from csc.fusion import (
-    PEDESTRIAN_COLUMNS,
     CameraModel,
     Extrinsics,
     ScanFusion,
@@ -39,11 +38,9 @@ from csc.fusion import (
     pedestrian_rows,
     sensor_extrinsics,
 )
+from csc.tables import OVERLAY, PEDESTRIANS, pedestrians_table, write_table
 
 log = logging.getLogger(__name__)
-PEDESTRIANS = "pedestrians.parquet"
-OVERLAY = "overlay.jpg"
-EXTRA_COLUMNS = ("frame_t", "frame_index")
 
 
 class FusionStage:
@@ -142,12 +139,9 @@ class FusionStage:
 
     # -- end of the drive --------------------------------------------------------------------
     def finish(self, folder: Path) -> Mapping[str, int]:
-        columns = [*PEDESTRIAN_COLUMNS, *EXTRA_COLUMNS]
-        if self.rows:
-            table = pd.concat(self.rows, ignore_index=True)[columns]
-        else:
-            table = pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in columns})
-        write_parquet(folder / PEDESTRIANS, table)
+        rows = pd.concat(self.rows, ignore_index=True) if self.rows else pd.DataFrame()
+        table = pedestrians_table(rows)
+        write_table(folder / PEDESTRIANS, table)
         if self.best is not None:
             import cv2  # noqa: PLC0415
 
@@ -157,14 +151,7 @@ class FusionStage:
                     tmp.write_bytes(data.tobytes())
         for what, n in sorted(self.counts.items()):
             log.info("%s: %s: %d", folder.name, what, n)
-        return {PEDESTRIANS: len(table)}
-
-
-def _dtype(column: str) -> str:
-    return {"camera": "string", "mode": "string", "box_cut": "bool"}.get(
-        column,
-        "int64" if column in ("cluster_id", "box_id", "n_points", "frame_index") else "float64",
-    )
+        return {PEDESTRIANS: table.num_rows}
 
 
 def _scaled(fused: ScanFusion, scale: float) -> ScanFusion:

@@ -36,11 +36,12 @@ from csc.bags.records import (
     TransformRecord,
 )
 from csc.config import Config
+from csc.controller.path import curvature_from_yaw_rate
 from csc.errors import FrameDecodeError
 from csc.extract import odometry
 from csc.extract.errors import ExtractError
 from csc.extract.scans import FrameBoxes, NearestFrames, ScanStage, measurement_time
-from csc.extract.tables import (
+from csc.tables import (
     DETECTIONS,
     FRAMES,
     ODOMETRY,
@@ -51,6 +52,7 @@ from csc.extract.tables import (
     write_tables,
 )
 from csc.timejoin import join_by_time
+from csc.units import MPS_TO_KPH
 
 log = logging.getLogger(__name__)
 
@@ -444,10 +446,10 @@ class _Pass:
             "t": t,
             "t_receive": col("t_receive"),
             "speed_mps": speed,
-            "speed_kph": speed * odometry.MPS_TO_KPH,
+            "speed_kph": speed * MPS_TO_KPH,
             "yaw_rate": yaw_rate,
-            "curvature": odometry.curvature(
-                speed, yaw_rate, min_speed_mps=cfg.curvature_min_speed_mps
+            "curvature": curvature_from_yaw_rate(
+                yaw_rate, speed, min_speed_mps=cfg.curvature_min_speed_mps
             ),
             "x": col("x"),
             "y": col("y"),

@@ -26,11 +26,12 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, ParamSpec, TypeVar
 
+from csc import tables
 from csc.bags import find_drives
 from csc.bags.drive import drive_name
 from csc.config import Config, DetectorConfig
 from csc.errors import CscError
-from csc.extract import manifest, tables
+from csc.extract import manifest
 from csc.extract.errors import ExtractError
 from csc.extract.pedestrians import FusionStage
 from csc.extract.pipeline import DriveOutput, FrameDetector, extract_drive

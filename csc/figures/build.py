@@ -29,25 +29,17 @@ import pandas as pd
 from csc.atomic import write_csv, write_text
 from csc.config import Config
 from csc.controller.plot import histogram_figure, timeline_figure
-from csc.controller.replay import replay_all
+from csc.controller.replay import load_inputs, replay, write_replay
 from csc.figures.findings import findings_markdown, profile_against_paper, sweep_summary
 from csc.figures.plots import binding_figure, evaluation_figure
 from csc.figures.tables import lookup_table, to_latex, to_markdown
-from csc.fusion.sanity_plot import sanity_figure
 from csc.profile.plot import profile_figure
-from csc.profile.store import (
-    ProfileError,
-    all_matches,
-    extracted_drives,
-    fit_sanity_check,
-    group_name,
-    load_samples,
-    profile_for,
-    write_profile,
-    write_sanity,
-)
+from csc.profile.store import ProfileError, group_name, load_samples, profile_for, write_profile
+from csc.sanity import all_matches, sanity_check
+from csc.sanity.plot import sanity_figure
 from csc.segments import Segments
 from csc.style import save
+from csc.tables import OVERLAY, PEDESTRIANS, count_rows, extracted_drives, has_table
 
 # The paper's groupings: its "shared" figures pool shared and semi-shared stretches.
 PROFILE_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -108,27 +100,23 @@ def build_figures(
                 to_latex(lut, "density (persons in view) -> mean speed (km/h) per road type"),
             ),
         ]
-    matches = all_matches(dirs.data)
-    fit = fit_sanity_check(matches, config)
-    if fit is not None:
-        write_sanity(fit, matches, dirs.profiles)
-        written.append(save(sanity_figure(matches, fit), dirs.out / "sanity.png", pdf=pdf))
+    check = sanity_check(all_matches(dirs.data), config, dirs.profiles, refit=True)
+    if check.fit is not None:
+        figure = sanity_figure(check.matches, check.fit)
+        written.append(save(figure, dirs.out / "sanity.png", pdf=pdf))
     else:
         say("no 3D matches in the drives: no sanity-check figure")
+    inputs = load_inputs(dirs.data, dirs.profiles, segments, config)
     ks = ", ".join(f"{k:g}" for k in scales)
-    say(f"replaying {len(extracted_drives(dirs.data))} drive(s) at k = {ks}")
-    result = replay_all(
-        dirs.data, dirs.profiles, segments, scales=scales, out_dir=dirs.replay, config=config
-    )
+    say(f"replaying {len(inputs.drives)} drive(s) at k = {ks}")
+    result = replay(inputs, config, scales)
+    write_replay(result, dirs.replay)
     for note in result.notes:
         say(note)
-    timelines = pd.concat(
-        [pd.read_parquet(p).assign(drive=p.parent.name) for p in result.timelines],
-        ignore_index=True,
-    )
+    timelines = result.all_timelines()
     written += timeline_windows(timelines, scales, dirs.out, pdf=pdf, say=say)
     written.append(save(histogram_figure(timelines, scales), dirs.out / "histogram.png", pdf=pdf))
-    metrics = pd.read_csv(result.metrics_csv)
+    metrics = result.metrics
     written.append(save(binding_figure(metrics), dirs.out / "binding.png", pdf=pdf))
     shared = tables.get(group_name(PROFILE_GROUPS[0][1]))
     findings = findings_markdown(
@@ -197,10 +185,9 @@ def best_overlay(data: Path) -> Path | None:
     """The drive overlay with the most 3D matches in its pedestrians table."""
     best: tuple[int, Path] | None = None
     for folder in extracted_drives(data):
-        jpg = folder / "overlay.jpg"
-        peds = folder / "pedestrians.parquet"
-        if jpg.is_file() and peds.is_file():
-            n = len(pd.read_parquet(peds, columns=["t"]))
+        jpg = folder / OVERLAY
+        if jpg.is_file() and has_table(folder, PEDESTRIANS):
+            n = count_rows(folder / PEDESTRIANS)
             if best is None or n > best[0]:
                 best = (n, jpg)
     return best[1] if best else None

@@ -2,7 +2,7 @@
 
 ground (self-returns, local ground) -> clusters (ground-plane connected components) ->
 hulls -> camera (projection to an XYZUV cloud) -> classify (classifyPolygons, in-bounds
-check) -> scan (one scan end to end) -> sanity (box height vs range over all matches).
+check) -> scan (one scan end to end). The sanity check over all matches is csc.sanity.
 `overlay` draws the result on a camera frame (it imports cv2; nothing else here does).
 """
 
@@ -15,7 +15,6 @@ from csc.fusion.extrinsics import (
     sensor_extrinsics,
     transform_between,
 )
-from csc.fusion.sanity import SanityError, SanityFit, apply_sanity, fit_sanity
 from csc.fusion.scan import (
     PEDESTRIAN_COLUMNS,
     Objects,
@@ -38,14 +37,10 @@ __all__ = [
     "Objects",
     "PointLabel",
     "Projection",
-    "SanityError",
-    "SanityFit",
     "ScanFusion",
     "TransformChainError",
-    "apply_sanity",
     "camera_from_info",
     "detect_objects",
-    "fit_sanity",
     "fuse_camera",
     "fuse_scan",
     "pedestrian_rows",

@@ -42,8 +42,10 @@ from enum import StrEnum
 import numpy as np
 import numpy.typing as npt
 
+from csc.config import FusionConfig
 from csc.fusion.camera import CameraModel
 from csc.fusion.clusters import Clusters
+from csc.fusion.extrinsics import apply
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -59,14 +61,19 @@ class MatchMode(StrEnum):
 
 @dataclass(frozen=True, slots=True)
 class MatchThresholds:
-    """The thresholds of `classify_polygons` (the [fusion] config keys of the same names)."""
+    """The thresholds of `classify_polygons`: the [fusion] config keys of the same names."""
 
-    cluster_overlap: float = 0.8
-    points_overlap: float = 0.3
-    group_boxes: bool = True
-    min_box_points: int = 3
-    feet_tolerance: float = 0.15
-    body_radius_m: float = 0.25
+    cluster_overlap: float
+    points_overlap: float
+    group_boxes: bool
+    min_box_points: int
+    feet_tolerance: float
+    body_radius_m: float
+
+    @classmethod
+    def of(cls, config: FusionConfig) -> MatchThresholds:
+        """The thresholds a [fusion] config sets."""
+        return cls(**{f.name: getattr(config, f.name) for f in fields(cls)})
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -281,7 +288,7 @@ def feet_agree(
     if m.size == 0:
         return out
     feet = np.column_stack([pair_m[m, k, :2], ground_z_m[k]])
-    cam = feet @ base_to_camera[:3, :3].T + base_to_camera[:3, 3]
+    cam = apply(base_to_camera, feet)
     uv, valid = camera.project(cam)
     box = boxes_xyxy[m]
     cut = box[:, 3] >= camera.height - 1 - edge_px
@@ -323,7 +330,7 @@ def person_height_px(
     feet = np.column_stack([xy_m, ground_z_m])
     head = np.column_stack([xy_m, ground_z_m + height_m])
     both = np.vstack([feet, head])
-    cam = both @ base_to_camera[:3, :3].T + base_to_camera[:3, 3]
+    cam = apply(base_to_camera, both)
     uv, _ = camera.project(cam)
     return np.asarray(np.linalg.norm(uv[:n] - uv[n:], axis=1))
 
@@ -351,7 +358,7 @@ def check_bounds(
     with np.errstate(invalid="ignore"):
         too_short = ~cut & (h < lo / tolerance)
         too_tall = h > hi * tolerance
-    cam = matches.position_m @ base_to_camera[:3, :3].T + base_to_camera[:3, 3]
+    cam = apply(base_to_camera, matches.position_m)
     return replace(
         matches,
         camera_range_m=np.linalg.norm(cam, axis=1),

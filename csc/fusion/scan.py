@@ -23,27 +23,14 @@ from csc.fusion.camera import CameraModel, project_points
 from csc.fusion.classify import Matches, MatchThresholds, check_bounds, classify_polygons
 from csc.fusion.extrinsics import apply
 from csc.fusion.hulls import concave_hulls
+from csc.tables import PEDESTRIANS, SCHEMAS
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 
-PEDESTRIAN_COLUMNS = (
-    "t",
-    "camera",
-    "x",
-    "y",
-    "z",
-    "range",
-    "box_height_px",
-    "overlap",
-    "mode",
-    "cluster_id",
-    "box_id",
-    "n_points",
-    "camera_range_m",
-    "box_cut",
-)
-"""`pedestrians.parquet` columns written per scan; the sanity check adds `zscore`, `sane`.
+PEDESTRIAN_COLUMNS = tuple(c for c in SCHEMAS[PEDESTRIANS].names if not c.startswith("frame_"))
+"""The `pedestrians.parquet` columns (csc.tables) a scan's matches give; extraction adds the
+frame's `frame_t` and `frame_index`, the sanity check `zscore` and `sane`.
 
 `box_cut`: the person box touches the image's top or bottom edge, so its height is only a
 lower bound of the person's (the sanity check judges such a box one-sided).
@@ -163,17 +150,6 @@ class ScanFusion:
         return self.objects.clusters
 
 
-def thresholds(config: FusionConfig) -> MatchThresholds:
-    return MatchThresholds(
-        cluster_overlap=config.cluster_overlap,
-        points_overlap=config.points_overlap,
-        group_boxes=config.group_boxes,
-        min_box_points=config.min_box_points,
-        feet_tolerance=config.feet_tolerance,
-        body_radius_m=config.body_radius_m,
-    )
-
-
 def fuse_camera(
     objects: Objects,
     boxes_xyxy: npt.ArrayLike,
@@ -199,7 +175,7 @@ def fuse_camera(
         labels=labels,
         points_base=xyz,
         clusters=objects.clusters,
-        thresholds=thresholds(config),
+        thresholds=MatchThresholds.of(config),
         camera=camera,
         base_to_camera=base_to_camera,
         sensor_origin_m=objects.sensor_origin_m,

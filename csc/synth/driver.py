@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from csc.synth.route import RoadType, Route
+from csc.units import MPS_TO_KPH
 
 PAPER_TABLE_KPH: dict[RoadType, tuple[float, float, float, float]] = {
     RoadType.SHARED: (14.7, 13.0, 11.1, 8.5),
@@ -76,7 +77,7 @@ def feature_limit_mps(route: Route, s_m: float, v_mps: float, params: DriverPara
     """The fastest speed that still slows comfortably to every turn and bump ahead."""
     limit = math.inf
     for feature in route.features:
-        v_f = feature.speed_kph / 3.6
+        v_f = feature.speed_kph / MPS_TO_KPH
         gap = route.lap_distance(s_m, feature.s0_m)
         length = feature.s1_m - feature.s0_m
         if -length - 1.0 <= gap <= 0.0:
@@ -121,11 +122,11 @@ class Driver:
             1 - decay * decay
         ) * float(self.rng.standard_normal())
         target = table_kph(road, n_visible, semi_shared_mix=p.semi_shared_mix)
-        cruise = max(0.0, target + self.drift_kph) / 3.6
+        cruise = max(0.0, target + self.drift_kph) / MPS_TO_KPH
         command = min(cruise, limit_mps)
         braking = limit_mps < cruise and command < self.speed_mps
         tau = p.brake_lag_s if braking else p.lag_s
         accel = (command - self.speed_mps) / tau
         accel = min(max(accel, -p.max_decel_mps2), p.max_accel_mps2)
         self.speed_mps = max(0.0, self.speed_mps + accel * dt_s)
-        return DriverState(self.speed_mps, n_visible, target, command * 3.6)
+        return DriverState(self.speed_mps, n_visible, target, command * MPS_TO_KPH)

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from csc.units import MPS_TO_KPH
+
 F64 = npt.NDArray[np.float64]
 
 
@@ -122,7 +124,7 @@ class Route:
             ys.append(cy - radius * np.cos(yaw + phi))
             yaws.append(yaw + phi)
             kappas.append(np.full(n, 1 / radius))
-            turn_kph = math.sqrt(TURN_LATERAL_ACCEL_MPS2 * radius) * 3.6
+            turn_kph = math.sqrt(TURN_LATERAL_ACCEL_MPS2 * radius) * MPS_TO_KPH
             features.append(
                 Feature("turn", f"{leg.name} corner", s, s + arc, turn_kph, EXCLUDE_MARGIN_M)
             )

@@ -43,6 +43,7 @@ from csc.synth.rig import BASE_FRAME, Rig, default_rig
 from csc.synth.sprites import load_sprites
 from csc.synth.truth import TruthWriter, write_segments
 from csc.synth.world import build_world, campus_route
+from csc.units import MPS_TO_KPH
 
 log = logging.getLogger(__name__)
 
@@ -271,7 +272,9 @@ def _run(
     crowd = Crowd(route, seed=seed, start_s_m=params.start_m, density_scale=params.density_scale)
     s_m = params.start_m
     start_road = route.stretch_at(s_m).road_type
-    v0 = min(table_kph(start_road, 0) / 3.6, feature_limit_mps(route, s_m, 0.0, params.driver))
+    v0 = min(
+        table_kph(start_road, 0) / MPS_TO_KPH, feature_limit_mps(route, s_m, 0.0, params.driver)
+    )
     driver = Driver(params.driver, np.random.default_rng([seed, 3]), v0)
     dt = 1.0 / ODOM_HZ
     n_steps = round(minutes * 60 * ODOM_HZ)
@@ -522,7 +525,7 @@ def _frame_out(
         stretch_road_type=str(route.stretch_at(s_m).road_type),
         target_kph=state.target_kph,
         command_kph=state.command_kph,
-        speed_kph=state.speed_mps * 3.6,
+        speed_kph=state.speed_mps * MPS_TO_KPH,
         s_m=s_m,
         x_m=x,
         y_m=y,
@@ -531,8 +534,8 @@ def _frame_out(
         lon=lon,
         gap_person_id=caps.person_id,
         gap_m=caps.gap_m,
-        person_limit_kph=caps.person_mps * 3.6,
-        feature_limit_kph=caps.feature_mps * 3.6,
+        person_limit_kph=caps.person_mps * MPS_TO_KPH,
+        feature_limit_kph=caps.feature_mps * MPS_TO_KPH,
     )
     for p in drawn:
         x1, y1, x2, y2 = p.box

@@ -6,18 +6,20 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from csc.fusion.sanity import SanityFit
+from csc.sanity.fit import SanityFit, apply_sanity
 from csc.style import SINGLE_COLUMN_IN, figure
 
 
 def sanity_figure(matches: pd.DataFrame, fit: SanityFit) -> Figure:
-    """Box height against camera range, accepted and rejected matches, the fit and ±z band."""
+    """Box height against camera range, accepted and rejected matches, the fit and ±z band.
+
+    Accepted and rejected are `apply_sanity`'s verdicts (a cut box is judged one-sided).
+    """
     fig = figure((SINGLE_COLUMN_IN[0] + 0.6, SINGLE_COLUMN_IN[1] + 0.3))
     ax = fig.add_subplot()
     r = matches["camera_range_m"].to_numpy(np.float64)
     h = matches["box_height_px"].to_numpy(np.float64)
-    z = fit.zscore(h, r)
-    sane = np.abs(z) <= fit.z_limit
+    sane = apply_sanity(matches, fit)["sane"].to_numpy(dtype=bool)
     ax.scatter(
         r[sane], h[sane], s=6, color="#1b9e77", alpha=0.6, lw=0, label=f"accepted ({sane.sum()})"
     )
