@@ -7,7 +7,7 @@ SRC    := csc tests bench
 # The CPU torch pin. With your own (CUDA) torch already in .venv: make setup CONSTRAINTS=
 CONSTRAINTS ?= -c constraints.txt
 
-.PHONY: setup test lint bench demo figures readme-figures fuzz clean
+.PHONY: setup test lint bench demo figures figures-data readme-figures fuzz clean
 
 setup: $(STAMP)
 
@@ -35,8 +35,12 @@ demo: setup
 
 # Every figure and table from the extracted drives in $(DATA) (default: the demo's).
 DATA ?= demo/data
-figures: setup
+figures: figures-data setup
 	$(BIN)/csc figures --data $(DATA) --profiles $(dir $(DATA))profiles --replay $(dir $(DATA))replay --out figures
+
+# Checked before set-up: without extracted drives there is nothing to draw.
+figures-data:
+	$(if $(wildcard $(DATA)/*/manifest.json),,$(error make figures: no extracted drives in $(DATA): run make demo first, or pass DATA=<the folder of csc extract --out>))
 
 # Smaller copies of the figures for the README (committed under docs/figures/).
 readme-figures: figures

@@ -81,7 +81,7 @@ def run(n_drives: int, frames_per_drive: int, runs: int) -> None:
     times = []
     for _ in range(runs):
         t0 = time.perf_counter()
-        samples = load_samples(data, zones, config)
+        samples = load_samples(data, zones, config.topics.front_camera)
         prof = profile_for(samples, ["shared", "semi-shared"], config, data)
         times.append(time.perf_counter() - t0)
     t0 = time.perf_counter()

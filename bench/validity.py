@@ -492,7 +492,7 @@ def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) 
     for old in (profiles, replay_dir):
         shutil.rmtree(old, ignore_errors=True)
     start = time.perf_counter()
-    samples = load_samples(data, segments, config)
+    samples = load_samples(data, segments, config.topics.front_camera)
     tables = {}
     for label, roads in PROFILE_GROUPS:
         try:

@@ -34,7 +34,11 @@ app.add_typer(config_app, name="config")
 
 ConfigOption = Annotated[
     Path | None,
-    typer.Option("--config", "-c", help="TOML config file (see `csc config dump`)."),
+    typer.Option(
+        "--config",
+        "-c",
+        help="TOML config file (default: $CSC_CONFIG, else ./csc.toml; see csc config dump).",
+    ),
 ]
 
 
@@ -72,9 +76,19 @@ def _root(
 
 @config_app.command("dump")
 @user_errors
-def config_dump(config: ConfigOption = None) -> None:
-    """Print the full config, every key commented (the defaults, or FILE's values)."""
-    typer.echo(config_mod.dump(config_mod.load(config)), nl=False)
+def config_dump(
+    config: ConfigOption = None,
+    sources: Annotated[
+        bool, typer.Option("--sources", help="Show where each value comes from.")
+    ] = False,
+) -> None:
+    """Print the full config, every key commented.
+
+    The config is --config FILE, else $CSC_CONFIG, else ./csc.toml, else the defaults.
+    """
+    loaded = config_mod.discover(config)
+    text = config_mod.dump_sources(loaded) if sources else config_mod.dump(loaded.config)
+    typer.echo(text, nl=False)
 
 
 @config_app.command("check")
@@ -98,7 +112,7 @@ def inspect(
     """
     from csc.bags import find_drives
 
-    cfg = config_mod.load(config)
+    cfg = config_mod.discover(config).config
     failed = 0
     for path in find_drives(paths):
         try:
@@ -222,7 +236,7 @@ def detect(
 
     overrides = {"model": model, "device": device, "bf16": bf16, "letterbox": letterbox}
     section = {k: v for k, v in overrides.items() if v is not None}
-    cfg_all = config_mod.load(config)
+    cfg_all = config_mod.discover(config).config
     detector_cfg = config_mod.from_mapping(
         {"detector": {**dataclasses.asdict(cfg_all.detector), **section}},
         source="command line",
@@ -280,7 +294,7 @@ def extract(
     from csc.extract.progress import make_view, print_summary
     from csc.extract.report import FAILED
 
-    cfg_ = config_mod.load(config)
+    cfg_ = config_mod.discover(config).config
     given = {"model": model, "camera_hz": camera_hz, "device": device}
     overrides = {key: value for key, value in given.items() if value is not None}
     checked = config_mod.from_mapping({"detector": overrides}, source="command line").detector
@@ -363,16 +377,66 @@ SegmentsOption = Annotated[
 ]
 
 
+CameraOption = Annotated[
+    str | None,
+    typer.Option(
+        "--camera", help="Front camera whose count is the density (default: as extracted)."
+    ),
+]
+MixedOption = Annotated[
+    bool,
+    typer.Option("--mixed", help="Pool drives extracted with different detectors or rates."),
+]
+ScalesOption = Annotated[
+    list[float] | None,
+    typer.Option("--scale", "-k", help="Lateral scaling factor k; repeat to sweep."),
+]
+
+
 def _segments_file(segments: Path | None, data: Path) -> Path:
+    """The segments file given, else DATA/segments.geojson; else an error listing the
+    `*.segments.geojson` files beside the drives' bags (their manifests say where)."""
     if segments is not None:
         return segments
     default = data / "segments.geojson"
     if default.is_file():
         return default
-    raise CscError(
-        f"no segments file: give --segments FILE (GeoJSON road-type zones; see the README), "
-        f"or put one at {default}"
+    found: set[Path] = set()
+    if data.is_dir():
+        from csc.settings import drive_settings
+
+        for folder in sorted(p for p in data.iterdir() if p.is_dir()):
+            settings = drive_settings(folder)
+            if settings is not None and settings.bag is not None:
+                found |= set(settings.bag.parent.glob("*.segments.geojson"))
+    beside = (
+        f"; beside the drives' bags: {', '.join(str(f) for f in sorted(found))}" if found else ""
     )
+    raise CscError(
+        f"no segments file: give --segments FILE (GeoJSON road-type zones), or put one at "
+        f"{default}{beside}"
+    )
+
+
+def _check_roads(roads: list[str]) -> None:
+    from csc.segments import PROFILE_ROADS
+
+    for road in roads:
+        if road not in PROFILE_ROADS:
+            raise CscError(
+                f"--road {road}: unknown road type; use one of {', '.join(PROFILE_ROADS)}"
+            )
+
+
+def _resolve(data: Path, loaded: config_mod.LoadedConfig, camera: str | None, mixed: bool) -> str:
+    """The front camera for a command over DATA's drives (settings from their manifests)."""
+    from csc.settings import resolve
+    from csc.tables import extracted_drives
+
+    settings = resolve(extracted_drives(data), loaded, camera=camera, mixed=mixed)
+    for note in settings.notes:
+        typer.echo(f"note: {note}", err=True)
+    return settings.front_camera
 
 
 @app.command()
@@ -391,6 +455,8 @@ def profile(
     segments: SegmentsOption = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("profiles"),
     config: ConfigOption = None,
+    camera: CameraOption = None,
+    mixed: MixedOption = False,
     pdf: Annotated[bool, typer.Option(help="Also write the figure as PDF.")] = False,
 ) -> None:
     """Build the context layer's speed profile for a road type from extracted drives."""
@@ -398,10 +464,12 @@ def profile(
     from csc.sanity import SANITY_JSON, SANITY_PNG, all_matches, sanity_check
     from csc.segments import load_segments
 
-    cfg = config_mod.load(config)
+    _check_roads(road)
+    loaded = config_mod.discover(config)
     zones = load_segments(_segments_file(segments, data))
-    samples = load_samples(data, zones, cfg)
-    prof = profile_for(samples, road, cfg, data)
+    front = _resolve(data, loaded, camera, mixed)
+    samples = load_samples(data, zones, front)
+    prof = profile_for(samples, road, loaded.config, data)
     files = write_profile(prof, out, pdf=pdf)
     typer.echo(f"profile {prof.road_type}: {samples['drive'].nunique()} drive(s)")
     typer.echo(f"  {'density':<8} {'n':>7} {'mean_kph':>9} {'std_kph':>8}  95% CI")
@@ -412,7 +480,7 @@ def profile(
             f"  {row.ci95_low_kph:.1f}-{row.ci95_high_kph:.1f}{flag}"
         )
     written = [files.table_parquet, files.table_csv, files.tallies_csv, files.figure_png]
-    fit = sanity_check(all_matches(data), cfg, out, refit=True).fit
+    fit = sanity_check(all_matches(data), loaded.config, out, refit=True).fit
     if fit is not None:
         written += [out / SANITY_JSON, out / SANITY_PNG]
         typer.echo(
@@ -451,14 +519,7 @@ def segments_show(
 @app.command()
 @user_errors
 def replay(
-    scale: Annotated[
-        list[float] | None,
-        typer.Option(
-            "--scale",
-            "-k",
-            help="Lateral scaling factor k; repeat to sweep (default: [controller] scale).",
-        ),
-    ] = None,
+    scale: ScalesOption = None,
     data: DataOption = Path("data"),
     profiles: Annotated[
         Path, typer.Option("--profiles", "-p", help="Folder of built profiles (csc profile).")
@@ -466,17 +527,23 @@ def replay(
     segments: SegmentsOption = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("replay"),
     config: ConfigOption = None,
+    camera: CameraOption = None,
+    mixed: MixedOption = False,
 ) -> None:
-    """Replay every extracted drive through the controller, for every --scale, in one run."""
+    """Replay every extracted drive through the controller, for every --scale, in one run.
+
+    Without --scale, the config's [controller] scale (3).
+    """
     from csc.controller.replay import check_scales, load_inputs, replay, write_replay
     from csc.segments import load_segments
 
-    cfg = config_mod.load(config)
-    scales = check_scales(scale or [cfg.controller.scale])
+    loaded = config_mod.discover(config)
+    scales = check_scales(scale or [loaded.config.controller.scale])
     zones = load_segments(_segments_file(segments, data))
-    inputs = load_inputs(data, profiles, zones, cfg)
+    front = _resolve(data, loaded, camera, mixed)
+    inputs = load_inputs(data, profiles, zones, loaded.config, camera=front)
     say = functools.partial(typer.echo, err=True)
-    result = replay(inputs, cfg, scales, progress=lambda name: say(f"replaying {name}"))
+    result = replay(inputs, loaded.config, scales, progress=lambda name: say(f"replaying {name}"))
     files = write_replay(result, out)
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
@@ -504,10 +571,10 @@ def figures(
         Path, typer.Option("--replay", "-r", help="Where the replay is rewritten.")
     ] = Path("demo/replay"),
     out: Annotated[Path, typer.Option("--out", "-o", help="Figures folder.")] = Path("figures"),
-    scale: Annotated[
-        list[float] | None, typer.Option("--scale", "-k", help="Scales of the sweep (repeat).")
-    ] = None,
+    scale: ScalesOption = None,
     config: ConfigOption = None,
+    camera: CameraOption = None,
+    mixed: MixedOption = False,
     pdf: Annotated[bool, typer.Option(help="Also write each figure as PDF.")] = False,
     evaluation: Annotated[
         Path | None,
@@ -520,13 +587,15 @@ def figures(
     from csc.segments import load_segments
 
     scales = check_scales(scale or DEFAULT_SCALES)
-    cfg = config_mod.load(config)
+    loaded = config_mod.discover(config)
     zones = load_segments(_segments_file(segments, data))
+    front = _resolve(data, loaded, camera, mixed)
     dirs = FigureDirs(data, profiles, replay_dir, out)
     written = build_figures(
         dirs,
         zones,
-        cfg,
+        loaded.config,
+        camera=front,
         scales=scales,
         pdf=pdf,
         evaluation=evaluation,
@@ -539,28 +608,80 @@ def figures(
 
 @app.command()
 @user_errors
+def run(
+    bags: Annotated[list[Path], typer.Argument(help="Bags or folders (searched recursively).")],
+    segments: Annotated[
+        Path | None, typer.Option("--segments", "-s", help="GeoJSON road-type zones.")
+    ] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("results"),
+    scale: ScalesOption = None,
+    workers: Annotated[int, typer.Option(min=1, help="Drives extracted in parallel.")] = 1,
+    config: ConfigOption = None,
+) -> None:
+    """The whole method: extract, profile, replay, figures, into OUT (resumable).
+
+    OUT/data, OUT/profiles, OUT/replay and OUT/figures, as the separate commands write them.
+    """
+    from csc.controller.replay import check_scales
+    from csc.figures.build import DEFAULT_SCALES
+    from csc.run import run_method
+
+    scales = check_scales(scale or DEFAULT_SCALES)
+    if segments is None:
+        found = sorted({f for b in bags for f in _segments_beside(b)})
+        listed = f"; found: {', '.join(str(f) for f in found)}" if found else ""
+        raise CscError(f"give --segments FILE (GeoJSON road-type zones){listed}")
+    loaded = config_mod.discover(config)
+    result = run_method(
+        bags,
+        segments=segments,
+        out=out,
+        scales=scales,
+        loaded=loaded,
+        workers=workers,
+        say=lambda m: typer.echo(m, err=True),
+    )
+    _print_folders(result.data, result.profiles, result.replay, result.figures)
+
+
+def _segments_beside(path: Path) -> list[Path]:
+    """The `*.segments.geojson` files in PATH (a folder, searched recursively) or beside it."""
+    if path.is_dir():
+        return sorted(path.rglob("*.segments.geojson"))
+    return sorted(path.parent.glob("*.segments.geojson"))
+
+
+def _print_folders(data: Path, profiles: Path, replay_dir: Path, figures_dir: Path) -> None:
+    for label, path in (
+        ("extracted tables", data),
+        ("speed profiles and the sanity fit", profiles),
+        ("replay timelines and metrics", replay_dir),
+        ("figures", figures_dir),
+    ):
+        typer.echo(f"  {label:<40} {path}")
+
+
+@app.command()
+@user_errors
 def demo(
     out: Annotated[Path, typer.Option("--out", "-o", help="Demo folder.")] = Path("demo"),
     minutes: Annotated[float, typer.Option(help="Length of each synthetic drive.")] = 2.0,
     workers: Annotated[int, typer.Option(min=1, help="Drives processed in parallel.")] = 2,
     config: ConfigOption = None,
 ) -> None:
-    """The whole method end to end: synthesise drives, extract, profile, replay, figures."""
+    """`csc run` on synthetic drives: synthesise them, extract, profile, replay, figures."""
     from csc.demo import run_demo
 
-    cfg = config_mod.load(config)
     result = run_demo(
-        out, minutes=minutes, workers=workers, config=cfg, say=lambda m: typer.echo(m, err=True)
+        out,
+        minutes=minutes,
+        workers=workers,
+        loaded=config_mod.discover(config),
+        say=lambda m: typer.echo(m, err=True),
     )
     typer.echo(f"demo done in {result.seconds / 60:.1f} min")
-    for label, path in (
-        ("bags (synthetic drives + ground truth)", result.bags),
-        ("extracted tables", result.data),
-        ("speed profiles and the sanity fit", result.profiles),
-        ("replay timelines and metrics", result.replay),
-        ("figures", result.figures),
-    ):
-        typer.echo(f"  {label:<40} {path}")
+    typer.echo(f"  {'bags (synthetic drives + ground truth)':<40} {result.bags}")
+    _print_folders(result.data, result.profiles, result.replay, result.figures)
 
 
 def main() -> None:

@@ -11,6 +11,7 @@ import dataclasses
 import itertools
 import json
 import math
+import os
 import tomllib
 import typing
 from collections.abc import Callable, Mapping
@@ -467,8 +468,77 @@ def from_mapping(data: Mapping[str, Any], *, source: str = "config") -> Config:
 
 def load(path: Path | None) -> Config:
     """Load a TOML config file; None gives the defaults."""
-    if path is None:
-        return Config()
+    return _read(path)[0] if path is not None else Config()
+
+
+CONFIG_ENV = "CSC_CONFIG"
+LOCAL_CONFIG = "csc.toml"
+
+
+@dataclass(frozen=True)
+class LoadedConfig:
+    """A config and where it came from, as the commands find it.
+
+    `origin` is `--config`, `$CSC_CONFIG`, `./csc.toml` or `defaults`; `path` the file
+    (None for the defaults); `keys` the `section.key` names the file sets (every other
+    key has its default).
+    """
+
+    config: Config
+    origin: str
+    path: Path | None
+    keys: frozenset[str]
+
+    def source_of(self, key: str) -> str:
+        """Where the value of KEY (`section.key`) comes from: the file, or `default`."""
+        return f"{self.path} ({self.origin})" if key in self.keys else "default"
+
+    def sets(self, key: str) -> bool:
+        """Whether the config file sets KEY (`section.key`) rather than leaving the default."""
+        return key in self.keys
+
+
+def discover(
+    path: Path | None, *, environ: Mapping[str, str] | None = None, cwd: Path | None = None
+) -> LoadedConfig:
+    """The config a command uses: `--config PATH`, else `$CSC_CONFIG`, else `./csc.toml`,
+    else the defaults (as ruff and pytest find theirs)."""
+    env = os.environ if environ is None else environ
+    if path is not None:
+        return _loaded(path, "--config")
+    if env.get(CONFIG_ENV):
+        return _loaded(Path(env[CONFIG_ENV]), f"${CONFIG_ENV}")
+    local = (cwd or Path.cwd()) / LOCAL_CONFIG
+    if local.is_file():
+        return _loaded(Path(LOCAL_CONFIG) if cwd is None else local, f"./{LOCAL_CONFIG}")
+    return LoadedConfig(Config(), "defaults", None, frozenset())
+
+
+def _loaded(path: Path, origin: str) -> LoadedConfig:
+    config, data = _read(path)
+    keys = frozenset(
+        f"{section}.{key}"
+        for section, values in data.items()
+        if isinstance(values, Mapping)
+        for key in values
+    )
+    return LoadedConfig(config, origin, path, keys)
+
+
+def dump_sources(loaded: LoadedConfig) -> str:
+    """Every key with its value and where that value comes from (`csc config dump --sources`)."""
+    lines = [f"# config: {loaded.path} ({loaded.origin})" if loaded.path else "# config: defaults"]
+    for section in dataclasses.fields(loaded.config):
+        obj = getattr(loaded.config, section.name)
+        lines += ["", f"[{section.name}]"]
+        for f in dataclasses.fields(obj):
+            value = f"{f.name} = {_toml_value(getattr(obj, f.name))}"
+            lines.append(f"{value:<48} # {loaded.source_of(f'{section.name}.{f.name}')}")
+    return "\n".join(lines) + "\n"
+
+
+def _read(path: Path) -> tuple[Config, dict[str, Any]]:
+    """The config in the TOML file PATH, and the parsed TOML."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -481,7 +551,7 @@ def load(path: Path | None) -> Config:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: not valid TOML ({err})") from None
-    return from_mapping(data, source=str(path))
+    return from_mapping(data, source=str(path)), data
 
 
 def _toml_value(value: Any) -> str:

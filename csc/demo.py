@@ -2,16 +2,15 @@
 
 Fetches the assets (YOLOv3-tiny weights, the person photos), synthesises a few drives of
 the campus loop (both layouts, all three storages, different starts on the loop), extracts
-them with the real detector and the fusion stage, then `csc figures`: the profiles, the
-sanity check, a replay over a sweep of scales and every figure. Each stage skips work
-already done (synth drives whose files exist, extracted drives whose manifest matches),
-so an interrupted demo resumes.
+them with the real detector and the fusion stage, then the rest of `csc run` (csc.run):
+the profiles, the sanity check, a replay over a sweep of scales and every figure. Each
+stage skips work already done (synth drives whose files exist, extracted drives whose
+manifest matches), so an interrupted demo resumes.
 """
 
 from __future__ import annotations
 
 import shutil
-import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -19,8 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from csc import assets
-from csc.config import Config
-from csc.errors import CscError
+from csc.config import LoadedConfig
 
 LOOP_M = 784.5  # the synthetic campus loop's length (csc.synth.route)
 
@@ -83,14 +81,12 @@ def run_demo(
     *,
     minutes: float,
     workers: int,
-    config: Config,
+    loaded: LoadedConfig,
     say: Callable[[str], None],
 ) -> DemoResult:
-    from csc.extract import extract_drives  # noqa: PLC0415
-    from csc.extract.progress import make_view, print_summary  # noqa: PLC0415
-    from csc.extract.report import FAILED  # noqa: PLC0415
-    from csc.figures.build import FigureDirs, build_figures  # noqa: PLC0415
-    from csc.segments import load_segments  # noqa: PLC0415
+    """Fetch the assets, synthesise the demo drives into OUT/bags, then `csc run` them."""
+    from csc.figures.build import DEFAULT_SCALES  # noqa: PLC0415
+    from csc.run import run_method  # noqa: PLC0415
 
     start = time.perf_counter()
     say("1/4 assets: YOLOv3-tiny weights, cfg, class names and the person photos")
@@ -101,30 +97,22 @@ def run_demo(
         jobs = [pool.submit(_synth_one, d, bags / d.week, minutes) for d in DRIVES]
         for job in jobs:
             say("  " + job.result())
-    data = out / "data"
-    say("3/4 extract: detector + fusion over every drive, one pass each")
-    results = extract_drives(
-        [bags], out=data, config=config, workers=workers, view=make_view(sys.stderr)
+    result = run_method(
+        [bags],
+        segments=bags / DRIVES[0].week / f"{DRIVES[0].stem}.segments.geojson",
+        out=out,
+        scales=DEFAULT_SCALES,
+        loaded=loaded,
+        workers=workers,
+        say=say,
+        steps=(3, 4),
     )
-    print_summary(results, sys.stderr)
-    failed = [r for r in results if r.status == FAILED]
-    if failed:
-        raise CscError(
-            "demo: extraction failed: " + "; ".join(f"{r.drive}: {r.error}" for r in failed)
-        )
-    shutil.copyfile(
-        bags / DRIVES[0].week / f"{DRIVES[0].stem}.segments.geojson", data / "segments.geojson"
-    )
-    say("4/4 figures: profiles, sanity check, replay over k = 1, 2, 3, 5, 8, every figure")
-    dirs = FigureDirs(data, out / "profiles", out / "replay", out / "figures")
-    segments = load_segments(data / "segments.geojson")
-    written = build_figures(dirs, segments, config, say=lambda m: say("  " + m))
     return DemoResult(
         bags,
-        data,
-        dirs.profiles,
-        dirs.replay,
-        dirs.out,
-        tuple(written),
+        result.data,
+        result.profiles,
+        result.replay,
+        result.figures,
+        result.written,
         time.perf_counter() - start,
     )

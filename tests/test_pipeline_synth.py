@@ -112,7 +112,7 @@ def test_every_extracted_table_is_of_its_schema(pipeline: Pipeline, tmp_path: Pa
 def test_with_the_detector_shared_space_speeds_fall_with_density(pipeline: Pipeline) -> None:
     from csc.profile.store import load_samples, profile_for
 
-    samples = load_samples(pipeline.data, pipeline.segments, Config())
+    samples = load_samples(pipeline.data, pipeline.segments, "A0")
     table = profile_for(samples, ["shared"], Config(), pipeline.data).table
     solid = table[table["n_samples"] >= 30].reset_index(drop=True)
     assert len(solid) >= 2, table

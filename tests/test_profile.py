@@ -171,7 +171,7 @@ def test_profile_files_from_extracted_drives(tmp_path: Path) -> None:
         counts = rng.integers(0, 12, 400)
         _write_drive(data, name, counts, 14.0 - counts * 0.5)
     seg = parse_segments(SHARED_EVERYWHERE, "zones.geojson")
-    samples = load_samples(data, seg, Config())
+    samples = load_samples(data, seg, "A0")
     assert samples["drive"].unique().tolist() == ["w1", "w2"]
     prof = profile_for(samples, ["shared"], Config(), data)
     files = write_profile(prof, tmp_path / "profiles")
@@ -188,9 +188,9 @@ def test_profile_files_from_extracted_drives(tmp_path: Path) -> None:
 def test_empty_data_folder_is_one_clear_error(tmp_path: Path) -> None:
     (tmp_path / "data").mkdir()
     with pytest.raises(DataError, match="no extracted drives"):
-        load_samples(tmp_path / "data", None, Config())
+        load_samples(tmp_path / "data", None, "A0")
     with pytest.raises(DataError, match="no such data folder"):
-        load_samples(tmp_path / "nope", None, Config())
+        load_samples(tmp_path / "nope", None, "A0")
 
 
 def test_shipped_paper_csv_is_the_papers_table() -> None:

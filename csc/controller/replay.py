@@ -53,12 +53,14 @@ class ReplayInputs:
     """Everything the replay computes from, loaded: no file is read after this.
 
     `drives` hold only the 3D matches the sanity check accepts; `profiles` are the built
-    profile tables by name (`shared`, `shared+semi-shared`, ...), empty before any is built.
+    profile tables by name (`shared`, `shared+semi-shared`, ...), empty before any is built;
+    `camera` is the front camera, whose count is the density.
     """
 
     drives: tuple[DriveInputs, ...]
     segments: Segments | None
     profiles: Mapping[str, pd.DataFrame]
+    camera: str
     notes: tuple[str, ...]
 
 
@@ -135,10 +137,18 @@ def load_drive(folder: Path) -> tuple[DriveInputs, list[str]]:
 
 
 def load_inputs(
-    data_dir: Path, profiles_dir: Path, segments: Segments | None, config: Config
+    data_dir: Path,
+    profiles_dir: Path,
+    segments: Segments | None,
+    config: Config,
+    *,
+    camera: str | None = None,
 ) -> ReplayInputs:
     """Read every extracted drive under DATA_DIR, sanity-check its 3D matches with the fit
-    in PROFILES_DIR (or one made over these drives), and read the built profiles."""
+    in PROFILES_DIR (or one made over these drives), and read the built profiles.
+
+    CAMERA is the front camera (None: the config's; csc.settings resolves it from the
+    drives' manifests)."""
     notes: list[str] = []
     loaded = []
     for folder in extracted_drives(data_dir):
@@ -154,7 +164,8 @@ def load_inputs(
     profiles = built_profiles(profiles_dir)
     if not profiles:
         notes.append(f"no profiles built in {profiles_dir}: the paper's table is the context layer")
-    return ReplayInputs(drives, segments, profiles, tuple(notes))
+    front = camera if camera is not None else config.topics.front_camera
+    return ReplayInputs(drives, segments, profiles, front, tuple(notes))
 
 
 def context_table(
@@ -178,7 +189,7 @@ def replay(
 ) -> ReplayResult:
     """Every drive of INPUTS through the controller at every scale (no files)."""
     ks = check_scales(scales)
-    camera = config.topics.front_camera
+    camera = inputs.camera
     # The road types visited decide which profiles are needed, so the tracks come first.
     tracks = [track_of(drive, inputs.segments, config, camera) for drive in inputs.drives]
     visited = set().union(*(set(np.unique(tr.road_type)) for tr in tracks)) - set(SKIP_ROADS)

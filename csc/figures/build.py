@@ -65,6 +65,7 @@ def build_figures(
     segments: Segments,
     config: Config,
     *,
+    camera: str | None = None,
     scales: Sequence[float] = DEFAULT_SCALES,
     pdf: bool = False,
     evaluation: Path | None = None,
@@ -72,11 +73,14 @@ def build_figures(
 ) -> list[Path]:
     """Every figure and table; returns the files written under `dirs.out`.
 
-    EVALUATION, if given, is `bench.pedestrians`' `per_bin.csv` (3D precision and recall
-    against range on synthetic ground truth), drawn as `pedestrians_eval.png`.
+    CAMERA is the front camera (None: the config's; csc.settings resolves it from the
+    drives' manifests). EVALUATION, if given, is `bench.pedestrians`' `per_bin.csv` (3D
+    precision and recall against range on synthetic ground truth), drawn as
+    `pedestrians_eval.png`.
     """
     written: list[Path] = []
-    samples = load_samples(dirs.data, segments, config)
+    front = camera if camera is not None else config.topics.front_camera
+    samples = load_samples(dirs.data, segments, front)
     tables: dict[str, pd.DataFrame] = {}
     for label, roads in PROFILE_GROUPS:
         try:
@@ -106,7 +110,7 @@ def build_figures(
         written.append(save(figure, dirs.out / "sanity.png", pdf=pdf))
     else:
         say("no 3D matches in the drives: no sanity-check figure")
-    inputs = load_inputs(dirs.data, dirs.profiles, segments, config)
+    inputs = load_inputs(dirs.data, dirs.profiles, segments, config, camera=front)
     ks = ", ".join(f"{k:g}" for k in scales)
     say(f"replaying {len(inputs.drives)} drive(s) at k = {ks}")
     result = replay(inputs, config, scales)

@@ -31,14 +31,26 @@ class ProfileFiles:
     figure_png: Path
 
 
-def load_samples(data_dir: Path, segments: Segments | None, config: Config) -> pd.DataFrame:
-    """Every extracted drive's samples, labelled with road types."""
-    camera = config.topics.front_camera
-    parts = []
+def load_samples(data_dir: Path, segments: Segments | None, camera: str) -> pd.DataFrame:
+    """Every extracted drive's samples, labelled with road types; CAMERA's count is the
+    density.
+
+    No frame of CAMERA in any drive is a ProfileError listing the drives and the cameras
+    their frames tables hold.
+    """
+    parts, seen = [], {}
     for folder in extracted_drives(data_dir):
         frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",))
         odometry = read_table(folder / ODOMETRY, ("t", "speed_kph"), ("lat", "lon"))
+        if "camera" in frames:
+            seen[folder.name] = sorted(str(c) for c in pd.unique(frames["camera"]))
         parts.append(drive_samples(folder.name, frames, odometry, segments, camera))
+    if seen and not any(camera in cams for cams in seen.values()):
+        listed = "; ".join(f"{d}: {', '.join(c) or 'none'}" for d, c in seen.items())
+        raise ProfileError(
+            f"{data_dir}: no frames of camera {camera} in the {len(seen)} drive(s) found "
+            f"(cameras in their frames tables: {listed}); pass --camera NAME"
+        )
     return pd.concat(parts, ignore_index=True)
 
 
