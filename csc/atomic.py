@@ -62,18 +62,21 @@ def atomic_path(path: Path) -> Iterator[Path]:
 
 
 def write_text(path: Path, text: str) -> Path:
+    """Write TEXT (UTF-8) to PATH atomically and return PATH; WriteError if it cannot be written."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return path
 
 
 def write_parquet(path: Path, frame: pd.DataFrame) -> Path:
+    """Write FRAME to PATH as parquet (no index) atomically and return PATH; WriteError as above."""
     with atomic_path(path) as tmp:
         frame.to_parquet(tmp, index=False)
     return path
 
 
 def write_csv(path: Path, frame: pd.DataFrame) -> Path:
+    """Write FRAME to PATH as CSV (no index) atomically and return PATH; WriteError as above."""
     with atomic_path(path) as tmp:
         frame.to_csv(tmp, index=False)
     return path

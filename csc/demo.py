@@ -27,6 +27,12 @@ LOOP_M = 784.5  # the synthetic campus loop's length (csc.synth.route)
 
 @dataclass(frozen=True, slots=True)
 class DemoDrive:
+    """One synthetic drive of the demo and how it is written.
+
+    Week folder, bag stem, seed, layout (`usyd` or `topics`), storage (`ros1`, `mcap` or
+    `sqlite3`) and where on the campus loop it starts (m).
+    """
+
     week: str
     stem: str
     seed: int
@@ -44,6 +50,8 @@ DRIVES = (
 
 @dataclass(frozen=True)
 class DemoResult:
+    """Where each stage of the demo wrote, the files `csc figures` wrote, and the wall time (s)."""
+
     bags: Path
     data: Path
     profiles: Path
@@ -86,6 +94,11 @@ def run_demo(
     config: Config,
     say: Callable[[str], None],
 ) -> DemoResult:
+    """Run the whole demo into OUT: assets, synthetic drives of MINUTES each, extraction, figures.
+
+    WORKERS drives are synthesised and extracted at a time; SAY reports progress. Work already
+    done is skipped. Raises CscError when a drive fails to extract (after all have been tried).
+    """
     from csc.extract import extract_drives  # noqa: PLC0415
     from csc.extract.progress import make_view, print_summary  # noqa: PLC0415
     from csc.extract.report import FAILED  # noqa: PLC0415

@@ -45,6 +45,8 @@ class SegmentsError(CscError):
 
 
 class RoadType(StrEnum):
+    """A zone's road type: the three a profile is built for, or `exclude` (left out)."""
+
     SHARED = "shared"
     SEMI_SHARED = "semi-shared"
     REGULAR = "regular"
@@ -58,6 +60,8 @@ PROFILE_ROADS: tuple[str, ...] = (RoadType.SHARED, RoadType.SEMI_SHARED, RoadTyp
 
 @dataclass(frozen=True, slots=True)
 class Zone:
+    """A drawn zone: name, road type, speed limit (km/h; NaN: none given) and lon/lat polygon."""
+
     name: str
     road_type: RoadType
     speed_limit_kph: float  # NaN: none given (the controller's default applies)
@@ -65,11 +69,14 @@ class Zone:
 
     @property
     def area_deg2(self) -> float:
+        """The polygon's area in square degrees (lon × lat): ranks overlapping zones by size."""
         return float(self.geometry.area)
 
 
 @dataclass(frozen=True, slots=True)
 class TimeRange:
+    """A stretch of one drive labelled by bag time (seconds), for drives without usable GPS."""
+
     drive: str
     t_start_s: float
     t_end_s: float
@@ -80,11 +87,14 @@ class TimeRange:
 
 @dataclass(frozen=True, slots=True)
 class Segments:
+    """The zones and time ranges of one segments file; SOURCE names the file in messages."""
+
     zones: tuple[Zone, ...]
     time_ranges: tuple[TimeRange, ...]
     source: str = "<memory>"
 
     def bounds_lonlat(self) -> tuple[float, float, float, float] | None:
+        """The zones' bounding box (min lon, min lat, max lon, max lat); None without zones."""
         if not self.zones:
             return None
         b = shapely.total_bounds([z.geometry for z in self.zones])

@@ -136,6 +136,7 @@ class Columns:
         self.rows = 0
 
     def append(self, **values: Any) -> None:
+        """Add one row: a value for each column of the schema, by name (KeyError: one missing)."""
         for name, col in self._cols.items():
             col.append(values[name])
         self.rows += 1
@@ -152,6 +153,11 @@ class Columns:
         self.rows += n
 
     def numpy(self, name: str) -> npt.NDArray[Any]:
+        """Column NAME as a numpy array (object dtype for a non-numeric column).
+
+        A numeric column's array is a view of the gathered values, not a copy: while it is alive no
+        row can be appended (BufferError).
+        """
         col = self._cols[name]
         if isinstance(col, array):
             return (
@@ -247,10 +253,12 @@ def write_tables(folder: Path, tables: Mapping[str, pa.Table]) -> None:
 
 
 def mark_incomplete(folder: Path) -> None:
+    """Mark FOLDER `INCOMPLETE`: its tables are being replaced and have no manifest yet."""
     (folder / INCOMPLETE).write_bytes(b"")
 
 
 def mark_complete(folder: Path) -> None:
+    """Remove FOLDER's `INCOMPLETE` marker (the manifest is written); fine if there is none."""
     (folder / INCOMPLETE).unlink(missing_ok=True)
 
 
