@@ -55,6 +55,7 @@ ADAPTERS: tuple[Adapter, ...] = (
 
 
 def detect_layout(path: Path, config: Config) -> Adapter:
+    """The adapter of the first layout in `ADAPTERS` that `path` matches; BagError if none does."""
     for adapter in ADAPTERS:
         if adapter.detect(path, config):
             return adapter

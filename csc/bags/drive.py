@@ -80,6 +80,7 @@ class ReadStats:
     notes: list[str] = field(default_factory=list)
 
     def skip(self, topic: str, reason: str, n: int = 1) -> None:
+        """Count `n` messages of `topic` skipped for `reason` (one counter per topic and reason)."""
         log.debug("skipped %d on %s: %s", n, topic, reason)
         self.skipped[f"{topic}: {reason}"] += n
 
@@ -96,9 +97,13 @@ class Drive(Protocol):
     start_s: float
     end_s: float
 
-    def records(self) -> Iterator[Record]: ...
+    def records(self) -> Iterator[Record]:
+        """Every record of the planned topics, in bag-time order, from one pass."""
+        ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Close the bag (and any videos); the drive cannot be read afterwards."""
+        ...
 
     def __enter__(self) -> Self: ...
 
@@ -299,6 +304,7 @@ class RosbagDrive:
             ) from None
 
     def close(self) -> None:
+        """Close the bag file."""
         self._source.close()
 
     def __enter__(self) -> Self:

@@ -60,6 +60,7 @@ class CompressedPayload:
     data: U8 = field(repr=False)
 
     def decode(self, reduce: int = 1) -> U8:
+        """The image as BGR uint8 (H/reduce, W/reduce, 3); FrameDecodeError if undecodable."""
         _check_reduce(reduce)
         if self.data.size == 0:
             raise FrameDecodeError("empty CompressedImage")
@@ -105,6 +106,10 @@ class RawPayload:
         return rows.reshape(self.height, self.width, channels)
 
     def decode(self, reduce: int = 1) -> U8:
+        """The image as BGR uint8 (H/reduce, W/reduce, 3); FrameDecodeError if unreadable.
+
+        mono16 keeps its high byte; Bayer images are demosaiced at full size, then shrunk.
+        """
         enc = self.encoding.lower()
         pixels = self._pixels()
         if enc == "bgr8":
@@ -132,6 +137,7 @@ class VideoFramePayload:
     frame: Any = field(repr=False)
 
     def decode(self, reduce: int = 1) -> U8:
+        """The frame as BGR uint8 (H/reduce, W/reduce, 3), scaled by PyAV."""
         _check_reduce(reduce)
         width, height = self.frame.width // reduce, self.frame.height // reduce
         return np.asarray(self.frame.to_ndarray(format="bgr24", width=width, height=height))

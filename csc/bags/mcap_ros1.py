@@ -186,6 +186,11 @@ class Ros1McapSource:
 
     # -- the one pass ---------------------------------------------------------------------
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        """The messages of `topics`, in log-time order, in one pass.
+
+        Chunks are decompressed ahead by reader threads while one is read out. Raises
+        McapFormatError for a chunk that is cut short, fails its CRC or does not decompress.
+        """
         wanted = {cid for cid, ch in self._channels.items() if ch.topic in topics}
         if not wanted:
             return
@@ -332,9 +337,11 @@ class Ros1McapSource:
         return records
 
     def deserialize(self, data: Any, msgtype: str) -> Any:
+        """One ROS1 message of (normalised) `msgtype`, by the file's own definitions."""
         return self._deserialize(data, msgtype)
 
     def close(self) -> None:
+        """Stop the reader threads of any unfinished pass, then close the file."""
         for pool in list(self._pools):  # a pass left unfinished: its threads stop reading first
             pool.shutdown(wait=True, cancel_futures=True)
         self._file.close()

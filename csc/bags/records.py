@@ -51,6 +51,7 @@ class OdometryRecord:
 
     @property
     def yaw_rate_radps(self) -> float:
+        """Yaw rate (rad/s, counter-clockwise positive): `twist.twist.angular.z`."""
         return float(self.angular_radps[2])
 
 

@@ -53,7 +53,9 @@ class MessageSource(Protocol):
         """One message of (normalised) `msgtype` as a rosbags message object."""
         ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Close the file; the source cannot be read afterwards."""
+        ...
 
 
 class RosbagsSource:
@@ -81,6 +83,7 @@ class RosbagsSource:
         self._deserialize = typestore.deserialize_ros1 if ros1 else typestore.deserialize_cdr
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        """The messages of `topics`, in log-time order, in one pass (none: no such topic)."""
         conns = [c for c in self._reader.connections if c.topic in topics]
         if not conns:  # AnyReader reads every connection when given none
             return
@@ -90,8 +93,10 @@ class RosbagsSource:
             yield conn.topic, types[conn.id], t_ns, data
 
     def deserialize(self, data: Any, msgtype: str) -> Any:
+        """One message of (normalised) `msgtype`: ROS1 for a `.bag`, CDR otherwise."""
         return self._deserialize(data, msgtype)
 
     def close(self) -> None:
+        """Close the reader (again is fine)."""
         if self._reader.stack is not None:
             self._reader.close()

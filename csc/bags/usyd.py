@@ -42,6 +42,7 @@ def find_videos(bag: Path, suffix: str = ".h264") -> dict[str, Path]:
 
 
 def glob_escape(text: str) -> str:
+    """`text` with the glob metacharacters `[`, `]`, `*`, `?` bracketed, to match literally."""
     return re.sub(r"([\[\]*?])", r"[\1]", text)
 
 
@@ -117,6 +118,7 @@ class UsydDrive(RosbagDrive):
         return handlers
 
     def close(self) -> None:
+        """Close the camera videos, then the bag."""
         for cursor in self._cursors:
             cursor.close()
         self._cursors.clear()

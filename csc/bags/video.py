@@ -86,4 +86,5 @@ class VideoCursor:
         )
 
     def close(self) -> None:
+        """Stop decoding and close the video file."""
         self._frames.close()

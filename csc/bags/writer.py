@@ -300,6 +300,7 @@ class H264Writer:
         self.frames = 0
 
     def write(self, bgr: npt.NDArray[np.uint8]) -> None:
+        """Encode one BGR uint8 frame (height × width × 3, the size given); it is frame `frames`."""
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(bgr), format="bgr24")
         frame.pts = self.frames
         for packet in self._stream.encode(frame):
@@ -307,6 +308,7 @@ class H264Writer:
         self.frames += 1
 
     def close(self) -> None:
+        """Flush the encoder and close the file."""
         for packet in self._stream.encode(None):
             self._container.mux(packet)
         self._container.close()
