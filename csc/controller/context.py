@@ -30,6 +30,12 @@ class ContextError(CscError):
 
 @dataclass(frozen=True)
 class ContextTable:
+    """The context layer's table: a speed (km/h) per density bin for each road type.
+
+    `source` says which built profile each road type's speeds came from (`paper` for the
+    paper's table).
+    """
+
     bins: DensityBins
     kph: Mapping[str, tuple[float, ...]]  # road type → speed per density bin
     source: Mapping[str, str]  # road type → the profile it came from ("paper" for the default)
@@ -48,6 +54,7 @@ class ContextTable:
 
 
 def paper_context(bins: DensityBins) -> ContextTable:
+    """The paper's table for each road type; ContextError unless BINS are its 0-2, 3-5, 6-8, 9+."""
     if bins.labels != ("0-2", "3-5", "6-8", "9+"):
         raise ContextError(
             f"the paper's table has the bins 0-2, 3-5, 6-8, 9+; [profile] density_bins "

@@ -41,6 +41,7 @@ class SpeedLaw:
 
     @classmethod
     def of(cls, config: ControllerConfig) -> SpeedLaw:
+        """The law the `[controller]` section configures."""
         return cls(
             config.method,
             config.decel_mps2,

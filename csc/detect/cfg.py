@@ -110,10 +110,12 @@ class DarknetCfg:
 
     @property
     def yolo_layers(self) -> tuple[int, ...]:
+        """Indices of the `[yolo]` layers (the detection heads), in cfg order."""
         return tuple(i for i, layer in enumerate(self.layers) if isinstance(layer, YoloSpec))
 
     @property
     def classes(self) -> int:
+        """Classes the heads predict; DetectorError unless all `[yolo]` layers agree on it."""
         heads = {s.classes for s in self.layers if isinstance(s, YoloSpec)}
         if len(heads) != 1:
             raise DetectorError(f"{self.path}: the yolo layers disagree on classes: {heads}")
@@ -339,6 +341,7 @@ def maxpool_out(size_px: int, spec: MaxpoolSpec) -> int:
 
 
 def conv_out(size_px: int, spec: ConvSpec) -> int:
+    """Darknet's convolution output size (px): (w + 2·padding - size) // stride + 1."""
     return (size_px + 2 * spec.padding - spec.size) // spec.stride + 1
 
 

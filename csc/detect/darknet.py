@@ -130,6 +130,7 @@ class PackedConv(nn.Module):
         self.after = None if activation in _FUSED_ACTIVATIONS else activation
 
     def forward(self, x: Tensor) -> Tensor:
+        """The convolution and its activation on X (N, C, H, W) of the packed input shape."""
         y: Tensor = torch.ops.mkldnn._convolution_pointwise(
             x,
             self.packed,
@@ -229,6 +230,11 @@ class Darknet(nn.Module):
         )
 
     def forward(self, x: Tensor) -> list[Tensor]:
+        """The raw inputs of the yolo layers, in cfg order, for an image batch X.
+
+        X is (N, C, H, W), RGB scaled to 0-1, at the network's input size; decoding the heads into
+        boxes is the detector's job.
+        """
         kept: dict[int, Tensor] = {}
         heads: list[Tensor] = []
         x = x.to(self.input_dtype)

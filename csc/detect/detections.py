@@ -30,4 +30,5 @@ class Detections:
 
     @classmethod
     def empty(cls) -> Detections:
+        """No boxes: what a frame without detections gets."""
         return cls(np.zeros((0, 4), np.float32), np.zeros(0, np.float32))

@@ -35,13 +35,16 @@ class Header:
 
     @property
     def seen_bytes(self) -> int:
+        """Width of the `seen` field: 8 bytes from version 0.2 on, 4 before."""
         return 8 if self.major * 10 + self.minor >= 2 else 4
 
     @property
     def nbytes(self) -> int:
+        """The header's size in bytes (three int32 and `seen`)."""
         return 12 + self.seen_bytes
 
     def to_bytes(self) -> bytes:
+        """The header as the file stores it (little-endian)."""
         seen = np.array([self.seen], dtype="<u8" if self.seen_bytes == 8 else "<i4")
         return np.array([self.major, self.minor, self.revision], "<i4").tobytes() + seen.tobytes()
 
@@ -71,6 +74,7 @@ class DarknetWeights:
 
 
 def conv_weight_shape(spec: ConvSpec) -> tuple[int, int, int, int]:
+    """The kernel's shape as stored: (filters, in_channels / groups, size, size)."""
     return (spec.filters, spec.in_channels // spec.groups, spec.size, spec.size)
 
 
@@ -81,6 +85,7 @@ def conv_float_count(spec: ConvSpec) -> int:
 
 
 def expected_floats(cfg: DarknetCfg) -> int:
+    """Floats a weights file for CFG holds after its header: every conv layer's, in cfg order."""
     return sum(conv_float_count(s) for s in cfg.layers if isinstance(s, ConvSpec))
 
 
