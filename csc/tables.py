@@ -258,7 +258,7 @@ def mark_incomplete(folder: Path) -> None:
 
 
 def mark_complete(folder: Path) -> None:
-    """Remove FOLDER's `INCOMPLETE` marker (the manifest is written); fine if there is none."""
+    """Remove FOLDER's `INCOMPLETE` marker once every table is in place; fine if there is none."""
     (folder / INCOMPLETE).unlink(missing_ok=True)
 
 

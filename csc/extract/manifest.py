@@ -38,6 +38,7 @@ def content_hash(path: Path) -> str:
 
 
 def fingerprint(path: Path) -> dict[str, Any]:
+    """What identifies input PATH for the drive key: name, size, mtime (ns), `content_hash`."""
     stat = path.stat()
     return {
         "file": path.name,
@@ -98,5 +99,6 @@ def is_current(folder: Path, key: Mapping[str, Any]) -> dict[str, Any] | None:
 
 
 def write(folder: Path, manifest: Mapping[str, Any]) -> None:
+    """Write MANIFEST as FOLDER's `manifest.json`, atomically; DataError if it cannot be written."""
     text = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
     write_atomic(folder / MANIFEST, lambda tmp: tmp.write_text(text, encoding="utf-8"))

@@ -58,6 +58,11 @@ class FusionStage:
 
     # -- calibration -------------------------------------------------------------------------
     def calibration(self, record: TransformRecord | CameraInfoRecord) -> None:
+        """Keep a tf_static transform or a camera's intrinsics as they arrive.
+
+        A transform replaces any earlier one between the same frames; a camera keeps its first
+        usable CameraInfo, and an unusable one (focal length not > 0, bad matrix) is counted.
+        """
         if isinstance(record, TransformRecord):
             self.transforms[(record.parent, record.child)] = record
             self.extrinsics.clear()  # a new transform may complete or change a chain
@@ -91,6 +96,11 @@ class FusionStage:
 
     # -- one scan ----------------------------------------------------------------------------
     def scan(self, scan: PointCloudRecord, frames: Mapping[str, FrameBoxes]) -> None:
+        """Fuse one lidar scan with the boxes of every camera whose frame is near in time.
+
+        A camera takes part when its frame is within `[fusion] max_camera_offset_s` of the scan and
+        its CameraInfo and tf chain are known; the matches become rows, the rest is counted.
+        """
         t = measurement_time(scan.stamp_s, scan.t_s)
         usable = {
             cam: f
@@ -139,6 +149,7 @@ class FusionStage:
 
     # -- end of the drive --------------------------------------------------------------------
     def finish(self, folder: Path) -> Mapping[str, int]:
+        """Write `pedestrians.parquet` (and the overlay if any matched) in FOLDER; name → rows."""
         rows = pd.concat(self.rows, ignore_index=True) if self.rows else pd.DataFrame()
         table = pedestrians_table(rows)
         write_table(folder / PEDESTRIANS, table)

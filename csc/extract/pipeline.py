@@ -73,16 +73,22 @@ class Detections(Protocol):
     """A detector's output for one frame (csc.detect.Detections)."""
 
     @property
-    def boxes_xyxy(self) -> npt.NDArray[np.float32]: ...
+    def boxes_xyxy(self) -> npt.NDArray[np.float32]:
+        """Boxes (n, 4): x1, y1, x2, y2 in pixels of the original image."""
+        ...
 
     @property
-    def scores(self) -> npt.NDArray[np.float32]: ...
+    def scores(self) -> npt.NDArray[np.float32]:
+        """Each box's score (n,), 0-1."""
+        ...
 
 
 class FrameDetector(Protocol):
     """Anything that finds persons in BGR frames (csc.detect.Detector, or a test's fake)."""
 
-    def detect(self, frames: Sequence[U8]) -> Sequence[Detections]: ...
+    def detect(self, frames: Sequence[U8]) -> Sequence[Detections]:
+        """Persons in each of FRAMES (BGR uint8, any size), one Detections per frame, in order."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -134,6 +140,7 @@ class FrameSampler:
         self.last: dict[str, int] = {}
 
     def keep(self, camera: str, t: float) -> bool:
+        """Whether CAMERA's frame at T (s, bag clock) is the first of a new slot, so is kept."""
         slot = math.floor(t * self.hz)
         if slot <= self.last.get(camera, -(1 << 62)):
             return False
@@ -181,6 +188,10 @@ class FrameDecoder:
         return _CameraSize(width, height, reduce, image.shape[:2]), image
 
     def decode(self, record: ImageRecord) -> _Frame | None:
+        """A kept frame decoded at its camera's reduction; None if undecodable (then counted).
+
+        A frame whose size differs from the camera's first is decoded at full size instead.
+        """
         start = time.perf_counter()
         try:
             size = self.sizes.get(record.camera)

@@ -26,13 +26,21 @@ from csc.extract.report import DONE, FAILED, SKIPPED, DriveResult, ProgressEvent
 class View(Protocol):
     """Where the runner sends what happens (called from the runner's threads)."""
 
-    def begin(self, total: int) -> None: ...
+    def begin(self, total: int) -> None:
+        """TOTAL drives are about to run."""
+        ...
 
-    def event(self, event: ProgressEvent) -> None: ...
+    def event(self, event: ProgressEvent) -> None:
+        """A drive's progress (any worker, any order)."""
+        ...
 
-    def result(self, result: DriveResult) -> None: ...
+    def result(self, result: DriveResult) -> None:
+        """A drive finished: done, skipped or failed."""
+        ...
 
-    def end(self) -> None: ...
+    def end(self) -> None:
+        """Every drive has finished."""
+        ...
 
 
 def _outcome(result: DriveResult) -> str:
@@ -60,10 +68,12 @@ class PlainView:
             print(f"extract: {text}", file=self.stream, flush=True)
 
     def begin(self, total: int) -> None:
+        """Print how many drives there are."""
         self.total = total
         self._line(f"{total} drive{'s' if total != 1 else ''}")
 
     def event(self, event: ProgressEvent) -> None:
+        """Print a drive's start, then each quarter of it the first time it is passed."""
         quarter = int(event.fraction * 4)
         if event.drive not in self.quarters:
             self.quarters[event.drive] = 0
@@ -73,11 +83,12 @@ class PlainView:
             self._line(f"{event.drive}: {quarter * 25}%")
 
     def result(self, result: DriveResult) -> None:
+        """Print the drive's outcome, numbered in finishing order."""
         self.finished += 1
         self._line(f"[{self.finished}/{self.total}] {result.drive}: {_outcome(result)}")
 
     def end(self) -> None:
-        pass
+        """Nothing: each line was printed as it happened."""
 
 
 class RichView:
@@ -98,10 +109,12 @@ class RichView:
         self.bars: dict[str, TaskID] = {}
 
     def begin(self, total: int) -> None:
+        """Start the bars, with an overall bar of TOTAL drives."""
         self.progress.start()
         self.overall = self.progress.add_task("all drives", total=total)
 
     def event(self, event: ProgressEvent) -> None:
+        """Move the drive's bar (made on its first event) to its percentage."""
         with self.lock:
             bar = self.bars.get(event.drive)
             if bar is None:
@@ -109,6 +122,7 @@ class RichView:
             self.progress.update(bar, completed=round(event.fraction * 100))
 
     def result(self, result: DriveResult) -> None:
+        """Replace the drive's bar with a line of its outcome and advance the overall bar."""
         with self.lock:
             bar = self.bars.pop(result.drive, None)
             if bar is not None:
@@ -118,6 +132,7 @@ class RichView:
                 self.progress.advance(self.overall)
 
     def end(self) -> None:
+        """Stop the bars (they stay on the screen)."""
         self.progress.stop()
 
 

@@ -42,7 +42,9 @@ class DriveResult:
 class Sink(Protocol):
     """The worker's end of a progress channel (queue.Queue, a manager queue, distributed.Queue)."""
 
-    def put(self, item: Any) -> Any: ...
+    def put(self, item: Any) -> Any:
+        """Send ITEM (picklable) to the parent process; may raise when the channel is lost."""
+        ...
 
 
 class Reporter:
@@ -53,6 +55,7 @@ class Reporter:
         self.last_s = -float("inf")
 
     def __call__(self, fraction: float) -> None:
+        """Report the drive FRACTION (0-1) of the way: at most every `interval_s`, 0 always."""
         now = time.monotonic()
         if self.sink is None or (fraction > 0 and now - self.last_s < self.interval_s):
             return

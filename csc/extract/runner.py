@@ -55,6 +55,7 @@ class YoloDetector:
     cfg: Path | None = None
 
     def __call__(self, config: DetectorConfig) -> FrameDetector:
+        """Load the YOLOv3 detector of CONFIG (with the given weights and cfg, if any)."""
         from csc.detect import load_detector  # noqa: PLC0415  (torch only when detecting)
 
         return load_detector(config, weights=self.weights, cfg=self.cfg)
@@ -76,15 +77,18 @@ class ExtractOptions:
     scan_stage: ScanStageFactory | None = None
 
     def detector_factory(self) -> DetectorFactory:
+        """The factory given, else YOLOv3 from `weights` and `cfg`."""
         return self.detector or YoloDetector(self.weights, self.cfg)
 
     def detector_name(self, config: Config) -> str:
+        """The detector as the manifest names it (factory type and model); `none` when off."""
         if not config.extract.detect:
             return "none"
         factory = self.detector_factory()
         return f"{type(factory).__module__}.{type(factory).__qualname__}:{config.detector.model}"
 
     def detector_files(self, config: Config) -> list[Path]:
+        """The weights and cfg files given explicitly (fingerprinted in the drive key)."""
         if not config.extract.detect:
             return []
         return [p for p in (self.weights, self.cfg) if p is not None]
@@ -243,6 +247,10 @@ class SerialExecutor(Executor):
     """Runs each call in this process at submit time (the default, one worker)."""
 
     def submit(self, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> Future[R]:
+        """Call FN now and return its finished future.
+
+        Its Exception goes into the future; a BaseException (KeyboardInterrupt) also propagates.
+        """
         future: Future[R] = Future()
         try:
             future.set_result(fn(*args, **kwargs))
@@ -313,6 +321,7 @@ class DaskSink:
     name: str
 
     def put(self, item: Any) -> Any:
+        """Put ITEM on the named `distributed.Queue`, through the worker's client."""
         distributed: Any = importlib.import_module("distributed")
         return distributed.Queue(self.name).put(item)  # the worker's own client
 

@@ -1,10 +1,10 @@
 """The hook for the 3D-pedestrian stage: each lidar scan with the nearest frame's boxes.
 
-Fusion (its own issue) implements `ScanStage`; extraction calls it in the same one pass
-over the bag: `calibration()` with every tf_static transform and CameraInfo in bag
-order, then `scan()` once per lidar scan with, for each camera, the detected frame
-nearest in time, then `finish()` to write its tables. Without a stage extraction stores
-per-scan counts only (`scans.parquet`).
+The fusion stage (csc.extract.pedestrians.FusionStage) implements `ScanStage`; extraction
+calls it in the same one pass over the bag: `calibration()` with every tf_static transform
+and CameraInfo in bag order, then `scan()` once per lidar scan with, for each camera, the
+detected frame nearest in time, then `finish()` to write its tables. Without a stage
+extraction stores per-scan counts only (`scans.parquet`).
 """
 
 from __future__ import annotations
@@ -85,6 +85,7 @@ class NearestFrames:
         self.newest_t = -np.inf
 
     def frame(self, frame: FrameBoxes) -> None:
+        """Take a detected frame, in stream order; pending scans it completes go to the stage."""
         self.last[frame.camera] = frame
         for p in self.pending:
             best = p.best.get(frame.camera)
@@ -95,11 +96,13 @@ class NearestFrames:
         self._advance(frame.t)
 
     def scan(self, scan: PointCloudRecord) -> None:
+        """Take a lidar scan, in stream order; it waits for the nearest frame of every camera."""
         t = measurement_time(scan.stamp_s, scan.t_s)
         self.pending.append(_Pending(scan, t, dict(self.last)))
         self._advance(t)
 
     def finish(self) -> None:
+        """Hand every scan still pending to the stage (the stream has ended)."""
         while self.pending:
             self._emit()
 
