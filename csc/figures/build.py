@@ -54,6 +54,8 @@ WINDOW_MAX_S = 90.0
 
 @dataclass(frozen=True)
 class FigureDirs:
+    """The folders of `csc figures`: extracted drives in; profiles, replay, figures (`out`) out."""
+
     data: Path
     profiles: Path
     replay: Path

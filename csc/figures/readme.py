@@ -11,6 +11,7 @@ MAX_WIDTH_PX = 900
 
 
 def shrink(src: Path, dest: Path) -> Path:
+    """Copy image SRC to DEST as PNG, at most `MAX_WIDTH_PX` wide; SystemExit if unreadable."""
     image = cv2.imread(str(src), cv2.IMREAD_COLOR)
     if image is None:
         raise SystemExit(f"csc: error: {src}: not a readable image")
@@ -23,6 +24,7 @@ def shrink(src: Path, dest: Path) -> Path:
 
 
 def main(argv: list[str]) -> int:
+    """Shrink the PNGs of folder ARGV[0] into folder ARGV[1], copy the lookup tables; returns 0."""
     src, dest = Path(argv[0]), Path(argv[1])
     for png in sorted(src.glob("*.png")):
         print(shrink(png, dest / png.name))

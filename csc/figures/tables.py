@@ -38,6 +38,7 @@ def _header(column: str) -> str:
 
 
 def to_markdown(table: pd.DataFrame) -> str:
+    """The lookup table as a Markdown table (speeds to 0.1 km/h, missing ones as –)."""
     cols = list(table.columns)
     lines = [
         "| " + " | ".join(_header(c) for c in cols) + " |",
@@ -60,6 +61,7 @@ def _latex_escape(text: str) -> str:
 
 
 def to_latex(table: pd.DataFrame, caption: str = "") -> str:
+    """The lookup table as a LaTeX `tabular`, CAPTION as its first (comment) line."""
     cols = list(table.columns)
     spec = "l" + "r" * (len(cols) - 1)
     body = [

@@ -94,10 +94,12 @@ class Overlaps:
 
     @property
     def fraction(self) -> F64:
+        """The overlap (M, K): share of each cluster's in-image points inside each box (0: none)."""
         return np.asarray(self.n_in / np.maximum(self.n_image, 1))
 
     @property
     def union_fraction(self) -> F64:
+        """Per cluster (K): share of its in-image points inside any box (0 if none)."""
         return np.asarray(self.n_union / np.maximum(self.n_image, 1))
 
 

@@ -64,10 +64,12 @@ class Clusters:
 
     @property
     def extent_m(self) -> F64:
+        """Size (m) of each cluster's axis-aligned box along x, y, z: (K, 3)."""
         return np.asarray(self.max_m - self.min_m)
 
     @property
     def ids(self) -> I64:
+        """The cluster ids 0 … K-1."""
         return np.arange(len(self), dtype=np.int64)
 
 

@@ -87,6 +87,7 @@ class Extrinsics:
 
     @property
     def base_to_camera(self) -> F64:
+        """The 4x4 matrix mapping base_link coordinates into the camera's optical frame."""
         return self.lidar_to_camera @ np.linalg.inv(self.lidar_to_base)
 
 

@@ -67,6 +67,7 @@ class Objects:
 
 
 def remove_self_and_far(points_base: F64, config: FusionConfig) -> npt.NDArray[np.bool_]:
+    """Mask of the points (base_link, m) outside the vehicle's own box and within `max_range_m`."""
     return gr.keep_mask(
         points_base,
         self_box_min_m=config.self_box_min_m,
@@ -147,6 +148,7 @@ class ScanFusion:
 
     @property
     def clusters(self) -> cl.Clusters:
+        """The scan's clusters (camera-independent, from `objects`)."""
         return self.objects.clusters
 
 

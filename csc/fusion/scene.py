@@ -53,6 +53,7 @@ class Ground:
     slope_y: float = 0.0
 
     def z_at(self, x_m: F64, y_m: F64) -> F64:
+        """The ground's height (m) under each point (X_M, Y_M) of base_link."""
         return self.z0_m + self.slope_x * x_m + self.slope_y * y_m
 
 

@@ -25,6 +25,8 @@ class ProfileError(CscError):
 
 @dataclass(frozen=True, slots=True)
 class ProfileFiles:
+    """The files `write_profile` wrote: table (parquet, csv), tallies (csv), figure (png)."""
+
     table_parquet: Path
     table_csv: Path
     tallies_csv: Path
@@ -43,6 +45,7 @@ def load_samples(data_dir: Path, segments: Segments | None, config: Config) -> p
 
 
 def group_name(roads: Sequence[str]) -> str:
+    """The profile name of ROADS: the road types joined by `+` in order, repeats dropped."""
     return "+".join(dict.fromkeys(roads))
 
 

@@ -50,6 +50,7 @@ class Profile:
     tallies: pd.DataFrame
 
     def lookup_kph(self) -> dict[str, float]:
+        """Density bin label → mean speed (km/h; NaN for a bin without samples)."""
         return dict(zip(self.table["density_bin"], self.table["mean_kph"], strict=True))
 
 

@@ -70,9 +70,11 @@ class SanityFit:
         return np.asarray(h - self.predict_px(range_m))
 
     def zscore(self, box_height_px: npt.ArrayLike, range_m: npt.ArrayLike) -> F64:
+        """Each match's residual in units of the fit's residual standard deviation."""
         return np.asarray(self.residual(box_height_px, range_m) / self.residual_std)
 
     def to_dict(self) -> dict[str, Any]:
+        """The fit as a JSON-ready dict (what `sanity.json` holds)."""
         return {
             "form": self.form,
             "coef": list(self.coef),
@@ -86,6 +88,7 @@ class SanityFit:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SanityFit:
+        """The fit `to_dict` wrote; SanityError for a missing or bad field or an unknown form."""
         try:
             a, b = (float(v) for v in data["coef"])
             fit = cls(
