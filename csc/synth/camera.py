@@ -106,6 +106,11 @@ class Camera:
     def background(
         self, pose: tuple[float, float, float], walls: Walls, poles: Cylinders, pole_kind: I64
     ) -> U8:
+        """The frame without people for the car at POSE (x, y in m, yaw in rad; local frame).
+
+        Ground and sky at full resolution, hazed with distance; walls and poles (POLE_KIND gives
+        each pole's kind, hence its colour) cast at 1/`reduce` and laid over them. BGR uint8.
+        """
         x, y, yaw = pose
         c, s = np.float32(math.cos(yaw)), np.float32(math.sin(yaw))
         wx = np.float32(x) + c * self.gx - s * self.gy

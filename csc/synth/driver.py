@@ -98,6 +98,8 @@ def person_limit_mps(gap_m: float, params: DriverParams) -> float:
 
 @dataclass(frozen=True)
 class DriverState:
+    """The driver after one step: speed (m/s), people counted, table and aimed-at speeds (km/h)."""
+
     speed_mps: float
     n_counted: int  # the people the target is for
     target_kph: float  # the table's speed for the road and the count
@@ -116,6 +118,11 @@ class Driver:
     def step(
         self, dt_s: float, *, road: RoadType, n_visible: int, limit_mps: float = math.inf
     ) -> DriverState:
+        """Advance the driver DT_S seconds on ROAD with N_VISIBLE people counted; the new state.
+
+        The command is the table's speed plus a slow random drift, capped at LIMIT_MPS (m/s: the
+        road ahead or a person); the speed follows it with a lag, within the accel/decel limits.
+        """
         p = self.params
         decay = math.exp(-dt_s / p.noise_tau_s)
         self.drift_kph = self.drift_kph * decay + p.noise_kph * math.sqrt(

@@ -36,6 +36,8 @@ RANGE_NOISE_M = 0.012
 
 @dataclass(frozen=True)
 class Scan:
+    """One synthetic sweep: Velodyne points (sensor frame) and the returns on each person given."""
+
     points: npt.NDArray[np.void]  # VELODYNE_POINT_DTYPE, sensor frame
     hits_per_person: I64  # lidar returns on each person of the `people` given
 

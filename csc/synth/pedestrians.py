@@ -40,6 +40,8 @@ KEEP_AHEAD_M = 220.0
 
 
 class Kind(IntEnum):
+    """What a person is doing: walking along the path, standing, waiting at the kerb, crossing."""
+
     WALKER = 0
     STANDER = 1
     CROSSER = 2  # waiting at the kerb
@@ -93,6 +95,7 @@ class People:
         return len(self.person_id)
 
     def cylinders(self) -> Cylinders:
+        """The people as ground-standing cylinders (float32) for the ray casts."""
         z = np.zeros(len(self))
         f = np.float32
         return Cylinders(
@@ -283,6 +286,7 @@ class Crowd:
         return np.asarray(waiting & (ahead_of_car | bold | behind_car), dtype=np.bool_)
 
     def people(self) -> People:
+        """The people present now, in the local frame and in route coordinates."""
         a = self.a
         x, y = self.route.to_world(a["s"], a["d"])
         return People(

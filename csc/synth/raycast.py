@@ -22,6 +22,8 @@ EPS = np.float32(1e-3)
 
 
 class Hit(IntEnum):
+    """What a ray hit first."""
+
     NONE = 0
     GROUND = 1
     WALL = 2
@@ -96,6 +98,7 @@ class RayBins:
 
     @classmethod
     def of(cls, dirs: F32) -> RayBins:
+        """The bins of unit ray directions DIRS (N, 3), by azimuth in the ground plane."""
         b = _bin_of(np.arctan2(dirs[:, 1], dirs[:, 0]))
         order = np.argsort(b, kind="stable").astype(np.int32)
         counts = np.bincount(b, minlength=AZIMUTH_BINS)

@@ -38,6 +38,7 @@ class FisheyeCamera:
     d: tuple[float, float, float, float]
 
     def k_matrix(self) -> F64:
+        """The 3x3 camera matrix K (pixels), as CameraInfo's `k` holds it."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     def project(self, pts: npt.ArrayLike) -> F64:
@@ -95,9 +96,11 @@ class Extrinsic:
     rotation: F64 = field(repr=False)
 
     def quaternion_xyzw(self) -> F64:
+        """The rotation as a quaternion (x, y, z, w), as tf messages carry it."""
         return np.asarray(Rotation.from_matrix(self.rotation).as_quat(), dtype=np.float64)
 
     def matrix(self) -> F64:
+        """The 4x4 homogeneous transform from the sensor frame into base_link."""
         out = np.eye(4)
         out[:3, :3] = self.rotation
         out[:3, 3] = self.translation_m
@@ -119,10 +122,12 @@ class Rig:
 
     @property
     def camera_origin_m(self) -> F64:
+        """The camera's position in base_link (m)."""
         return np.asarray(self.front.translation_m, dtype=np.float64)
 
     @property
     def lidar_origin_m(self) -> F64:
+        """The lidar's position in base_link (m)."""
         return np.asarray(self.lidar.translation_m, dtype=np.float64)
 
     def base_to_optical(self, pts_base: npt.ArrayLike) -> F64:

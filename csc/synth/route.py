@@ -23,6 +23,8 @@ F64 = npt.NDArray[np.float64]
 
 
 class RoadType(StrEnum):
+    """The road types of the loop, the same values as csc.segments.RoadType."""
+
     SHARED = "shared"
     SEMI_SHARED = "semi-shared"
     REGULAR = "regular"
@@ -55,11 +57,14 @@ class Feature:
 
     @property
     def zone(self) -> tuple[float, float]:
+        """The arc lengths (m) the excluded zone spans: the feature plus `margin_m` each side."""
         return self.s0_m - self.margin_m, self.s1_m + self.margin_m
 
 
 @dataclass(frozen=True)
 class LegSpec:
+    """One leg of the loop as designed: road type, length and limit, facades (m), bump position."""
+
     name: str
     road_type: RoadType
     length_m: float  # corner to corner of the centre-line rectangle
@@ -157,10 +162,12 @@ class Route:
 
     @property
     def corner_arc_m(self) -> float:
+        """Arc length (m) of one rounded corner."""
         return CORNER_RADIUS_M * math.pi / 2
 
     # -- queries over arc length (vectorised; s is unwrapped, taken modulo the lap) ------
     def wrap(self, s_m: npt.ArrayLike) -> F64:
+        """Arc lengths S_M (m, unwrapped) taken into the first lap, [0, L)."""
         return np.mod(np.asarray(s_m, dtype=np.float64), self.length_m)
 
     def pose(self, s_m: npt.ArrayLike) -> tuple[F64, F64, F64]:
@@ -173,6 +180,7 @@ class Route:
         )
 
     def curvature(self, s_m: float) -> float:
+        """The path's curvature (1/m, positive turning left) at arc length S_M."""
         return float(np.interp(self.wrap(s_m), self.s_m, self.kappa))
 
     def to_world(self, s_m: npt.ArrayLike, d_m: npt.ArrayLike) -> tuple[F64, F64]:
@@ -182,6 +190,7 @@ class Route:
         return x - d * np.sin(yaw), y + d * np.cos(yaw)
 
     def stretch_at(self, s_m: float) -> Stretch:
+        """The stretch (leg and the corner after it) that holds arc length S_M."""
         s = float(self.wrap(s_m))
         for stretch in self.stretches:
             if s < stretch.s1_m:

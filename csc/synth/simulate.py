@@ -125,6 +125,10 @@ def _check(minutes: float, layout: str, storage: str, params: SynthParams) -> No
 
 
 def default_stem() -> str:
+    """A USyd-style bag stem for the fixed start time `T0_S`, in Sydney time (UTC+10).
+
+    `2018-05-17-14-31-57_Dataset_year`: the same for every drive.
+    """
     return time.strftime("%Y-%m-%d-%H-%M-%S", time.gmtime(T0_S + 10 * 3600)) + "_Dataset_year"
 
 

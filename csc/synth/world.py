@@ -55,6 +55,7 @@ class Walls:
         return len(self.x0)
 
     def subset(self, keep: npt.NDArray[np.bool_]) -> Walls:
+        """The walls KEEP selects (a boolean mask)."""
         return Walls(
             self.x0[keep],
             self.y0[keep],
@@ -86,6 +87,7 @@ class Cylinders:
         return len(self.x)
 
     def subset(self, keep: npt.NDArray[np.bool_] | npt.NDArray[np.intp]) -> Cylinders:
+        """The cylinders KEEP selects (a boolean mask or indices)."""
         return Cylinders(
             self.x[keep], self.y[keep], self.radius_m[keep], self.z0_m[keep], self.z1_m[keep]
         )
@@ -325,4 +327,5 @@ def build_world(route: Route) -> World:
 
 @functools.lru_cache(maxsize=1)
 def campus_route() -> Route:
+    """The campus loop, built once per process."""
     return Route()
