@@ -136,7 +136,7 @@ class Columns:
         self.rows = 0
 
     def append(self, **values: Any) -> None:
-        """Add one row: a value for each column of the schema, by name (KeyError: one missing)."""
+        """Add one row: a value for each schema column, by name (KeyError if one is missing)."""
         for name, col in self._cols.items():
             col.append(values[name])
         self.rows += 1

@@ -118,7 +118,7 @@ class Driver:
     def step(
         self, dt_s: float, *, road: RoadType, n_visible: int, limit_mps: float = math.inf
     ) -> DriverState:
-        """Advance the driver DT_S seconds on ROAD with N_VISIBLE people counted; the new state.
+        """Advance the driver DT_S seconds on ROAD, N_VISIBLE people counted; returns the new state.
 
         The command is the table's speed plus a slow random drift, capped at LIMIT_MPS (m/s: the
         road ahead or a person); the speed follows it with a lag, within the accel/decel limits.

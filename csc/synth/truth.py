@@ -183,7 +183,7 @@ def _feature(geom: Any, road: RoadType, limit_kph: float, name: str) -> dict[str
 
 
 def write_segments(path: Path, route: Route) -> Path:
-    """Write the route's segments GeoJSON to PATH (lon/lat rounded to 1e-7°, about 1 cm); PATH."""
+    """Write the route's segments GeoJSON to PATH and return it (lon/lat to 1e-7°, about 1 cm)."""
     data = segments_geojson(route)
     for feature in data["features"]:  # tuples → lists, rounded to ~1 cm
         feature["geometry"] = json.loads(json.dumps(feature["geometry"]))
