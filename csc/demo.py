@@ -20,11 +20,15 @@ from pathlib import Path
 from csc import assets
 from csc.config import LoadedConfig
 
-LOOP_M = 784.5  # the synthetic campus loop's length (csc.synth.route)
-
 
 @dataclass(frozen=True, slots=True)
 class DemoDrive:
+    """One synthetic drive of the demo and how it is written.
+
+    Week folder, bag stem, seed, layout (`usyd` or `topics`), storage (`ros1`, `mcap` or
+    `sqlite3`) and where on the campus loop it starts (m).
+    """
+
     week: str
     stem: str
     seed: int
@@ -42,6 +46,8 @@ DRIVES = (
 
 @dataclass(frozen=True)
 class DemoResult:
+    """Where each stage of the demo wrote, the files `csc figures` wrote, and the wall time (s)."""
+
     bags: Path
     data: Path
     profiles: Path
@@ -84,7 +90,11 @@ def run_demo(
     loaded: LoadedConfig,
     say: Callable[[str], None],
 ) -> DemoResult:
-    """Fetch the assets, synthesise the demo drives into OUT/bags, then `csc run` them."""
+    """Run the whole demo into OUT: assets, synthetic drives of MINUTES each, `csc run`.
+
+    WORKERS drives are synthesised and extracted at a time; SAY reports progress. Work already
+    done is skipped. Raises CscError when a drive fails to extract (after all have been tried).
+    """
     from csc.figures.build import DEFAULT_SCALES  # noqa: PLC0415
     from csc.run import run_method  # noqa: PLC0415
 
