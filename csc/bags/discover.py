@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from csc.bags import usyd
-from csc.bags.drive import Drive, RosbagDrive, is_ros1_mcap
+from csc.bags.usyd import glob_escape
+from csc.bags.drive import Drive, RosbagDrive, is_ros1_bag, is_ros1_mcap
 from csc.bags.records import Role
 from csc.config import Config
 from csc.errors import BagError
@@ -22,7 +23,13 @@ BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 
 def _is_ros2_folder(path: Path) -> bool:
-    return path.is_dir() and (path / "metadata.yaml").is_file()
+    """A ROS2 bag folder: its `metadata.yaml`, or (that lost) files named `<folder>_<n>`."""
+    if not path.is_dir():
+        return False
+    if (path / "metadata.yaml").is_file():
+        return True
+    files = [p for p in path.glob(f"{glob_escape(path.name)}_*") if p.suffix in (".mcap", ".db3")]
+    return bool(files) and all(p.stem.removeprefix(path.name + "_").isdigit() for p in files)
 
 
 def _ros2_storage_is(storage: str) -> Callable[[Path, Config], bool]:
@@ -47,7 +54,7 @@ class Adapter:
 
 ADAPTERS: tuple[Adapter, ...] = (
     Adapter("usyd", usyd.detect, usyd.UsydDrive),
-    Adapter("ros1", lambda p, c: p.suffix == ".bag" and p.is_file(), RosbagDrive),
+    Adapter("ros1", lambda p, c: is_ros1_bag(p) and p.is_file(), RosbagDrive),
     Adapter("ros1-mcap", lambda p, c: is_ros1_mcap(p), RosbagDrive),
     Adapter("ros2-mcap", _ros2_storage_is("mcap"), RosbagDrive),
     Adapter("ros2-sqlite3", _ros2_storage_is("sqlite3"), RosbagDrive),
@@ -58,7 +65,7 @@ def detect_layout(path: Path, config: Config) -> Adapter:
     for adapter in ADAPTERS:
         if adapter.detect(path, config):
             return adapter
-    raise BagError(f"{path}: not a bag csc can read (expected .bag, .mcap, .db3 or a ROS2 folder)")
+    raise BagError(f"{path}: not a bag csc can read (expected .bag, .bag.active, .mcap, .db3 or a ROS2 folder)")
 
 
 def open_drive(
@@ -88,7 +95,7 @@ def _walk(folder: Path, seen: set[Path]) -> Iterable[Path]:
             continue
         if child.is_dir():
             yield from _walk(child, seen)
-        elif child.suffix in BAG_SUFFIXES and child.is_file():
+        elif (child.suffix in BAG_SUFFIXES or is_ros1_bag(child)) and child.is_file():
             yield child
 
 
@@ -102,7 +109,7 @@ def find_drives(paths: Iterable[Path]) -> list[Path]:
             bags = list(_walk(path, set()))
             if not bags:
                 raise BagError(
-                    f"{path}: no bags found (looked for *.bag, *.mcap, *.db3 and ROS2 bag "
+                    f"{path}: no bags found (looked for *.bag, *.bag.active, *.mcap, *.db3 and ROS2 bag "
                     "folders, recursively)"
                 )
             found += bags

@@ -19,6 +19,7 @@ from typing import Any, Protocol, Self
 from csc.bags import convert
 from csc.bags.mcap_ros1 import Ros1McapSource, mcap_profile
 from csc.bags.records import Record, Role
+from csc.bags.recovery import Recovery
 from csc.bags.source import MessageSource, RosbagsSource, TopicInfo
 from csc.config import Config
 from csc.errors import BagError, FrameDecodeError, MessageTypeError, MissingTopicError
@@ -106,8 +107,18 @@ class Drive(Protocol):
 
 
 def drive_name(path: Path) -> str:
-    """The drive's name: the bag's stem (or the ROS2 bag folder's name)."""
-    return path.name if path.is_dir() else path.stem
+    """The drive's name: the bag's stem (`x` of `x.bag.active` too), or the ROS2 folder's name."""
+    if path.is_dir():
+        return path.name
+    return Path(path.name.removesuffix(ACTIVE_SUFFIX)).stem
+
+
+ACTIVE_SUFFIX = ".active"  # what `rosbag record` calls a bag it has not closed yet
+
+
+def is_ros1_bag(path: Path) -> bool:
+    """A ROS1 bag file name: `.bag`, or `.bag.active` (a recording never closed)."""
+    return path.suffix == ".bag" or path.name.endswith(".bag" + ACTIVE_SUFFIX)
 
 
 def _require_type(path: Path, topic: str, info: TopicInfo, allowed: tuple[str, ...]) -> None:
@@ -143,6 +154,10 @@ class RosbagDrive:
             self._source = open_source(path)
         except Exception as err:  # the readers raise several types for damaged files
             raise BagError(_open_error(path, err)) from None
+        # what a scan of a bag without its index (or cut short) recovered; None: all of it
+        self.recovery: Recovery | None = getattr(self._source, "recovery", None)
+        if self.recovery is not None:
+            self.stats.notes.append(self.recovery.line())
         try:
             self._survey(required)
         except BaseException:  # no Drive is returned, so nobody else can close the source
@@ -315,7 +330,7 @@ def is_ros1_mcap(path: Path) -> bool:
 
 def bag_layout(path: Path) -> str:
     """The layout name of a bag file or folder (the USyd layout aside)."""
-    if path.suffix == ".bag":
+    if is_ros1_bag(path):
         return "ros1"
     if is_ros1_mcap(path):
         return "ros1-mcap"
@@ -323,10 +338,14 @@ def bag_layout(path: Path) -> str:
 
 
 def open_source(path: Path) -> MessageSource:
-    """The bag's messages: csc's reader for ROS1-profile MCAP, rosbags' for the rest."""
-    if is_ros1_mcap(path):
-        return Ros1McapSource(path)
-    return RosbagsSource(path)
+    """The bag's messages: csc's reader for ROS1-profile MCAP, rosbags' for the rest.
+
+    A file the indexed readers refuse (no index or summary, a cut end) is read by a
+    linear scan of its records instead, as far as it is valid; so is a `.bag.active`.
+    """
+    from csc.bags import scan  # noqa: PLC0415  (scan imports this module)
+
+    return scan.open_source(path)
 
 
 def _ros2_storage(path: Path) -> str:
@@ -348,6 +367,6 @@ def _one_line(err: Exception, *, named: bool = False, limit: int = 200) -> str:
 def _open_error(path: Path, err: Exception) -> str:
     text = _one_line(err)
     hint = "re-copy the file or leave this drive out"
-    if path.suffix == ".bag":
-        hint = "it may be truncated or unindexed: re-copy it, or run `rosbag reindex` on a copy"
+    if is_ros1_bag(path):
+        hint = "not even its first chunk is readable: re-copy the file or leave this drive out"
     return f"{path}: cannot open bag ({text}); {hint}"

@@ -1,0 +1,94 @@
+"""What a read of a cut-off recording recovered, and the time-ordered merge of its chunks.
+
+A bag read without its index (a ROS1 bag, an MCAP without its summary) is read by a
+linear scan of its records (csc.bags.ros1_scan, csc.bags.mcap_scan); the scan's source
+says what it recovered in a `Recovery`, which `csc inspect`, the extract summary and the
+manifest show. The chunks such a scan finds are read out in log-time order by
+`merge_chunks`: while one chunk is read out, reading threads decompress the next ones
+(the codecs release the GIL), and a chunk is opened only when its messages are due, so a
+few chunks are in memory at a time whatever the file's size.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+READERS = 2  # threads decompressing the chunks ahead of the one read out
+
+C = TypeVar("C")
+M = TypeVar("M")
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What a scan of a file without its index (or cut short) could read.
+
+    `messages` complete messages up to log time `end_s`; `lost_bytes` at the end of the
+    file belong to no complete chunk or record (0 when only the index was missing).
+    """
+
+    messages: int
+    end_s: float
+    lost_bytes: int
+    file_bytes: int
+
+    def line(self) -> str:
+        """The one line `csc inspect` prints for it."""
+        return (
+            f"recovered: {self.messages} messages up to t = {self.end_s:.3f} s, "
+            f"≈ {self.lost_bytes} bytes lost at the end"
+        )
+
+    def as_dict(self) -> dict[str, float | int]:
+        """For the manifest."""
+        return {
+            "messages": self.messages,
+            "end_s": self.end_s,
+            "lost_bytes": self.lost_bytes,
+            "file_bytes": self.file_bytes,
+        }
+
+
+def merge_chunks(
+    chunks: Sequence[C],
+    start_ns: Callable[[C], int],
+    read: Callable[[C], Any],
+    messages: Callable[[C, Any], list[tuple[int, M]]],
+) -> Iterator[M]:
+    """Every chunk's messages, merged in log-time order (ties keep the file's order).
+
+    `chunks` are sorted by `start_ns` (their earliest message's time); `read` loads and
+    decompresses one (on a reading thread), `messages` lists its (time, message) pairs.
+    """
+    if not chunks:
+        return
+    pool = ThreadPoolExecutor(READERS, thread_name_prefix="csc-scan")
+    queued: deque[tuple[C, Future[Any]]] = deque()
+    upcoming = iter(chunks)
+
+    def loaded(chunk: C) -> Any:
+        while len(queued) <= READERS and (following := next(upcoming, None)) is not None:
+            queued.append((following, pool.submit(read, following)))
+        expected, future = queued.popleft()
+        if expected is not chunk:  # pragma: no cover - the merge's order is the list's
+            raise RuntimeError("chunks opened out of order")
+        return future.result()
+
+    def one(k: int, chunk: C) -> Iterator[tuple[int, int, int, M | None]]:
+        yield start_ns(chunk), k, -1, None  # the chunk is opened when its messages are due
+        found = messages(chunk, loaded(chunk))
+        found.sort(key=lambda m: m[0])
+        for i, (t, message) in enumerate(found):
+            yield t, k, i, message
+
+    try:
+        for _, _, _, message in heapq.merge(*(one(k, c) for k, c in enumerate(chunks))):
+            if message is not None:
+                yield message
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)

@@ -1,0 +1,224 @@
+"""Which reader opens a bag, and the readers of what the indexed readers refuse.
+
+Every bag is first opened by its indexed reader (rosbags' AnyReader, or csc's reader of
+ROS1-profile MCAP). Where that reader refuses the file — a ROS1 bag without its index or
+cut short, an MCAP without its summary or cut short, a sqlite3 database with a damaged
+tail, a ROS2 folder whose `metadata.yaml` is missing or disagrees with its files — the
+file is read by a scan of what is there instead, as far as it is valid, and the source
+says so (`recovery`). A `.bag.active` (a recording never closed) is always scanned.
+"""
+
+from __future__ import annotations
+
+import heapq
+import sqlite3
+from collections import Counter
+from collections.abc import Callable, Collection, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+from csc.bags.mcap_ros1 import McapFormatError, Ros1McapSource, mcap_profile
+from csc.bags.mcap_scan import McapScanSource
+from csc.bags.recovery import Recovery
+from csc.bags.ros1_scan import Ros1FormatError, Ros1ScanSource
+from csc.bags.source import MessageSource, RawMessage, RosbagsSource, TopicInfo, normalise_type
+
+ACTIVE = ".bag.active"
+DATA_SUFFIXES = (".mcap", ".db3")
+_FORMAT_ERRORS = (Ros1FormatError, McapFormatError, sqlite3.DatabaseError)
+
+
+def open_source(path: Path) -> MessageSource:
+    """The bag's messages, from its indexed reader or, where it refuses, a scan."""
+    if path.is_dir():
+        return _folder(path)
+    if path.name.endswith(ACTIVE):
+        return Ros1ScanSource(path)
+    if path.suffix == ".bag":
+        return _indexed_or(path, RosbagsSource, Ros1ScanSource)
+    if path.suffix == ".mcap":
+        indexed = Ros1McapSource if mcap_profile(path) == "ros1" else RosbagsSource
+        return _indexed_or(path, indexed, McapScanSource)
+    if path.suffix == ".db3":
+        return _indexed_or(path, RosbagsSource, SqliteScanSource)
+    return RosbagsSource(path)
+
+
+def _indexed_or(
+    path: Path, indexed: Callable[[Path], MessageSource], scan: Callable[[Path], MessageSource]
+) -> MessageSource:
+    try:
+        return indexed(path)
+    except Exception as err:  # the indexed readers raise several types for damaged files
+        refused = err
+    try:
+        source = scan(path)
+    except _FORMAT_ERRORS as err:  # not even a scan reads it: its reason says more
+        raise err from None
+    except Exception:  # e.g. a damaged message definition: the indexed reader's reason
+        raise refused from None
+    if not sum(i.count for i in source.topics.values()) and _lost(source):
+        source.close()  # nothing complete to recover
+        raise refused from None
+    return source
+
+
+def _lost(source: MessageSource) -> bool:
+    recovery: Recovery | None = getattr(source, "recovery", None)
+    return recovery is not None and recovery.lost_bytes > 0
+
+
+# -- sqlite3 ---------------------------------------------------------------------------------
+class SqliteScanSource:
+    """A ROS2 sqlite3 bag (`.db3`) whose tail is damaged: the rows sqlite can still read.
+
+    A first pass reads the messages table in row order up to the first row sqlite cannot
+    read, keeping (time, row id, topic) of each; the messages are then fetched by row id
+    in log-time order.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._db = sqlite3.connect(f"file:{path}?mode=ro&immutable=1", uri=True)
+        try:
+            self._open()
+        except BaseException:
+            self._db.close()
+            raise
+
+    def _open(self) -> None:
+        db = self._db
+        topics = db.execute("SELECT id, name, type FROM topics").fetchall()
+        self._topics = {int(i): (str(name), normalise_type(str(t))) for i, name, t in topics}
+        ids: list[int] = []
+        times: list[int] = []
+        topic_ids: list[int] = []
+        try:
+            for row_id, topic_id, t_ns, _ in db.execute(
+                "SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"
+            ):
+                ids.append(row_id)
+                topic_ids.append(topic_id)
+                times.append(t_ns)
+        except sqlite3.DatabaseError:
+            pass  # the first row sqlite cannot read ends what is recovered
+        order = np.lexsort((np.array(ids, np.int64), np.array(times, np.int64)))
+        self._ids = np.array(ids, np.int64)[order]
+        self._times = np.array(times, np.int64)[order]
+        self._topic_ids = np.array(topic_ids, np.int64)[order]
+        counts = Counter(int(t) for t in self._topic_ids)
+        self.topics = {
+            name: TopicInfo(name, msgtype, counts[tid])
+            for tid, (name, msgtype) in sorted(self._topics.items(), key=lambda kv: kv[1])
+        }
+        n = len(self._ids)
+        self.start_s = float(self._times[0]) * 1e-9 if n else 0.0
+        self.end_s = float(self._times[-1]) * 1e-9 if n else 0.0
+        size = self.path.stat().st_size
+        self.recovery = Recovery(n, self.end_s, 0, size)
+        self._typestore = get_typestore(Stores.LATEST)
+        try:
+            defs: dict[str, Any] = {}
+            for msgtype, encoding, text in db.execute(
+                "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
+            ):
+                if encoding == "ros2msg" and text:
+                    defs.update(get_types_from_msg(text, normalise_type(msgtype)))
+                elif encoding == "ros2idl" and text:
+                    defs.update(get_types_from_idl(text))
+            self._typestore.register({k: v for k, v in defs.items() if k not in self._typestore.types})
+        except sqlite3.DatabaseError:
+            pass  # an older bag (no definitions): the store's own types
+
+    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        wanted = [tid for tid, (name, _) in self._topics.items() if name in topics]
+        keep = np.isin(self._topic_ids, wanted)
+        ids, times, tids = self._ids[keep], self._times[keep], self._topic_ids[keep]
+        batch = 512
+        for k in range(0, len(ids), batch):
+            chunk = [int(i) for i in ids[k : k + batch]]
+            marks = ",".join("?" * len(chunk))
+            rows = dict(
+                self._db.execute(f"SELECT id, data FROM messages WHERE id IN ({marks})", chunk)
+            )
+            for row_id, t_ns, tid in zip(chunk, times[k : k + batch], tids[k : k + batch], strict=True):
+                name, msgtype = self._topics[int(tid)]
+                yield name, msgtype, int(t_ns), rows[row_id]
+
+    def deserialize(self, data: Any, msgtype: str) -> Any:
+        return self._typestore.deserialize_cdr(data, msgtype)
+
+    def close(self) -> None:
+        self._db.close()
+
+
+# -- ROS2 folders ------------------------------------------------------------------------------
+def data_files(folder: Path) -> list[Path]:
+    """A ROS2 bag folder's storage files, in name order."""
+    return sorted(p for p in folder.iterdir() if p.suffix in DATA_SUFFIXES and p.is_file())
+
+
+def _folder(path: Path) -> MessageSource:
+    """A ROS2 bag folder: by its metadata, else (missing, or disagreeing) from its files."""
+    if (path / "metadata.yaml").is_file():
+        try:
+            return RosbagsSource(path)
+        except Exception as err:
+            refused: Exception = err
+    else:
+        refused = FileNotFoundError(f"no metadata.yaml in {path}")
+    files = data_files(path)
+    if not files:
+        raise refused
+    sources: list[MessageSource] = []
+    try:
+        for file in files:
+            sources.append(open_source(file))
+    except BaseException:
+        for source in sources:
+            source.close()
+        raise
+    return FilesSource(sources)
+
+
+class FilesSource:
+    """The storage files of one ROS2 folder read as one bag, merged in log-time order."""
+
+    def __init__(self, sources: list[MessageSource]) -> None:
+        self._sources = sources
+        topics: dict[str, TopicInfo] = {}
+        for source in sources:
+            for name, info in source.topics.items():
+                have = topics.get(name)
+                msgtype = info.msgtype if have is None or have.msgtype == info.msgtype else "?"
+                topics[name] = TopicInfo(name, msgtype, info.count + (have.count if have else 0))
+        self.topics = dict(sorted(topics.items()))
+        timed = [s for s in sources if any(i.count for i in s.topics.values())]
+        self.start_s = min((s.start_s for s in timed), default=0.0)
+        self.end_s = max((s.end_s for s in timed), default=0.0)
+        parts = [getattr(s, "recovery", None) for s in sources]
+        self.recovery = Recovery(
+            sum(i.count for i in self.topics.values()),
+            self.end_s,
+            sum(p.lost_bytes for p in parts if p is not None),
+            sum(p.file_bytes for p in parts if p is not None),
+        )
+
+    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        def tagged(k: int, source: MessageSource) -> Iterator[RawMessage]:
+            for topic, msgtype, t_ns, data in source.messages(topics):
+                yield topic, msgtype, t_ns, (k, data)
+
+        streams = [tagged(k, s) for k, s in enumerate(self._sources)]
+        yield from heapq.merge(*streams, key=lambda m: m[2])
+
+    def deserialize(self, data: Any, msgtype: str) -> Any:
+        k, raw = data
+        return self._sources[k].deserialize(raw, msgtype)
+
+    def close(self) -> None:
+        for source in self._sources:
+            source.close()
