@@ -130,6 +130,18 @@ def _inspect_drive(path: Path, cfg: config_mod.Config) -> None:
             typer.echo(f"  note: {note}")
 
 
+@app.command()
+@user_errors
+def repair(
+    src: Annotated[Path, typer.Argument(help="A bag cut short or never indexed (.bag, .bag.active, .mcap, .db3).")],
+    out: Annotated[Path, typer.Argument(help="The indexed copy to write (must not exist).")],
+) -> None:
+    """Write an indexed copy of everything SRC's recovery scan can read (SRC is never modified)."""
+    from csc.bags.repair import repair as repair_bag
+
+    typer.echo(repair_bag(src, out).line())
+
+
 # --- models (issue 4: detector) -------------------------------------------------------------
 
 models_app = typer.Typer(

@@ -28,8 +28,10 @@ def _is_ros2_folder(path: Path) -> bool:
         return False
     if (path / "metadata.yaml").is_file():
         return True
-    files = [p for p in path.glob(f"{glob_escape(path.name)}_*") if p.suffix in (".mcap", ".db3")]
-    return bool(files) and all(p.stem.removeprefix(path.name + "_").isdigit() for p in files)
+    files = [p for p in path.glob(f"{glob_escape(path.name)}*") if p.suffix in (".mcap", ".db3")]
+    return bool(files) and all(
+        p.stem == path.name or p.stem.removeprefix(path.name + "_").isdigit() for p in files
+    )
 
 
 def _ros2_storage_is(storage: str) -> Callable[[Path, Config], bool]:

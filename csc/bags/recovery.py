@@ -24,6 +24,10 @@ C = TypeVar("C")
 M = TypeVar("M")
 
 
+class NothingRecovered(ValueError):
+    """A file cut short before its first complete chunk or record: nothing to read."""
+
+
 @dataclass(frozen=True)
 class Recovery:
     """What a scan of a file without its index (or cut short) could read.

@@ -250,12 +250,12 @@ class Ros1ScanSource:
         record = self._record(pos)
         in_index = False  # past the chunk's index records, into the bag's index at the end
         while True:
+            if record is not None and record.op == OP_CHUNK:
+                return record.pos  # its header is all there: the chunk before it is complete
             if record is None or record.data_len is None:
                 # A cut inside the index at the end loses none of the chunks before it
                 # (`rosbag reindex` then loses them all: csc does not follow it there).
                 return pos if in_index and self._complete(chunk) else None
-            if record.op == OP_CHUNK:
-                return record.pos
             if record.op == OP_INDEX_DATA:
                 if not self._index(chunk, record):
                     return None

@@ -22,7 +22,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 
 from csc.bags.mcap_ros1 import McapFormatError, Ros1McapSource, mcap_profile
 from csc.bags.mcap_scan import McapScanSource
-from csc.bags.recovery import Recovery
+from csc.bags.recovery import NothingRecovered, Recovery
 from csc.bags.ros1_scan import Ros1FormatError, Ros1ScanSource
 from csc.bags.source import MessageSource, RawMessage, RosbagsSource, TopicInfo, normalise_type
 
@@ -42,8 +42,8 @@ def open_source(path: Path) -> MessageSource:
     if path.suffix == ".mcap":
         indexed = Ros1McapSource if mcap_profile(path) == "ros1" else RosbagsSource
         return _indexed_or(path, indexed, McapScanSource)
-    if path.suffix == ".db3":
-        return _indexed_or(path, RosbagsSource, SqliteScanSource)
+    if path.suffix == ".db3":  # sqlite finds damage only where it reads: read it row by row
+        return SqliteScanSource(path)
     return RosbagsSource(path)
 
 
@@ -61,8 +61,11 @@ def _indexed_or(
     except Exception:  # e.g. a damaged message definition: the indexed reader's reason
         raise refused from None
     if not sum(i.count for i in source.topics.values()) and _lost(source):
-        source.close()  # nothing complete to recover
-        raise refused from None
+        source.close()
+        raise NothingRecovered(
+            f"its index is missing or cut, and no complete chunk or record is before its end "
+            f"at byte {path.stat().st_size}"
+        ) from None
     return source
 
 
@@ -104,7 +107,9 @@ class SqliteScanSource:
                 topic_ids.append(topic_id)
                 times.append(t_ns)
         except sqlite3.DatabaseError:
-            pass  # the first row sqlite cannot read ends what is recovered
+            damaged = True  # the first row sqlite cannot read ends what is recovered
+        else:
+            damaged = False
         order = np.lexsort((np.array(ids, np.int64), np.array(times, np.int64)))
         self._ids = np.array(ids, np.int64)[order]
         self._times = np.array(times, np.int64)[order]
@@ -118,7 +123,7 @@ class SqliteScanSource:
         self.start_s = float(self._times[0]) * 1e-9 if n else 0.0
         self.end_s = float(self._times[-1]) * 1e-9 if n else 0.0
         size = self.path.stat().st_size
-        self.recovery = Recovery(n, self.end_s, 0, size)
+        self.recovery = Recovery(n, self.end_s, 0, size) if damaged else None
         self._typestore = get_typestore(Stores.LATEST)
         try:
             defs: dict[str, Any] = {}
@@ -163,14 +168,20 @@ def data_files(folder: Path) -> list[Path]:
 
 def _folder(path: Path) -> MessageSource:
     """A ROS2 bag folder: by its metadata, else (missing, or disagreeing) from its files."""
+    files = data_files(path)
+    agrees = False
     if (path / "metadata.yaml").is_file():
         try:
-            return RosbagsSource(path)
+            indexed = RosbagsSource(path)
         except Exception as err:
             refused: Exception = err
+        else:
+            if not all(f.suffix == ".db3" for f in files):
+                return indexed
+            indexed.close()  # sqlite3: read row by row, as a bare .db3 is
+            agrees = True
     else:
         refused = FileNotFoundError(f"no metadata.yaml in {path}")
-    files = data_files(path)
     if not files:
         raise refused
     sources: list[MessageSource] = []
@@ -181,13 +192,13 @@ def _folder(path: Path) -> MessageSource:
         for source in sources:
             source.close()
         raise
-    return FilesSource(sources)
+    return FilesSource(sources, recovered=not agrees)
 
 
 class FilesSource:
     """The storage files of one ROS2 folder read as one bag, merged in log-time order."""
 
-    def __init__(self, sources: list[MessageSource]) -> None:
+    def __init__(self, sources: list[MessageSource], *, recovered: bool) -> None:
         self._sources = sources
         topics: dict[str, TopicInfo] = {}
         for source in sources:
@@ -200,6 +211,9 @@ class FilesSource:
         self.start_s = min((s.start_s for s in timed), default=0.0)
         self.end_s = max((s.end_s for s in timed), default=0.0)
         parts = [getattr(s, "recovery", None) for s in sources]
+        self.recovery: Recovery | None = None
+        if not recovered and all(p is None for p in parts):
+            return
         self.recovery = Recovery(
             sum(i.count for i in self.topics.values()),
             self.end_s,

@@ -108,6 +108,14 @@ class DriveOutput:
     messages: dict[str, int]
     tables: dict[str, int]
     timings: Timings
+    # what a recovery scan read of a bag cut short or never indexed; None: all of it
+    recovered: dict[str, float | int] | None = None
+
+
+def _recovered(drive: Any) -> dict[str, float | int] | None:
+    """The manifest's `recovered` entry: what a recovery scan read (None: the whole bag)."""
+    recovery = getattr(drive, "recovery", None)
+    return None if recovery is None else dict(recovery.as_dict())
 
 
 def auto_reduce(width: int, height: int, input_size: int, *, letterbox: bool) -> int:
@@ -543,6 +551,7 @@ def extract_drive(
             notes=list(drive.stats.notes),
             messages=dict(sorted(drive.stats.messages.items())),
             tables=rows,
+            recovered=_recovered(drive),
             timings=Timings(
                 total_s=end - start,
                 read_s=read_s,

@@ -153,7 +153,7 @@ def summary_table(results: Sequence[DriveResult]) -> Table:
             str(r.persons),
             str(r.scans),
             f"{r.seconds:.1f}",
-            r.status,
+            f"{r.status} (recovered)" if r.recovered else r.status,
         )
     failed = [r for r in results if r.status == FAILED]
     table.add_section()

@@ -37,6 +37,7 @@ class DriveResult:
     persons: int = 0
     scans: int = 0
     seconds: float = 0.0
+    recovered: bool = False  # read from a bag cut short or never indexed, as far as valid
 
 
 class Sink(Protocol):

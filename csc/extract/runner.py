@@ -139,6 +139,7 @@ def _manifest(task: DriveTask, key: dict[str, Any], out: DriveOutput) -> dict[st
         "notes": out.notes,
         "messages": out.messages,
         "tables": out.tables,
+        "recovered": out.recovered,
         "timings": vars(out.timings),
         "extracted_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
@@ -155,6 +156,7 @@ def _result_from(task: DriveTask, data: dict[str, Any], status: str) -> DriveRes
         persons=int(counts.get("persons", 0)),
         scans=int(counts.get("scans", 0)),
         seconds=float(data.get("timings", {}).get("total_s", 0.0)),
+        recovered=bool(data.get("recovered")),
     )
 
 

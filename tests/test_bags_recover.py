@@ -1,0 +1,374 @@
+"""Recordings cut off mid-drive: read as far as they are valid, said so, and repaired.
+
+ROS1 bags are written by ROS's own rosbag library (Debian's python3-rosbag) and the
+reference for every cut is what ROS's `rosbag reindex` recovers; MCAP's reference is
+Foxglove's stream reader; sqlite3's is the table's rows themselves.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import sqlite3
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from typer.testing import CliRunner
+
+from csc.bags import find_drives, open_drive
+from csc.bags.repair import repair
+from csc.bags.scan import open_source
+from csc.cli import app
+from csc.config import Config, ExtractConfig
+from csc.errors import BagError
+from csc.extract import extract_drives
+from tests.factory import write_usyd_drive
+from tests.ros1_bags import (
+    COMPRESSIONS,
+    Reference,
+    drive_spec,
+    reindex_with_rosbag,
+    rosbag_missing,
+    write_with_rosbag,
+)
+
+CUTS = 220  # offsets per storage and compression
+NO_DETECT = Config(extract=ExtractConfig(detect=False))
+needs_rosbag = pytest.mark.skipif(rosbag_missing() is not None, reason=str(rosbag_missing()))
+
+Key = tuple[str, int, str]
+
+
+def offsets(size: int, n: int = CUTS) -> list[int]:
+    """N cuts spread over the file, from 0 to its last byte."""
+    return sorted(set(np.linspace(0, size - 1, n).astype(int).tolist()))
+
+
+def keys(messages: Iterator[tuple[str, Any, int, Any]]) -> list[Key]:
+    return [(t, ns, hashlib.sha256(bytes(d)).hexdigest()) for t, _, ns, d in messages]
+
+
+def read_keys(path: Path) -> list[Key] | None:
+    """What csc reads of the file (topic, time, digest), in its order; None: refused."""
+    try:
+        source = open_source(path)
+    except Exception:
+        return None
+    try:
+        return keys(source.messages(set(source.topics)))
+    finally:
+        source.close()
+
+
+def assert_time_ordered(got: list[Key]) -> None:
+    times = [t for _, t, _ in got]
+    assert times == sorted(times)
+
+
+# -- ROS1: the reference is ROS's own reindex ----------------------------------------------------
+class Ros1Case:
+    """A bag written by ROS's rosbag, and ROS's reindex of it cut at CUTS offsets."""
+
+    def __init__(self, folder: Path, compression: str) -> None:
+        spec = drive_spec(folder, compression, n_frames=80)
+        self.bag = write_with_rosbag(spec, folder / f"{compression}.bag")
+        self.data = self.bag.read_bytes()
+        at = self.data.index(b"index_pos=") + len(b"index_pos=")
+        (self.index_pos,) = struct.unpack_from("<Q", self.data, at)
+        self.cuts = offsets(len(self.data))
+        # A cut inside the index at the end of the bag (every chunk complete): ROS's
+        # reindex loses chunks there (all of them when the cut falls in a connection
+        # record); csc keeps them all, what ROS recovers of the cut at the index's start.
+        self.extra = [int(len(self.data) * 0.6), int(len(self.data) * 0.7)]  # used below
+        self.reference: Reference = reindex_with_rosbag(
+            self.bag, sorted({*self.cuts, *self.extra, self.index_pos})
+        )
+        self.complete = [(t, ns, hashlib.sha256(d).hexdigest()) for t, ns, d in spec["messages"]]
+
+    def expected(self, cut: int) -> list[Key]:
+        return self.reference[min(cut, self.index_pos)] or []
+
+
+@pytest.fixture(scope="session")
+def ros1_cases(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Ros1Case]:
+    if (why := rosbag_missing()) is not None:
+        pytest.skip(why)
+    root = tmp_path_factory.mktemp("ros1-reference")
+    return {c: Ros1Case(root / c, c) for c in COMPRESSIONS if (root / c).mkdir() is None}
+
+
+@needs_rosbag
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("compression", COMPRESSIONS)
+def test_ros1_truncated_anywhere_gives_what_rosbag_reindex_recovers(
+    ros1_cases: dict[str, Ros1Case], compression: str, tmp_path: Path
+) -> None:
+    case = ros1_cases[compression]
+    assert len(case.cuts) >= 200
+    path = tmp_path / "drive.bag"
+    recovered_some = 0
+    for cut in case.cuts:
+        path.write_bytes(case.data[:cut])
+        got = read_keys(path)
+        want = case.expected(cut)
+        assert sorted(got or []) == sorted(want), f"cut at {cut}/{len(case.data)}"
+        if got:
+            assert_time_ordered(got)
+            assert set(got) <= set(case.complete)  # never a partial message
+            recovered_some += 1
+    assert recovered_some > len(case.cuts) * 0.6
+    assert read_keys(case.bag) == sorted(case.complete, key=lambda k: k[1])
+
+
+@needs_rosbag
+def test_ros1_cut_at_70_percent_recovers_what_ros_does(
+    ros1_cases: dict[str, Ros1Case], tmp_path: Path
+) -> None:
+    """The lz4 USyd bag of ROS's rosbag cut at 70 % of its bytes, as `csc inspect` shows it."""
+    case = ros1_cases["lz4"]
+    folder = tmp_path / "drives"
+    shutil.copytree(case.bag.parent / "csc", folder)  # the H.264 video beside the bag
+    stem = next(folder.glob("*.bag")).stem
+    next(folder.glob("*.bag")).unlink()
+    cut = int(len(case.data) * 0.7)
+    active = folder / f"{stem}.bag.active"
+    active.write_bytes(case.data[:cut])
+    want = len(case.expected(cut))
+    assert 0.5 * len(case.complete) < want < len(case.complete)
+    assert find_drives([tmp_path]) == [active.resolve()]
+    result = CliRunner().invoke(app, ["inspect", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "layout=usyd" in result.stdout and f"drive={stem}" in result.stdout
+    assert f"recovered: {want} messages up to t = " in result.stdout
+    assert "bytes lost at the end" in result.stdout
+    with open_drive(active, Config(), required=()) as drive:
+        assert drive.recovery is not None and drive.recovery.messages == want
+        assert drive.recovery.lost_bytes == len(case.data[:cut]) - _valid_end(case, cut)
+
+
+def _valid_end(case: Ros1Case, cut: int) -> int:
+    """Where the last chunk ROS keeps (and its index records) ends."""
+    path = Path(case.bag.parent / "probe.bag")
+    path.write_bytes(case.data[:cut])
+    source = open_source(path)
+    try:
+        return len(case.data[:cut]) - source.recovery.lost_bytes  # type: ignore[attr-defined]
+    finally:
+        source.close()
+
+
+@needs_rosbag
+@pytest.mark.parametrize("compression", COMPRESSIONS)
+def test_ros1_repair_round_trip(
+    ros1_cases: dict[str, Ros1Case], compression: str, tmp_path: Path
+) -> None:
+    """`csc repair` output, read by rosbags' indexed reader, equals the recovered records."""
+    case = ros1_cases[compression]
+    cut = int(len(case.data) * 0.6)
+    src = tmp_path / "cut.bag.active"
+    src.write_bytes(case.data[:cut])
+    before = src.read_bytes()
+    out = tmp_path / "repaired.bag"
+    result = CliRunner().invoke(app, ["repair", str(src), str(out)])
+    assert result.exit_code == 0, result.output
+    assert src.read_bytes() == before
+    recovered = read_keys(src)
+    assert recovered and recovered == sorted(case.expected(cut), key=lambda k: k[1])
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
+        indexed = [
+            (c.topic, ns, hashlib.sha256(bytes(d)).hexdigest()) for c, ns, d in reader.messages()
+        ]
+        store = reader.typestore
+        for conn, _, data in reader.messages():
+            store.deserialize_ros1(data, conn.msgtype)  # the definitions came along
+    assert indexed == recovered
+    source = open_source(out)
+    assert getattr(source, "recovery", None) is None  # indexed now: rosbags' own reader
+    source.close()
+    assert CliRunner().invoke(app, ["repair", str(src), str(out)]).exit_code == 1
+
+
+# -- ROS1 without ROS: index lost, .bag.active, extract -----------------------------------------
+def unindexed(bag: Path) -> bytes:
+    data = bytearray(bag.read_bytes())
+    at = data.index(b"index_pos=") + len(b"index_pos=")
+    data[at : at + 8] = struct.pack("<Q", 0)  # what a recorder killed mid-drive leaves
+    return bytes(data)
+
+
+def test_unindexed_bag_is_read_whole_and_said_so(tmp_path: Path) -> None:
+    bag = write_usyd_drive(tmp_path / "d", n_frames=6)
+    with open_drive(bag, Config()) as drive:
+        whole = [(type(r).__name__, r.t_s) for r in drive.records()]
+        assert drive.recovery is None
+    bag.write_bytes(unindexed(bag))
+    with open_drive(bag, Config()) as drive:
+        assert [(type(r).__name__, r.t_s) for r in drive.records()] == whole
+        assert drive.recovery is not None and drive.recovery.lost_bytes == 0
+        assert drive.layout == "usyd"
+
+
+def test_extract_marks_a_recovered_drive(tmp_path: Path) -> None:
+    bag = write_usyd_drive(tmp_path / "bags", n_frames=6)
+    data = unindexed(bag)
+    active = bag.with_name(bag.name + ".active")
+    bag.unlink()
+    active.write_bytes(data[: len(data) - 10])
+    (result,) = extract_drives([tmp_path / "bags"], out=tmp_path / "data", config=NO_DETECT)
+    assert result.status == "done" and result.recovered, result.error
+    manifest = json.loads((tmp_path / "data" / result.drive / "manifest.json").read_text())
+    assert manifest["recovered"]["messages"] > 0
+    assert manifest["layout"] == "usyd"
+    from io import StringIO
+
+    from csc.extract.progress import print_summary
+
+    text = StringIO()
+    print_summary([result], text)
+    assert "done (recovered)" in text.getvalue()
+
+
+def test_a_bag_with_no_complete_chunk_is_one_clear_line(tmp_path: Path) -> None:
+    bag = write_usyd_drive(tmp_path / "d", n_frames=3)
+    data = unindexed(bag)
+    bag.write_bytes(data[:5000])
+    with pytest.raises(BagError, match=rf"{bag}: cannot open bag .*re-copy") as info:
+        open_drive(bag, Config(), required=())
+    assert "\n" not in str(info.value) and "reindex" not in str(info.value)
+
+
+# -- MCAP: the reference is Foxglove's stream reader ------------------------------------------
+def small_chunk_mcap(folder: Path, compression: CompressionType, *, chunked: bool = True) -> Path:
+    """A ROS2 drive re-written with Foxglove's writer in small chunks (or none)."""
+    bag = write_usyd_drive(folder / "ros2", n_frames=40, storage="mcap")
+    out = folder / "drive.mcap"
+    with AnyReader([bag]) as reader, out.open("wb") as f:
+        writer = McapWriter(f, chunk_size=4096, compression=compression, use_chunking=chunked)
+        writer.start(profile="ros2", library="test")
+        channels = {}
+        for conn in reader.connections:
+            schema = writer.register_schema(conn.msgtype, "ros2msg", conn.msgdef.data.encode())
+            channels[conn.id] = writer.register_channel(conn.topic, "cdr", schema)
+        for conn, t_ns, data in reader.messages():
+            writer.add_message(channels[conn.id], t_ns, bytes(data), t_ns)
+        writer.finish()
+    return out
+
+
+def stream_reference(data: bytes) -> list[Key]:
+    """The messages Foxglove's stream reader reads before the cut stops it."""
+    import io
+
+    channels: dict[int, str] = {}
+    out: list[Key] = []
+    try:
+        for record in StreamReader(io.BytesIO(data), skip_magic=False).records:
+            if hasattr(record, "topic") and hasattr(record, "message_encoding"):
+                channels[record.id] = record.topic
+            if isinstance(record, Message):
+                digest = hashlib.sha256(record.data).hexdigest()
+                out.append((channels[record.channel_id], record.log_time, digest))
+    except (McapError, EOFError, struct.error, ValueError):
+        pass
+    return out
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize(
+    ("compression", "chunked"),
+    [(CompressionType.ZSTD, True), (CompressionType.LZ4, True), (CompressionType.NONE, False)],
+    ids=["zstd", "lz4", "unchunked"],
+)
+def test_mcap_truncated_anywhere_gives_the_complete_records(
+    tmp_path: Path, compression: CompressionType, chunked: bool
+) -> None:
+    path = small_chunk_mcap(tmp_path, compression, chunked=chunked)
+    data = path.read_bytes()
+    with path.open("rb") as f:
+        assert make_reader(f).get_summary() is not None
+    cut_path = tmp_path / "cut.mcap"
+    recovered = 0
+    for cut in offsets(len(data)):
+        cut_path.write_bytes(data[:cut])
+        got = read_keys(cut_path)
+        want = stream_reference(data[:cut])
+        assert sorted(got or []) == sorted(want), f"cut at {cut}/{len(data)}"
+        if got:
+            assert_time_ordered(got)
+            recovered += 1
+    assert recovered > 150
+
+
+def test_mcap_repair_round_trip(tmp_path: Path) -> None:
+    path = small_chunk_mcap(tmp_path, CompressionType.ZSTD)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    out = tmp_path / "repaired.mcap"
+    done = repair(cut, out)
+    recovered = read_keys(cut)
+    assert recovered and done.messages == len(recovered)
+    with AnyReader([out]) as reader:  # rosbags' indexed MCAP reader: the summary is back
+        indexed = [
+            (c.topic, ns, hashlib.sha256(bytes(d)).hexdigest()) for c, ns, d in reader.messages()
+        ]
+    assert indexed == recovered
+
+
+# -- ROS2 folders and sqlite3 -----------------------------------------------------------------
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_ros2_folder_without_metadata_is_read_from_its_files(tmp_path: Path, storage: str) -> None:
+    bag = write_usyd_drive(tmp_path / "bags", n_frames=6, storage=storage)
+    with open_drive(bag, Config()) as drive:
+        whole = [(type(r).__name__, r.t_s) for r in drive.records()]
+    (bag / "metadata.yaml").unlink()
+    assert find_drives([tmp_path / "bags"]) == [bag.resolve()]
+    with open_drive(bag, Config()) as drive:
+        assert [(type(r).__name__, r.t_s) for r in drive.records()] == whole
+        assert drive.recovery is not None
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9}\n")
+    with open_drive(bag, Config()) as drive:  # disagrees with its files
+        assert [(type(r).__name__, r.t_s) for r in drive.records()] == whole
+
+
+def sqlite_rows(path: Path) -> list[Key]:
+    db = sqlite3.connect(path)
+    try:
+        names = dict(db.execute("SELECT id, name FROM topics"))
+        rows = db.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id").fetchall()
+    finally:
+        db.close()
+    return [(names[t], ns, hashlib.sha256(d).hexdigest()) for t, ns, d in rows]
+
+
+@pytest.mark.timeout(120)
+def test_sqlite_with_a_damaged_tail_gives_the_rows_sqlite_reads(tmp_path: Path) -> None:
+    bag = write_usyd_drive(tmp_path / "bags", n_frames=40, storage="sqlite3")
+    db3 = next(bag.glob("*.db3"))
+    data = db3.read_bytes()
+    complete = sqlite_rows(db3)
+    cut_path = tmp_path / "cut.db3"
+    previous = -1
+    for cut in offsets(len(data)):
+        cut_path.write_bytes(data[:cut])
+        got = read_keys(cut_path)
+        if got is None:
+            continue
+        assert set(got) <= set(complete), f"cut at {cut}: a row not in the bag"
+        assert_time_ordered(got)
+        assert len(got) >= previous or previous == len(complete)
+        previous = len(got)
+    assert read_keys(db3) == sorted(complete, key=lambda k: k[1])
