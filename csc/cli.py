@@ -133,7 +133,10 @@ def _inspect_drive(path: Path, cfg: config_mod.Config) -> None:
 @app.command()
 @user_errors
 def repair(
-    src: Annotated[Path, typer.Argument(help="A bag cut short or never indexed (.bag, .bag.active, .mcap, .db3).")],
+    src: Annotated[
+        Path,
+        typer.Argument(help="A bag cut short or never indexed (.bag, .bag.active, .mcap, .db3)."),
+    ],
     out: Annotated[Path, typer.Argument(help="The indexed copy to write (must not exist).")],
 ) -> None:
     """Write an indexed copy of everything SRC's recovery scan can read (SRC is never modified)."""

@@ -69,7 +69,8 @@ def drive_spec(folder: Path, compression: str, n_frames: int) -> dict[str, Any]:
                 header["latching"] = "1"
             connections[conn.topic] = header
         seen: set[int] = set()
-        for conn, t_ns, data in reader.messages():
+        for conn, t_read, data in reader.messages():
+            t_ns = t_read
             while t_ns in seen:  # distinct times: the order of a merge is then unique
                 t_ns += 1
             seen.add(t_ns)

@@ -18,19 +18,17 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import pickle
-import shutil
 import sys
 import tempfile
+from pathlib import Path
 
 
 def write(spec_path: str, out: str) -> None:
     import genpy
     import rosbag
 
-    with open(spec_path, "rb") as f:
-        spec = pickle.load(f)
+    spec = pickle.loads(Path(spec_path).read_bytes())
     bag = rosbag.Bag(
         out, "w", compression=spec["compression"], chunk_threshold=spec["chunk_threshold"]
     )
@@ -90,22 +88,15 @@ def reindexed(path: str) -> list[tuple[str, int, str]] | None:
 
 
 def reindex(bag: str, cuts_path: str, out: str) -> None:
-    with open(bag, "rb") as f:
-        data = f.read()
-    with open(cuts_path) as f:
-        cuts = json.load(f)
+    data = Path(bag).read_bytes()
+    cuts = json.loads(Path(cuts_path).read_text())
     results = {}
-    folder = tempfile.mkdtemp(prefix="rosbag-reference-")
-    try:
+    with tempfile.TemporaryDirectory(prefix="rosbag-reference-") as folder:
+        path = Path(folder) / "cut.bag"
         for cut in cuts:
-            path = os.path.join(folder, "cut.bag")
-            with open(path, "wb") as f:
-                f.write(data[:cut])
-            results[cut] = reindexed(path)
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
-    with open(out, "wb") as f:
-        pickle.dump(results, f)
+            path.write_bytes(data[:cut])
+            results[cut] = reindexed(str(path))
+    Path(out).write_bytes(pickle.dumps(results))
 
 
 if __name__ == "__main__":

@@ -182,14 +182,16 @@ def test_corrupt_compressed_chunk_is_a_bag_error_while_reading(tmp_path: Path) -
         list(drive.records())
 
 
-def test_unindexed_ros1_bag_suggests_reindex(tmp_path: Path) -> None:
+def test_unindexed_ros1_bag_is_read_without_rosbag_reindex(tmp_path: Path) -> None:
     path = small_bag(tmp_path, "ros1")
+    whole, _ = read_all(path)
     data = bytearray(path.read_bytes())
     at = data.index(b"index_pos=") + len(b"index_pos=")
     data[at : at + 8] = struct.pack("<Q", 0)  # what a recorder killed mid-drive leaves
     path.write_bytes(bytes(data))
-    with pytest.raises(BagError, match=rf"{re.escape(str(path))}: .*rosbag reindex"):
-        read_all(path)
+    records, stats = read_all(path)
+    assert len(records) == len(whole)
+    assert any(note.startswith("recovered: ") for note in stats.notes)
 
 
 def test_corrupt_message_definition_is_one_line(tmp_path: Path) -> None:
@@ -203,11 +205,13 @@ def test_corrupt_message_definition_is_one_line(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_corrupt_ros2_metadata_is_one_line(tmp_path: Path, storage: str) -> None:
+def test_corrupt_ros2_metadata_is_read_from_the_files(tmp_path: Path, storage: str) -> None:
     path = small_bag(tmp_path, storage)
+    whole, _ = read_all(path)
     (path / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: [9\n  - x\n")
-    with pytest.raises(BagError, match=rf"{re.escape(str(path))}: cannot open bag .*re-copy"):
-        read_all(path)
+    records, stats = read_all(path)
+    assert len(records) == len(whole)
+    assert any(note.startswith("recovered: ") for note in stats.notes)
 
 
 # -- topics ------------------------------------------------------------------------------------

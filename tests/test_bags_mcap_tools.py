@@ -446,6 +446,10 @@ def test_truncated_mcap_is_a_bag_error(tmp_path: Path, cut: str | float) -> None
     else:
         size = int(len(data) * float(cut))
     path.write_bytes(data[:size])
+    if cut == 0.9:  # the chunks before the cut are read, and that is said
+        records, stats = read_all(path)
+        assert records and any(note.startswith("recovered: ") for note in stats.notes)
+        return
     with pytest.raises(BagError, match=rf"{re.escape(str(path))}: .*{REREAD_HINT}"):
         read_all(path)
 
@@ -500,15 +504,17 @@ def test_corrupt_chunk_is_a_bag_error_while_reading(tmp_path: Path) -> None:
         list(drive.records())
 
 
-def test_mcap_without_a_summary_is_refused(tmp_path: Path) -> None:
+def test_mcap_without_a_summary_is_read_by_a_scan(tmp_path: Path) -> None:
     path = small_convert(tmp_path)
+    whole, _ = read_all(path)
     data = bytearray(path.read_bytes())
     footer = len(data) - 8 - 20  # Footer: summary_start, summary_offset_start, summary_crc
     assert data[footer - 9] == 0x02
     data[footer : footer + 20] = bytes(20)
     path.write_bytes(bytes(data))
-    with pytest.raises(BagError, match=rf"{re.escape(str(path))}: cannot open bag .*mcap recover"):
-        read_all(path)
+    records, stats = read_all(path)
+    assert len(records) == len(whole)
+    assert any(note.startswith("recovered: ") for note in stats.notes)
 
 
 def _open_files() -> int:

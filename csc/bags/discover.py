@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from csc.bags import usyd
-from csc.bags.usyd import glob_escape
 from csc.bags.drive import Drive, RosbagDrive, is_ros1_bag, is_ros1_mcap
 from csc.bags.records import Role
+from csc.bags.usyd import glob_escape
 from csc.config import Config
 from csc.errors import BagError
 
@@ -67,7 +67,9 @@ def detect_layout(path: Path, config: Config) -> Adapter:
     for adapter in ADAPTERS:
         if adapter.detect(path, config):
             return adapter
-    raise BagError(f"{path}: not a bag csc can read (expected .bag, .bag.active, .mcap, .db3 or a ROS2 folder)")
+    raise BagError(
+        f"{path}: not a bag csc can read (expected .bag, .bag.active, .mcap, .db3 or a ROS2 folder)"
+    )
 
 
 def open_drive(
@@ -111,8 +113,8 @@ def find_drives(paths: Iterable[Path]) -> list[Path]:
             bags = list(_walk(path, set()))
             if not bags:
                 raise BagError(
-                    f"{path}: no bags found (looked for *.bag, *.bag.active, *.mcap, *.db3 and ROS2 bag "
-                    "folders, recursively)"
+                    f"{path}: no bags found (looked for *.bag, *.bag.active, *.mcap, *.db3 "
+                    "and ROS2 bag folders, recursively)"
                 )
             found += bags
         else:

@@ -17,10 +17,10 @@ from pathlib import Path
 from typing import Any, Protocol, Self
 
 from csc.bags import convert
-from csc.bags.mcap_ros1 import Ros1McapSource, mcap_profile
+from csc.bags.mcap_ros1 import mcap_profile
 from csc.bags.records import Record, Role
 from csc.bags.recovery import Recovery
-from csc.bags.source import MessageSource, RosbagsSource, TopicInfo
+from csc.bags.source import MessageSource, TopicInfo
 from csc.config import Config
 from csc.errors import BagError, FrameDecodeError, MessageTypeError, MissingTopicError
 

@@ -190,7 +190,10 @@ class McapScanSource:
                     bare = Segment(pos, pos, 0, None, 0, log_time, log_time, indexed=True)
                     self.segments.append(bare)
                 bare.data_len = bare.size = end - bare.pos
-                bare.start_ns, bare.end_ns = min(bare.start_ns, log_time), max(bare.end_ns, log_time)
+                bare.start_ns, bare.end_ns = (
+                    min(bare.start_ns, log_time),
+                    max(bare.end_ns, log_time),
+                )
                 bare.counts[cid] += 1
             pos = valid_end = end
         self._survey()
@@ -304,7 +307,12 @@ class McapScanSource:
                     raise McapFormatError("message record shorter than its fields")
                 cid, _, log_time, publish_time = _MESSAGE.unpack_from(view, start)
                 if cid in wanted and cid in channels:
-                    item = (channels[cid], log_time, publish_time, view[start + _MESSAGE.size : end])
+                    item = (
+                        channels[cid],
+                        log_time,
+                        publish_time,
+                        view[start + _MESSAGE.size : end],
+                    )
                     out.append((log_time, item))
             return out
 

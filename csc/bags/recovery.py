@@ -24,7 +24,7 @@ C = TypeVar("C")
 M = TypeVar("M")
 
 
-class NothingRecovered(ValueError):
+class NothingRecoveredError(ValueError):
     """A file cut short before its first complete chunk or record: nothing to read."""
 
 

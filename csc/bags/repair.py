@@ -36,13 +36,19 @@ class Repaired:
     lost_bytes: int
 
     def line(self) -> str:
-        return f"{self.out}: {self.messages} messages written, ≈ {self.lost_bytes} bytes of the input lost"
+        """The one line `csc repair` prints."""
+        return (
+            f"{self.out}: {self.messages} messages written, "
+            f"≈ {self.lost_bytes} bytes of the input lost"
+        )
 
 
 def repair(src: Path, out: Path) -> Repaired:
     """Write OUT, an indexed copy of what can be read of SRC (which is never modified)."""
     if not src.is_file():
-        raise BagError(f"{src}: no such bag file (csc repair takes a .bag, .bag.active, .mcap or .db3)")
+        raise BagError(
+            f"{src}: no such bag file (csc repair takes a .bag, .bag.active, .mcap or .db3)"
+        )
     if out.exists() or (src.resolve() == out.resolve()):
         raise BagError(f"{out}: already exists; csc repair never overwrites, give a new name")
     try:
@@ -116,7 +122,7 @@ def _mcap(src: Path, out: Path) -> Repaired:
             for channel, log_time, publish_time, data in source.raw_messages(channels):
                 writer.add_message(channels[channel.id], log_time, bytes(data), publish_time)
                 written += 1
-            writer.finish()
+            writer.finish()  # type: ignore[no-untyped-call]
         return Repaired(out, written, source.recovery.lost_bytes)
     finally:
         source.close()
@@ -147,7 +153,9 @@ def _sqlite(src: Path, out: Path) -> Repaired:
                         marks = ",".join("?" * len(rows[0]))
                         copy.executemany(f'INSERT INTO "{name}" VALUES ({marks})', rows)
                 try:
-                    for row in db.execute("SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"):
+                    for row in db.execute(
+                        "SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"
+                    ):
                         copy.execute("INSERT INTO messages VALUES (?, ?, ?, ?)", row)
                         written += 1
                 except sqlite3.DatabaseError:

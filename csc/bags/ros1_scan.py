@@ -234,9 +234,7 @@ class Ros1ScanSource:
             pos = valid_end = end
         self._survey()
         messages = sum(sum(c.counts.values()) for c in self.chunks)
-        self.recovery = Recovery(
-            messages, self.end_s, max(0, self.size - valid_end), self.size
-        )
+        self.recovery = Recovery(messages, self.end_s, max(0, self.size - valid_end), self.size)
 
     def _follow(self, chunk: Chunk, pos: int) -> int | None:
         """Read the records after a chunk's data up to the next chunk; None if cut short.

@@ -22,7 +22,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 
 from csc.bags.mcap_ros1 import McapFormatError, Ros1McapSource, mcap_profile
 from csc.bags.mcap_scan import McapScanSource
-from csc.bags.recovery import NothingRecovered, Recovery
+from csc.bags.recovery import NothingRecoveredError, Recovery
 from csc.bags.ros1_scan import Ros1FormatError, Ros1ScanSource
 from csc.bags.source import MessageSource, RawMessage, RosbagsSource, TopicInfo, normalise_type
 
@@ -60,18 +60,13 @@ def _indexed_or(
         raise err from None
     except Exception:  # e.g. a damaged message definition: the indexed reader's reason
         raise refused from None
-    if not sum(i.count for i in source.topics.values()) and _lost(source):
+    if not sum(i.count for i in source.topics.values()):
         source.close()
-        raise NothingRecovered(
+        raise NothingRecoveredError(
             f"its index is missing or cut, and no complete chunk or record is before its end "
             f"at byte {path.stat().st_size}"
         ) from None
     return source
-
-
-def _lost(source: MessageSource) -> bool:
-    recovery: Recovery | None = getattr(source, "recovery", None)
-    return recovery is not None and recovery.lost_bytes > 0
 
 
 # -- sqlite3 ---------------------------------------------------------------------------------
@@ -134,7 +129,9 @@ class SqliteScanSource:
                     defs.update(get_types_from_msg(text, normalise_type(msgtype)))
                 elif encoding == "ros2idl" and text:
                     defs.update(get_types_from_idl(text))
-            self._typestore.register({k: v for k, v in defs.items() if k not in self._typestore.types})
+            self._typestore.register(
+                {k: v for k, v in defs.items() if k not in self._typestore.types}
+            )
         except sqlite3.DatabaseError:
             pass  # an older bag (no definitions): the store's own types
 
@@ -149,7 +146,9 @@ class SqliteScanSource:
             rows = dict(
                 self._db.execute(f"SELECT id, data FROM messages WHERE id IN ({marks})", chunk)
             )
-            for row_id, t_ns, tid in zip(chunk, times[k : k + batch], tids[k : k + batch], strict=True):
+            for row_id, t_ns, tid in zip(
+                chunk, times[k : k + batch], tids[k : k + batch], strict=True
+            ):
                 name, msgtype = self._topics[int(tid)]
                 yield name, msgtype, int(t_ns), rows[row_id]
 
