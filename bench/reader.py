@@ -15,6 +15,10 @@ What it measures, and why:
   reader: its one pass is timed against csc's pass over the ROS1 bag itself, the same
   content; the target is >= 0.8 of the bag's throughput (seconds for the bag / for the
   MCAP).
+* Recovery scan. The ROS1 bag read without its index, as csc reads a bag cut short or
+  never indexed (a `.bag.active` link to it: csc scans its records linearly), is timed
+  against csc's indexed read of the same bag; the target is >= 0.8 of the indexed read's
+  throughput.
 * Peak memory. csc's pass runs in a fresh process on a bag and on one of half its
   duration: a streaming reader's peak RSS must not grow with the bag's length. The bare
   pass's peak is printed for reference.
@@ -71,6 +75,7 @@ CACHE = ROOT / ".bench"
 SYNTH_VERSION = 1  # bump when the synthetic drive changes, so cached bags are rewritten
 TARGET_RATIO = 0.7
 TARGET_ROS1_MCAP = 0.8  # ROS1-profile MCAP throughput / the same drive's ROS1 bag's
+TARGET_RECOVERY = 0.8  # recovery scan / indexed read, same bag
 MCAP_CHUNK_BYTES = 8 << 20  # `mcap convert`'s default chunk size
 MB = 1e6
 
@@ -573,6 +578,40 @@ def print_bags(specs: Sequence[BagSpec], wrote: Sequence[float]) -> None:
         print(bag_line(spec, len(schedule(spec.duration_s, spec.small)) + 1, wrote_s))
 
 
+def time_recovery(bag: Path, runs: int) -> tuple[Timing, Timing]:
+    """Best of `runs` of csc's indexed pass over BAG and of its recovery scan of BAG."""
+    active = bag.with_name(bag.name + ".active")  # always scanned: a recording never closed
+    active.unlink(missing_ok=True)
+    active.symlink_to(bag.name)
+    try:
+        passes: list[Callable[[], int]] = [lambda: csc_pass(bag), lambda: csc_pass(active)]
+        counts = [fn() for fn in passes]  # warm-up
+        if counts[0] != counts[1]:
+            raise RuntimeError(f"{bag}: the scan read {counts[1]} messages, the index {counts[0]}")
+        best = [float("inf")] * len(passes)
+        for _ in range(runs):
+            for k, fn in enumerate(passes):
+                best[k] = min(best[k], _seconds(fn))
+    finally:
+        active.unlink(missing_ok=True)
+    size = disk_bytes(bag)
+    return Timing(best[0], counts[0], size), Timing(best[1], counts[1], size)
+
+
+def recovery_lines(indexed: Timing, scan: Timing) -> list[str]:
+    ratio = indexed.seconds / scan.seconds
+    verdict = "ok" if ratio >= TARGET_RECOVERY else "BELOW TARGET"
+    rows = [("ros1 indexed csc", indexed), ("ros1 recovery scan", scan)]
+    lines = [
+        f"  {name:<22} {t.seconds:8.3f} {t.mb_per_s:9.1f} {t.msgs_per_s:10,.0f}" for name, t in rows
+    ]
+    lines.append(
+        f"  {'scan / indexed':<22} {ratio:8.2f}"
+        f"   (same bag; target >= {TARGET_RECOVERY}: {verdict})"
+    )
+    return lines
+
+
 def ros1_mcap_lines(bag: Timing, mcap: Timing, compression: str) -> list[str]:
     ratio = bag.seconds / mcap.seconds
     verdict = "ok" if ratio >= TARGET_ROS1_MCAP else "BELOW TARGET"
@@ -597,6 +636,8 @@ def print_throughput(specs: Sequence[BagSpec], runs: int) -> None:
             lines = ros1_mcap_lines(*timings, spec.compression)
         else:
             lines = timing_lines(spec.storage, *time_passes(spec.path, runs))
+            if spec.storage == "ros1":
+                lines += recovery_lines(*time_recovery(spec.path, runs))
         for line in lines:
             print(line)
 
