@@ -144,9 +144,11 @@ def sample_records(seconds: float = 1.0, *, with_camera: bool = True) -> list[Re
     return records
 
 
-def write_bag(stem: Path, records: list[Record], storage: str = "ros1") -> Path:
+def write_bag(
+    stem: Path, records: list[Record], storage: str = "ros1", *, chunk_bytes: int = 0
+) -> Path:
     path = bag_path(stem, storage)
-    with BagWriter(path, storage=storage) as writer:
+    with BagWriter(path, storage=storage, chunk_bytes=chunk_bytes) as writer:
         tfs = [r for r in records if isinstance(r, TransformRecord)]
         if tfs:
             writer.write_tf_static("/tf_static", tfs, t_s=tfs[0].t_s)

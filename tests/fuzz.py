@@ -63,6 +63,7 @@ ODO_COLUMNS = ("t", "t_receive", "speed_mps", "yaw_rate", "x", "y")
 OUTCOMES = ("recovered", "refused", "traceback", "hang", "wrong")
 CAMERA_HZ = 50.0  # above the test drives' 10 Hz cameras: every frame is kept
 SECONDS = 0.6  # of recorded drive per case: small bags keep a case well under a second
+CHUNK_BYTES = 16 << 10  # ROS1 chunks of the truncated drives: many, as `rosbag record`'s
 
 
 # -- the cases ---------------------------------------------------------------------------------
@@ -171,6 +172,69 @@ def bare_odometry(bag: Path) -> list[tuple[float, ...]]:
     return sorted(rows, key=lambda row: row[0])
 
 
+def _odometry_rows(messages: list[tuple[str, int, Any]], ros1: bool) -> list[tuple[float, ...]]:
+    """Odometry rows (as bare_odometry makes them) of raw (topic, time ns, bytes) messages."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.LATEST)
+    deserialize = store.deserialize_ros1 if ros1 else store.deserialize_cdr
+    rows = []
+    for topic, t_ns, data in messages:
+        if topic != "/zio/odometry/rear":
+            continue
+        try:
+            msg = deserialize(bytes(data), "nav_msgs/msg/Odometry")
+        except Exception:
+            continue
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        tw = msg.twist.twist
+        t_s = t_ns * 1e-9
+        row = (
+            stamp if stamp > 0 else t_s,
+            t_s,
+            float(tw.linear.x),
+            float(tw.angular.z),
+            float(msg.pose.pose.position.x),
+            float(msg.pose.pose.position.y),
+        )
+        if math.isfinite(row[0] + row[2] + row[3]):
+            rows.append(row)
+    return sorted(rows, key=lambda row: row[0])
+
+
+def recovered_odometry(bag: Path) -> list[tuple[float, ...]] | str:
+    """The odometry an independent recovery reads of a bag rosbags refuses, or why none.
+
+    ROS1: ROS's own `rosbag reindex` (Debian's python3-rosbag); MCAP: Foxglove's stream
+    reader up to the first record it cannot read.
+    """
+    import io
+
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    from tests.ros1_bags import recover_with_rosbag, rosbag_missing
+
+    target = data_file(bag)
+    if target.suffix == ".bag":
+        if (why := rosbag_missing()) is not None:
+            return why
+        return _odometry_rows(recover_with_rosbag(target) or [], ros1=True)
+    if target.suffix == ".mcap":
+        topics: dict[int, str] = {}
+        messages: list[tuple[str, int, Any]] = []
+        try:
+            for record in StreamReader(io.BytesIO(target.read_bytes())).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message) and record.channel_id in topics:
+                    messages.append((topics[record.channel_id], record.log_time, record.data))
+        except Exception:
+            pass  # the first record it cannot read ends what it reads
+        return _odometry_rows(messages, ros1=False)
+    return "no independent reader for this storage"
+
+
 # -- damage ------------------------------------------------------------------------------------
 def data_file(bag: Path) -> Path:
     if bag.is_file():
@@ -185,9 +249,11 @@ def flip(data: bytes, start: int, n: int, rng: random.Random) -> bytes:
     return bytes(out)
 
 
-def topics_drive(folder: Path, storage: str, records: list[Record] | None = None) -> Built:
+def topics_drive(
+    folder: Path, storage: str, records: list[Record] | None = None, *, chunk_bytes: int = 0
+) -> Built:
     records = drive_records(SECONDS) if records is None else records
-    bag = write_bag(folder / STEM, records, storage)
+    bag = write_bag(folder / STEM, records, storage, chunk_bytes=chunk_bytes)
     return Built(bag, odometry=expected_odometry(records))
 
 
@@ -199,7 +265,8 @@ def odometry_records(records: list[Record]) -> Iterator[tuple[int, OdometryRecor
 
 @family()
 def f_truncate(folder: Path, storage: str, rng: random.Random) -> Built:
-    built = topics_drive(folder, storage)
+    """Cut anywhere: what is before the cut is read (ROS1 bags in small chunks, as recorded)."""
+    built = topics_drive(folder, storage, chunk_bytes=CHUNK_BYTES)
     target = data_file(built.bag)
     data = target.read_bytes()
     cut = rng.choice([rng.randrange(0, 200), rng.randrange(len(data) // 10, len(data))])
@@ -497,8 +564,11 @@ def check_tables(built: Built, folder: Path, detect: bool) -> str | None:
     if built.odometry is None and built.prefix_of is None:
         try:
             reference = bare_odometry(built.bag)
-        except Exception as err:
-            return f"csc recovered a drive a bare reader cannot read ({type(err).__name__})"
+        except Exception as err:  # read by csc's recovery scan: an independent recovery
+            recovered = recovered_odometry(built.bag)
+            if isinstance(recovered, str):
+                return f"csc recovered a drive a bare reader cannot read ({err!r}; {recovered})"
+            reference = recovered
         if not _same_rows(rows, reference):
             return f"odometry: {len(rows)} rows, a bare reader gives {len(reference)}"
     for _cam, group in frames.groupby("camera"):

@@ -97,6 +97,20 @@ def write_with_rosbag(spec: dict[str, Any], out: Path) -> Path:
     return out
 
 
+def recover_with_rosbag(bag: Path) -> list[tuple[str, int, bytes]] | None:
+    """The messages `rosbag reindex` recovers of (a copy of) BAG; None: refused."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "out.pickle"
+        subprocess.run(
+            [str(SYSTEM_PYTHON), str(SCRIPT), "recover", str(bag), str(out)],
+            check=True,
+            capture_output=True,
+            timeout=300,
+        )
+        result: list[tuple[str, int, bytes]] | None = pickle.loads(out.read_bytes())
+    return result
+
+
 def reindex_with_rosbag(bag: Path, cuts: list[int]) -> Reference:
     """What `rosbag reindex` recovers of BAG cut at each offset (None: nothing, refused)."""
     with tempfile.TemporaryDirectory() as tmp:

@@ -8,6 +8,9 @@ subprocess with /usr/bin/python3; it imports nothing of csc.
         write a bag with rosbag.Bag: SPEC is a pickle of {"compression": "none" | "bz2" |
         "lz4", "chunk_threshold": bytes, "connections": {topic: connection header},
         "messages": [(topic, log time ns, serialised bytes), ...]}
+    python3 tests/rosbag_reference.py recover BAG OUT.pickle
+        `rosbag reindex` of a copy of BAG: OUT is a pickle of [(topic, log time ns,
+        message bytes), ...] (None: refused)
     python3 tests/rosbag_reference.py reindex BAG CUTS.json OUT.pickle
         for every byte offset in CUTS, cut a copy of BAG there, repair it as
         `rosbag reindex` does and read it back: OUT is a pickle of {cut: None (refused)
@@ -22,6 +25,7 @@ import pickle
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 
 def write(spec_path: str, out: str) -> None:
@@ -53,7 +57,7 @@ def write(spec_path: str, out: str) -> None:
         bag.close()
 
 
-def reindexed(path: str) -> list[tuple[str, int, str]] | None:
+def reindexed(path: str, *, raw: bool = False) -> list[tuple[str, int, Any]] | None:
     """What `rosbag reindex` makes of the bag at PATH (modified in place), read back."""
     import rosbag
     from rosbag.rosbag_main import reindex_op
@@ -81,7 +85,8 @@ def reindexed(path: str) -> list[tuple[str, int, str]] | None:
     try:
         out = []
         for topic, msg, t in bag.read_messages(raw=True):
-            out.append((topic, t.to_nsec(), hashlib.sha256(msg[1]).hexdigest()))
+            data = msg[1] if raw else hashlib.sha256(msg[1]).hexdigest()
+            out.append((topic, t.to_nsec(), data))
         return out
     finally:
         bag.close()
@@ -99,6 +104,14 @@ def reindex(bag: str, cuts_path: str, out: str) -> None:
     Path(out).write_bytes(pickle.dumps(results))
 
 
+def recover(bag: str, out: str) -> None:
+    """`rosbag reindex` of a copy of BAG: its messages' bytes (None: refused)."""
+    with tempfile.TemporaryDirectory(prefix="rosbag-reference-") as folder:
+        path = Path(folder) / "copy.bag"
+        path.write_bytes(Path(bag).read_bytes())
+        Path(out).write_bytes(pickle.dumps(reindexed(str(path), raw=True)))
+
+
 if __name__ == "__main__":
     command, *args = sys.argv[1:]
-    {"write": write, "reindex": reindex}[command](*args)
+    {"write": write, "reindex": reindex, "recover": recover}[command](*args)

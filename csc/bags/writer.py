@@ -56,7 +56,10 @@ def bag_path(stem: Path, storage: str) -> Path:
 class BagWriter:
     """Writes records to a new bag; `path` must not exist."""
 
-    def __init__(self, path: Path, *, storage: str = "ros1", lz4: bool = False) -> None:
+    def __init__(
+        self, path: Path, *, storage: str = "ros1", lz4: bool = False, chunk_bytes: int = 0
+    ) -> None:
+        """`chunk_bytes`: a ROS1 bag's chunk size (0: rosbags' default, 1 MiB)."""
         if storage not in STORAGES:
             raise ValueError(f"storage must be one of {STORAGES}, not {storage!r}")
         self.path, self.storage = path, storage
@@ -72,6 +75,8 @@ class BagWriter:
             self._writer = Writer1(path)
             if lz4:
                 self._writer.set_compression(Writer1.CompressionFormat.LZ4)
+            if chunk_bytes:
+                self._writer.chunk_threshold = chunk_bytes
         else:
             plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
             self._writer = Writer2(path, version=9, storage_plugin=plugin)
