@@ -10,6 +10,7 @@ file. Message types are compared normalised: `pkg/Type` is `pkg/msg/Type`.
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 from collections.abc import Callable, Collection, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -96,7 +97,9 @@ class Drive(Protocol):
     start_s: float
     end_s: float
 
-    def records(self) -> Iterator[Record]: ...
+    def records(
+        self, *, start_s: float | None = None, end_s: float | None = None
+    ) -> Iterator[Record]: ...
 
     def close(self) -> None: ...
 
@@ -266,15 +269,23 @@ class RosbagDrive:
         return handlers
 
     # -- the one pass ---------------------------------------------------------------------
-    def records(self) -> Iterator[Record]:
-        """Every record of the planned topics, in bag-time order, from one pass."""
+    def records(
+        self, *, start_s: float | None = None, end_s: float | None = None
+    ) -> Iterator[Record]:
+        """Every record of the planned topics, in bag-time order, from one pass.
+
+        `start_s` and `end_s` (receive times, inclusive) read only that span of the bag.
+        """
         handlers = self._handlers()
         log.info("%s: %s layout, reading %s", self.path, self.layout, ", ".join(sorted(handlers)))
         if not any(topic in self.topics for topic in handlers):
             return
         stats, deserialize = self.stats, self._source.deserialize
         try:
-            for topic, msgtype, t_ns, data in self._source.messages(handlers.keys()):
+            start_ns = None if start_s is None else math.floor(start_s * 1e9)
+            stop_ns = None if end_s is None else math.floor(end_s * 1e9) + 1
+            messages = self._source.messages(handlers.keys(), start_ns=start_ns, stop_ns=stop_ns)
+            for topic, msgtype, t_ns, data in messages:
                 stats.messages[topic] += 1
                 try:
                     msg = deserialize(data, msgtype)

@@ -185,10 +185,22 @@ class Ros1McapSource:
         return counts
 
     # -- the one pass ---------------------------------------------------------------------
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def messages(
+        self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[RawMessage]:
         wanted = {cid for cid, ch in self._channels.items() if ch.topic in topics}
         if not wanted:
             return
+        if start_ns is not None or stop_ns is not None:
+            lo, hi = start_ns or 0, stop_ns if stop_ns is not None else 1 << 64
+            for message in self._messages(wanted, lo, hi):
+                if lo <= message[2] < hi:
+                    yield message
+            return
+        yield from self._messages(wanted, 0, 1 << 64)
+
+    def _messages(self, wanted: set[int], lo_ns: int, hi_ns: int) -> Iterator[RawMessage]:
+        """The wanted channels' messages from the chunks that overlap [LO_NS, HI_NS)."""
         if not self._chunks:  # `mcap convert --chunked=false`: messages in the data section
             yield from self._scan(wanted)
             return
@@ -196,7 +208,9 @@ class Ros1McapSource:
             chunk
             for chunk in self._chunks
             # a chunk without message indexes may hold any channel
-            if not chunk.message_index_offsets or wanted & chunk.message_index_offsets.keys()
+            if (not chunk.message_index_offsets or wanted & chunk.message_index_offsets.keys())
+            and chunk.message_end_time >= lo_ns
+            and chunk.message_start_time < hi_ns
         ]
         # The merge opens the chunks in this order (by start time): while one is read out,
         # the reading threads decompress the next ones (the codecs release the GIL).

@@ -45,8 +45,14 @@ class MessageSource(Protocol):
     start_s: float  # first message's log time; 0 when the bag has none
     end_s: float
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
-        """The messages of `topics` (non-empty), in log-time order, in one pass."""
+    def messages(
+        self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[RawMessage]:
+        """The messages of `topics` (non-empty), in log-time order, in one pass.
+
+        `start_ns` (inclusive) and `stop_ns` (exclusive) bound the log times read; the
+        readers skip what lies outside through the file's index where it has one.
+        """
         ...
 
     def deserialize(self, data: Any, msgtype: str) -> Any:
@@ -80,13 +86,17 @@ class RosbagsSource:
         typestore = self._reader.typestore
         self._deserialize = typestore.deserialize_ros1 if ros1 else typestore.deserialize_cdr
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def messages(
+        self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[RawMessage]:
         conns = [c for c in self._reader.connections if c.topic in topics]
         if not conns:  # AnyReader reads every connection when given none
             return
         # the typestore registers every definition under its normalised name
         types = {c.id: normalise_type(c.msgtype) for c in conns}
-        for conn, t_ns, data in self._reader.messages(connections=conns):
+        for conn, t_ns, data in self._reader.messages(
+            connections=conns, start=start_ns, stop=stop_ns
+        ):
             yield conn.topic, types[conn.id], t_ns, data
 
     def deserialize(self, data: Any, msgtype: str) -> Any:

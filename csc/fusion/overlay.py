@@ -29,12 +29,16 @@ PALETTE = (
 """Okabe-Ito colours (as RGB), colour-blind safe; cycled over the matches."""
 
 
-def _bgr(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
+def bgr(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
+    """An RGB colour as OpenCV's BGR."""
     return (rgb[2], rgb[1], rgb[0])
 
 
-def _dots(out: U8, uv: npt.NDArray[np.float64], colour: tuple[int, int, int], r: int) -> None:
-    """Filled discs at the pixels: one mask, dilated, instead of a call per point."""
+def draw_dots(
+    out: U8, uv: npt.NDArray[np.float64], colour: tuple[int, int, int], r: int
+) -> None:
+    """Filled discs of radius R px at the pixels UV, in place: one mask, dilated, instead of
+    a call per point."""
     h, w = out.shape[:2]
     ij = uv.round().astype(int)
     ok = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
@@ -61,23 +65,32 @@ def draw_overlay(
     font = max(0.5, out.shape[1] / 1900)  # readable on a 960 px frame and on 1920 px
     placed: list[tuple[int, int, int, int]] = []
     for i in range(len(m)):
-        colour = _bgr(PALETTE[i % len(PALETTE)])
+        colour = bgr(PALETTE[i % len(PALETTE)])
         x1, y1, x2, y2 = boxes[m.box_id[i]]
         sel = labels == m.cluster_id[i]
         if m.mode[i] == MatchMode.POINTS:
             u, v = uv[:, 0], uv[:, 1]
             sel &= (u >= x1) & (u <= x2) & (v >= y1) & (v <= y2)
-        _dots(out, uv[sel], colour, radius_px)
+        draw_dots(out, uv[sel], colour, radius_px)
         p1 = (round(x1), round(y1))
         cv2.rectangle(out, p1, (round(x2), round(y2)), colour, 2)
         label = f"{m.range_m[i]:.1f} m"
-        (tw, th), _ = cv2.getTextSize(label, 0, font, 1)
-        x, y = p1[0], max(p1[1] - 4, th + 2)
-        while any(_overlaps((x, y - th, x + tw, y), r) for r in placed) and y > th + 2:
-            y -= th + 3  # stack labels of neighbouring boxes instead of overprinting them
-        placed.append((x, y - th, x + tw, y))
+        x, y = place_label(label, p1, font, placed)
         cv2.putText(out, label, (x, y), 0, font, colour, 1, cv2.LINE_AA)
     return out
+
+
+def place_label(
+    label: str, corner: tuple[int, int], font: float, placed: list[tuple[int, int, int, int]]
+) -> tuple[int, int]:
+    """Where to print LABEL above a box's top-left CORNER (px): moved up past the labels
+    already PLACED (their rectangles, to which its own is added) instead of over them."""
+    (tw, th), _ = cv2.getTextSize(label, 0, font, 1)
+    x, y = corner[0], max(corner[1] - 4, th + 2)
+    while any(_overlaps((x, y - th, x + tw, y), r) for r in placed) and y > th + 2:
+        y -= th + 3  # stack labels of neighbouring boxes instead of overprinting them
+    placed.append((x, y - th, x + tw, y))
+    return x, y
 
 
 def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
