@@ -605,6 +605,99 @@ def demo(
 # --- end figures and demo ---------------------------------------------------------------------
 
 
+# --- playback: render and export (watching a drive) -------------------------------------------
+
+DriveArgument = Annotated[
+    Path, typer.Argument(help="An extracted drive: DATA/<drive> (csc extract --out DATA).")
+]
+PlaybackScale = Annotated[
+    float | None,
+    typer.Option("--scale", "-k", help="Lateral scaling factor k (default: [controller] scale)."),
+]
+PlaybackProfiles = Annotated[
+    Path | None,
+    typer.Option(
+        "--profiles", "-p", help="Built profiles (default: profiles beside the data folder)."
+    ),
+]
+PlaybackSegments = Annotated[
+    Path | None,
+    typer.Option(
+        "--segments", "-s", help="Road-type zones (default: DATA/segments.geojson if it exists)."
+    ),
+]
+
+
+@app.command()
+@user_errors
+def render(
+    drive: DriveArgument,
+    out: Annotated[Path, typer.Option("--out", "-o", help="MP4 file to write.")],
+    from_s: Annotated[
+        float | None, typer.Option("--from", help="Start, seconds since the drive's start.")
+    ] = None,
+    to_s: Annotated[
+        float | None, typer.Option("--to", help="End, seconds since the drive's start.")
+    ] = None,
+    scale: PlaybackScale = None,
+    width: Annotated[int, typer.Option(min=64, help="Width of the video in pixels.")] = 960,
+    profiles: PlaybackProfiles = None,
+    segments: PlaybackSegments = None,
+    config: ConfigOption = None,
+) -> None:
+    """Render a span of a drive to an H.264 MP4: the front camera at the extraction's rate
+    with person boxes, the 3D matches' lidar points (range, z-score) and the road type, and
+    a strip chart of the driver's and the controller's speeds below."""
+    import sys
+
+    from csc.playback.inputs import load_drive_view
+    from csc.playback.progress import frame_progress
+    from csc.playback.render import render_drive
+
+    view = load_drive_view(
+        drive, config_mod.load(config), scale, profiles_dir=profiles, segments_path=segments
+    )
+    for note in view.notes:
+        typer.echo(f"note: {note}", err=True)
+    with frame_progress(sys.stderr, view.name) as progress:
+        result = render_drive(view, out, from_s=from_s, to_s=to_s, width=width, progress=progress)
+    typer.echo(
+        f"wrote {result.path}: {result.frames} frames {result.width}x{result.height} at "
+        f"{result.fps:g} fps ({result.video_s:.1f} s of drive) in {result.seconds:.1f} s, "
+        f"{result.realtime:.1f}x real time"
+    )
+    if result.missing_frames:
+        typer.echo(f"note: {result.missing_frames} frames not found in the bag: drawn black")
+
+
+@app.command()
+@user_errors
+def export(
+    drive: DriveArgument,
+    mcap: Annotated[Path, typer.Option("--mcap", help="MCAP file to write.")],
+    scale: PlaybackScale = None,
+    profiles: PlaybackProfiles = None,
+    segments: PlaybackSegments = None,
+    config: ConfigOption = None,
+) -> None:
+    """Write the controller's view of a drive as an MCAP in Foxglove's schemas (person boxes,
+    3D pedestrians, road type, the layers' speeds), to open in Foxglove beside the bag."""
+    from csc.playback.export import export_drive
+    from csc.playback.inputs import load_drive_view
+
+    view = load_drive_view(
+        drive, config_mod.load(config), scale, profiles_dir=profiles, segments_path=segments
+    )
+    for note in view.notes:
+        typer.echo(f"note: {note}", err=True)
+    result = export_drive(view, mcap)
+    topics = ", ".join(f"{topic} ({n})" for topic, n in result.messages.items())
+    typer.echo(f"wrote {result.path}: {topics}; open it in Foxglove beside {view.bag}")
+
+
+# --- end playback -------------------------------------------------------------------------------
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -34,18 +34,22 @@ def bgr(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
     return (rgb[2], rgb[1], rgb[0])
 
 
-def draw_dots(
-    out: U8, uv: npt.NDArray[np.float64], colour: tuple[int, int, int], r: int
-) -> None:
+def draw_dots(out: U8, uv: npt.NDArray[np.float64], colour: tuple[int, int, int], r: int) -> None:
     """Filled discs of radius R px at the pixels UV, in place: one mask, dilated, instead of
     a call per point."""
     h, w = out.shape[:2]
     ij = uv.round().astype(int)
     ok = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
-    mask = np.zeros((h, w), dtype=np.uint8)
-    mask[ij[ok, 1], ij[ok, 0]] = 255
+    ij = ij[ok]
+    if not len(ij):
+        return
+    # only the points' bounding box (plus the radius) is masked and dilated
+    x0, y0 = np.maximum(ij.min(axis=0) - r, 0)
+    x1, y1 = np.minimum(ij.max(axis=0) + r + 1, (w, h))
+    mask = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+    mask[ij[:, 1] - y0, ij[:, 0] - x0] = 255
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    out[cv2.dilate(mask, disc) > 0] = colour
+    out[y0:y1, x0:x1][cv2.dilate(mask, disc) > 0] = colour
 
 
 def draw_overlay(

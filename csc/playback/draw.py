@@ -1,0 +1,85 @@
+"""Drawing one frame's overlay (presentation; uses cv2): person boxes, the 3D matches'
+projected lidar points with their range and z-score, and a banner with the road type.
+
+Accepted matches take the fusion overlay's colour-blind-safe palette, one colour each;
+matches the sanity check rejected are red; boxes without a match are thin grey. The
+drawing helpers (discs from a mask, label stacking) are the fusion overlay's.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from csc.fusion.overlay import PALETTE, bgr, draw_dots, place_label
+from csc.playback.scene import FrameScene
+
+U8 = npt.NDArray[np.uint8]
+REJECTED_BGR = (40, 40, 230)
+UNMATCHED_BGR = (170, 170, 170)
+TEXT_BGR = (245, 245, 245)
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+ROAD_NAMES = {
+    "shared": "shared space",
+    "semi-shared": "semi-shared road",
+    "regular": "regular road",
+    "exclude": "excluded zone",
+    "": "no zone",
+}
+
+
+def match_colour(index: int, sane: bool) -> tuple[int, int, int]:
+    """The BGR colour of the INDEX-th match of a frame."""
+    return bgr(PALETTE[index % len(PALETTE)]) if sane else REJECTED_BGR
+
+
+def match_label(range_m: float, zscore: float, sane: bool) -> str:
+    """`6.9 m z -0.3`, and `rejected` where the sanity check rejected the match."""
+    z = "" if not np.isfinite(zscore) else f" z {zscore:+.1f}"
+    return f"{range_m:.1f} m{z}{'' if sane else ' rejected'}"
+
+
+def draw_scene(image: U8, scene: FrameScene, scale: float, *, radius_px: int = 2) -> U8:
+    """IMAGE (BGR, in place) with SCENE drawn over it; SCALE maps original pixels to it."""
+    font = max(0.4, image.shape[1] / 2200)
+    for b, (x1, y1, x2, y2) in enumerate((scene.boxes_xyxy * scale).round().astype(int)):
+        if scene.box_match[b] < 0:
+            cv2.rectangle(image, (x1, y1), (x2, y2), UNMATCHED_BGR, 1)
+    placed: list[tuple[int, int, int, int]] = []
+    for i, m in enumerate(scene.matches):
+        colour = match_colour(i, m.sane)
+        if len(m.uv):
+            draw_dots(image, m.uv * scale, colour, radius_px)
+        x1, y1, x2, y2 = (m.box_xyxy * scale).round().astype(int)
+        cv2.rectangle(image, (x1, y1), (x2, y2), colour, 2 if m.sane else 1)
+        label = match_label(m.range_m, m.zscore, m.sane)
+        x, y = place_label(label, (int(x1), int(y1)), font, placed)
+        cv2.putText(image, label, (x, y), FONT, font, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(image, label, (x, y), FONT, font, colour, 1, cv2.LINE_AA)
+    draw_banner(image, scene)
+    return image
+
+
+def banner_text(scene: FrameScene) -> str:
+    """`shared space  limit 10 km/h  t 12.4 s`."""
+    parts = []
+    if scene.speeds is not None:
+        road = scene.speeds.road_type
+        parts.append(ROAD_NAMES.get(road, road))
+        if np.isfinite(scene.speeds.legal_kph):
+            parts.append(f"limit {scene.speeds.legal_kph:.0f} km/h")
+    parts.append(f"t {scene.t_s:.1f} s")
+    return "   ".join(parts)
+
+
+def draw_banner(image: U8, scene: FrameScene) -> None:
+    """The road type, its limit and the time, top left on a darkened band."""
+    text = banner_text(scene)
+    font = max(0.5, image.shape[1] / 1700)
+    (tw, th), base = cv2.getTextSize(text, FONT, font, 1)
+    h, w = th + base + 10, min(tw + 16, image.shape[1])
+    roi = image[:h, :w]
+    roi[:] = (roi.astype(np.uint16) * 2 // 5).astype(np.uint8)
+    cv2.putText(image, text, (8, th + 5), FONT, font, TEXT_BGR, 1, cv2.LINE_AA)

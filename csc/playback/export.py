@@ -1,0 +1,360 @@
+"""`csc export`: the controller's view of a drive as an MCAP in Foxglove's own schemas, to
+open in Foxglove together with the drive's bag.
+
+Topics (every timestamp is the tables' measurement time; the MCAP log time is the bag's
+receive time where the tables have it, so both files play on one clock):
+
+* `<camera namespace>/annotations` (`foxglove.ImageAnnotations`, one per extracted
+  frame): the person boxes as line loops in the original image's pixels, coloured like
+  `csc render` (accepted 3D match, rejected by the sanity check, no match), with labels.
+* `/csc/pedestrians` (`foxglove.SceneUpdate`, one per lidar scan): each 3D pedestrian a
+  cylinder with a range and z-score label, in the lidar's frame (the bag's point cloud
+  frame), the scan's previous entities deleted first.
+* `/csc/road_type` (`foxglove.SceneUpdate`): the road-type zone and its limit as a text
+  above the vehicle (`base_link`), at every change of zone and once a second.
+* `/csc/speeds` (JSON, one per replay step): driver, legal, context, proximity and final
+  speed (km/h, null where undefined), the binding layer by name and code, the counts.
+  Foxglove has no schema for a row of numbers; the Plot panel plots these fields.
+
+Schemas come from `foxglove-schemas-protobuf` (serialised descriptors, as
+`mcap-protobuf-support` registers them); the file is written by `mcap`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
+from foxglove_schemas_protobuf.Point2_pb2 import Point2
+from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletion
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
+from google.protobuf.message import Message
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from csc.atomic import atomic_path
+from csc.controller.final import BINDING_NAMES
+from csc.fusion.extrinsics import apply as to_frame
+from csc.playback.draw import ROAD_NAMES, match_label
+from csc.playback.inputs import DriveView
+from csc.playback.scene import boxes_by_frame, groups
+from csc.playback.span import BASE_FRAME, Rig, read_calibration
+
+F64 = npt.NDArray[np.float64]
+SPEEDS_TOPIC = "/csc/speeds"
+PEDESTRIANS_TOPIC = "/csc/pedestrians"
+ROAD_TOPIC = "/csc/road_type"
+SCAN_LIFETIME_NS = 200_000_000  # a scan's pedestrians fade if the next scan is missing
+BODY_DIAMETER_M, BODY_HEIGHT_M = 0.6, 1.7
+ROAD_EVERY_S = 1.0
+SPEED_FIELDS = ("driver_kph", "legal_kph", "context_kph", "proximity_kph", "final_kph")
+SPEEDS_SCHEMA = {
+    "title": "csc.Speeds",
+    "description": "The controller's layers at one replay step (km/h; null: undefined)",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+        },
+        **{name: {"type": ["number", "null"]} for name in SPEED_FIELDS},
+        "binding": {"type": "string", "description": "layer that sets the final speed"},
+        "binding_code": {"type": "integer", "description": f"index in {list(BINDING_NAMES)}"},
+        "road_type": {"type": "string"},
+        "n_2d": {"type": ["number", "null"], "description": "persons in the front camera"},
+        "n_3d": {"type": "integer", "description": "3D pedestrians of the latest scan"},
+        "scale": {"type": "number", "description": "lateral scaling factor k"},
+    },
+}
+
+ACCEPTED_RGBA = (0.0, 0.62, 0.45, 1.0)
+REJECTED_RGBA = (0.9, 0.16, 0.16, 1.0)
+UNMATCHED_RGBA = (0.67, 0.67, 0.67, 1.0)
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What `export_drive` wrote: messages per topic, and the lidar frame used."""
+
+    path: Path
+    messages: dict[str, int]
+    frame_id: str
+
+
+def ns(t_s: float) -> int:
+    """Seconds to integer nanoseconds (the MCAP's times)."""
+    return round(t_s * 1e9)
+
+
+def _colour(rgba: tuple[float, float, float, float]) -> Color:
+    return Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+
+
+def _column(table: pd.DataFrame, name: str, dtype: Any = np.float64) -> npt.NDArray[Any]:
+    return table[name].to_numpy(dtype)
+
+
+def _status(pedestrians: pd.DataFrame) -> dict[tuple[int, int], tuple[bool, str]]:
+    """(frame_index, box_id) -> (sane, label) of the matches of the scan nearest each frame."""
+    out: dict[tuple[int, int], tuple[bool, str]] = {}
+    if pedestrians.empty or "frame_index" not in pedestrians:
+        return out
+    p = pedestrians.assign(_dt=(pedestrians["t"] - pedestrians["frame_t"]).abs())
+    p = p.sort_values("_dt", kind="stable").drop_duplicates(["frame_index", "box_id"])
+    frame, box = _column(p, "frame_index", np.int64), _column(p, "box_id", np.int64)
+    rng, z, sane = _column(p, "range"), _column(p, "zscore"), _column(p, "sane", bool)
+    for i in range(len(p)):
+        label = match_label(float(rng[i]), float(z[i]), bool(sane[i]))
+        out[(int(frame[i]), int(box[i]))] = (bool(sane[i]), label)
+    return out
+
+
+def image_annotations(view: DriveView) -> Iterator[tuple[int, ImageAnnotations]]:
+    """(log time ns, message) for every extracted frame of the front camera."""
+    peds = view.pedestrians
+    if "camera" in peds:
+        peds = peds[peds["camera"].to_numpy(dtype=object) == view.camera]
+    status = _status(peds)
+    det = view.detections
+    by_frame = boxes_by_frame(det)
+    frames = view.frames
+    t = _column(frames, "t")
+    receive = _column(frames, "t_receive") if "t_receive" in frames else t
+    index = _column(frames, "frame_index", np.int64)
+    for i in range(len(frames)):
+        msg = ImageAnnotations()
+        stamp = ns(float(t[i]))
+        boxes = by_frame.get(int(index[i]), np.empty((0, 4)))
+        for b, (x1, y1, x2, y2) in enumerate(boxes.tolist()):
+            sane, label = status.get((int(index[i]), b), (None, ""))
+            rgba = UNMATCHED_RGBA if sane is None else ACCEPTED_RGBA if sane else REJECTED_RGBA
+            box = msg.points.add()
+            box.timestamp.FromNanoseconds(stamp)
+            box.type = PointsAnnotation.LINE_LOOP
+            box.points.extend(
+                [Point2(x=x1, y=y1), Point2(x=x2, y=y1), Point2(x=x2, y=y2), Point2(x=x1, y=y2)]
+            )
+            box.outline_color.CopyFrom(_colour(rgba))
+            box.thickness = 2.0
+            if label:
+                text = msg.texts.add()
+                text.timestamp.FromNanoseconds(stamp)
+                text.position.CopyFrom(Point2(x=x1, y=max(y1 - 4.0, 0.0)))
+                text.text = label
+                text.font_size = 14.0
+                text.text_color.CopyFrom(_colour(rgba))
+                text.background_color.CopyFrom(Color(r=0, g=0, b=0, a=0.6))
+        yield ns(float(receive[i])), msg
+
+
+def pedestrian_updates(
+    view: DriveView, lidar_to_base: F64 | None, lidar_frame: str
+) -> Iterator[tuple[int, SceneUpdate]]:
+    """(log time ns, message) for every lidar scan: its 3D pedestrians, in LIDAR_FRAME
+    (base_link where the lidar's pose is unknown)."""
+    peds = view.pedestrians
+    frame_id = lidar_frame if lidar_to_base is not None else BASE_FRAME
+    by_scan = groups(peds, "t")
+    scans = view.scans
+    t_scan = _column(scans, "t")
+    receive = _column(scans, "t_receive") if "t_receive" in scans else t_scan
+    for t, t_receive in zip(t_scan.tolist(), receive.tolist(), strict=True):
+        msg = SceneUpdate()
+        stamp = ns(t)
+        gone = msg.deletions.add()
+        gone.timestamp.FromNanoseconds(stamp)
+        gone.type = SceneEntityDeletion.ALL
+        rows = by_scan.get(t)
+        if rows is not None:
+            base = rows[["x", "y", "z"]].to_numpy(np.float64)
+            xyz = base
+            if lidar_to_base is not None:
+                xyz = to_frame(np.asarray(np.linalg.inv(lidar_to_base), np.float64), base)
+            msg.entities.extend(_pedestrians(rows, base, xyz, stamp, frame_id))
+        yield ns(t_receive), msg
+
+
+def _pedestrians(
+    rows: pd.DataFrame, base: F64, xyz: F64, stamp: int, frame_id: str
+) -> Iterator[SceneEntity]:
+    """One scan's pedestrians: a cylinder and a label each, at XYZ (in FRAME_ID)."""
+    camera = rows["camera"].astype(str).to_numpy() if "camera" in rows else None
+    box_id, frame = _column(rows, "box_id", np.int64), _column(rows, "frame_index", np.int64)
+    rng, z, sane = _column(rows, "range"), _column(rows, "zscore"), _column(rows, "sane", bool)
+    for i in range(len(rows)):
+        rgba = ACCEPTED_RGBA if sane[i] else REJECTED_RGBA
+        name = f"{camera[i] if camera is not None else ''}/{int(box_id[i])}"
+        entity = SceneEntity(frame_id=frame_id, id=name)
+        entity.timestamp.FromNanoseconds(stamp)
+        entity.lifetime.FromNanoseconds(SCAN_LIFETIME_NS)
+        x, y, h = (float(v) for v in xyz[i])
+        body = CylinderPrimitive(bottom_scale=1.0, top_scale=1.0)
+        body.pose.CopyFrom(_pose(x, y, h))
+        body.size.x = body.size.y = BODY_DIAMETER_M
+        body.size.z = BODY_HEIGHT_M
+        body.color.CopyFrom(_colour((*rgba[:3], 0.5)))
+        entity.cylinders.append(body)
+        label = TextPrimitive(billboard=True, font_size=14.0, scale_invariant=True)
+        label.pose.CopyFrom(_pose(x, y, h + BODY_HEIGHT_M / 2 + 0.3))
+        label.text = match_label(float(rng[i]), float(z[i]), bool(sane[i]))
+        label.color.CopyFrom(_colour(rgba))
+        entity.texts.append(label)
+        meta = {
+            "x_base_m": float(base[i, 0]), "y_base_m": float(base[i, 1]),
+            "z_base_m": float(base[i, 2]), "range_m": float(rng[i]), "zscore": float(z[i]),
+            "sane": bool(sane[i]), "box_id": int(box_id[i]), "frame_index": int(frame[i]),
+        }  # fmt: skip
+        entity.metadata.extend(KeyValuePair(key=k, value=repr(v)) for k, v in meta.items())
+        yield entity
+
+
+def _pose(x: float, y: float, z: float) -> Pose:
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(z)
+    pose.orientation.w = 1.0
+    return pose
+
+
+def _number(value: Any) -> float | None:
+    v = float(value)
+    return v if math.isfinite(v) else None
+
+
+def speed_rows(view: DriveView) -> Iterator[tuple[int, dict[str, Any]]]:
+    """(log time ns, JSON object) for every replay step."""
+    tl = view.timeline
+    cols = {c: tl[c].to_numpy(np.float64) for c in (*SPEED_FIELDS, "n_2d")}
+    n_3d = tl["n_3d"].to_numpy(np.int64)
+    binding = tl["binding"].astype(str).to_numpy()
+    road = tl["road_type"].astype(str).to_numpy()
+    for i, t in enumerate(tl["t"].to_numpy(np.float64)):
+        stamp = ns(float(t))
+        row: dict[str, Any] = {"timestamp": {"sec": stamp // 10**9, "nsec": stamp % 10**9}}
+        row.update({c: _number(cols[c][i]) for c in SPEED_FIELDS})
+        row["binding"] = str(binding[i])
+        row["binding_code"] = BINDING_NAMES.index(str(binding[i]))
+        row["road_type"] = str(road[i])
+        row["n_2d"] = _number(cols["n_2d"][i])
+        row["n_3d"] = int(n_3d[i])
+        row["scale"] = view.scale
+        yield stamp, row
+
+
+def road_updates(view: DriveView) -> Iterator[tuple[int, SceneUpdate]]:
+    """(log time ns, message) at every change of zone and once a second after."""
+    tl = view.timeline
+    t = tl["t"].to_numpy(np.float64)
+    road = tl["road_type"].astype(str).to_numpy()
+    limit = tl["legal_kph"].to_numpy(np.float64)
+    last_t, last_road = -math.inf, None
+    for i in range(t.size):
+        if road[i] == last_road and t[i] - last_t < ROAD_EVERY_S:
+            continue
+        last_t, last_road = float(t[i]), road[i]
+        stamp = ns(float(t[i]))
+        msg = SceneUpdate()
+        entity = msg.entities.add()
+        entity.frame_id, entity.id = BASE_FRAME, "road_type"
+        entity.timestamp.FromNanoseconds(stamp)
+        entity.frame_locked = True
+        text = entity.texts.add()
+        text.pose.CopyFrom(_pose(0.0, 0.0, 3.0))
+        text.billboard, text.font_size, text.scale_invariant = True, 16.0, True
+        name = ROAD_NAMES.get(str(road[i]), str(road[i]))
+        text.text = name + (f" · limit {limit[i]:.0f} km/h" if math.isfinite(limit[i]) else "")
+        text.color.CopyFrom(Color(r=1, g=1, b=1, a=1))
+        entity.metadata.append(KeyValuePair(key="road_type", value=str(road[i])))
+        yield stamp, msg
+
+
+class _Channels:
+    """The MCAP writer's schemas and channels, registered on first use."""
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        self.ids: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+
+    def _protobuf(self, topic: str, message: Message) -> int:
+        if topic not in self.ids:
+            cls = type(message)
+            schema = self.writer.register_schema(
+                name=cls.DESCRIPTOR.full_name,
+                encoding=SchemaEncoding.Protobuf,
+                data=build_file_descriptor_set(cls).SerializeToString(),
+            )
+            self.ids[topic] = self.writer.register_channel(topic, MessageEncoding.Protobuf, schema)
+        return self.ids[topic]
+
+    def _json(self, topic: str) -> int:
+        if topic not in self.ids:
+            schema = self.writer.register_schema(
+                name="csc.Speeds",
+                encoding=SchemaEncoding.JSONSchema,
+                data=json.dumps(SPEEDS_SCHEMA).encode(),
+            )
+            self.ids[topic] = self.writer.register_channel(topic, MessageEncoding.JSON, schema)
+        return self.ids[topic]
+
+    def write(self, topic: str, log_ns: int, message: Message | dict[str, Any]) -> None:
+        if isinstance(message, dict):
+            channel, data = self._json(topic), json.dumps(message).encode()
+        else:
+            channel, data = self._protobuf(topic, message), message.SerializeToString()
+        seq = self.counts.get(topic, 0)
+        self.writer.add_message(
+            channel, log_time=log_ns, data=data, publish_time=log_ns, sequence=seq
+        )
+        self.counts[topic] = seq + 1
+
+
+def annotations_topic(config_camera_ns: str) -> str:
+    """The image annotations' topic, in the camera's namespace (`/gmsl/A0/annotations`)."""
+    return f"{config_camera_ns.rstrip('/')}/annotations"
+
+
+def export_drive(view: DriveView, out: Path) -> ExportResult:
+    """Write VIEW's controller view to the MCAP file OUT (atomically)."""
+    rig = Rig(view.camera, optical=view.config.fusion.camera_frame_optical)
+    read_calibration(view.bag, view.config, rig, until_s=None, camera=False)
+    to_base = rig.lidar_to_base()
+    frame_id = rig.lidar_frame if to_base is not None else BASE_FRAME
+    image_topic = annotations_topic(view.config.topics.cameras[0])
+    streams: list[tuple[str, Iterator[tuple[int, Any]]]] = [
+        (image_topic, image_annotations(view)),
+        (PEDESTRIANS_TOPIC, pedestrian_updates(view, to_base, rig.lidar_frame)),
+        (ROAD_TOPIC, road_updates(view)),
+        (SPEEDS_TOPIC, speed_rows(view)),
+    ]
+    with atomic_path(out) as tmp, tmp.open("wb") as handle:
+        writer = Writer(handle, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="csc export")
+        channels = _Channels(writer)
+        merged = sorted(
+            (
+                (log_ns, k, i, msg)
+                for k, (_, it) in enumerate(streams)
+                for i, (log_ns, msg) in enumerate(it)
+            ),
+            key=lambda m: (m[0], m[1], m[2]),
+        )
+        for log_ns, k, _, msg in merged:
+            channels.write(streams[k][0], log_ns, msg)
+        writer.finish()  # type: ignore[no-untyped-call]
+    return ExportResult(out, dict(channels.counts), frame_id)

@@ -1,0 +1,213 @@
+"""One extracted drive as playback sees it: its tables, its bag and the replay's timeline.
+
+`load_drive_view` is the one place where playback reads the extraction's tables and runs
+the replay for one drive (in memory, at one scale k); everything else in csc.playback
+takes the `DriveView` it returns.
+
+The 3D matches keep both outcomes of the sanity check (`zscore`, `sane`): playback shows
+the rejected ones too, while the timeline is computed, as `csc replay` does, from the
+accepted ones only. The sanity fit is the profiles folder's `sanity.json`, else one made
+over this drive's matches.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from csc.config import Config, from_mapping
+from csc.controller.context import ContextTable
+from csc.controller.metrics import SKIP_ROADS
+from csc.controller.replay import context_for, load_drive
+from csc.controller.timeline import DriveInputs, prepare, timeline
+from csc.errors import ConfigError, CscError
+from csc.extract import manifest as manifest_mod
+from csc.extract.manifest import CONFIG_SECTIONS
+from csc.extract.tables import DETECTIONS, FRAMES, INCOMPLETE, MANIFEST, ODOMETRY, SCANS
+from csc.fusion.sanity import SanityFit, apply_sanity
+from csc.profile.binning import DensityBins
+from csc.profile.store import fit_sanity_check, front_camera, read_sanity, read_table
+from csc.segments import Segments, load_segments
+
+DETECTION_COLUMNS = ("t", "camera", "frame_index", "x1", "y1", "x2", "y2", "score")
+FRAME_COLUMNS = ("t", "frame_index", "width", "height", "n_persons")
+
+
+class PlaybackError(CscError):
+    """A drive cannot be rendered or exported: missing tables or bag, or a bad span."""
+
+
+@dataclass(frozen=True)
+class DriveView:
+    """What playback shows of one extracted drive (tables sorted by `t`, seconds).
+
+    `frames` and `detections` are the front camera's; `pedestrians` every 3D match with
+    `zscore` and `sane`; `timeline` the replay's steps at `scale`; `start_s` the bag's
+    first receive time, from which spans (`--from`, `--to`) are counted.
+    """
+
+    name: str
+    folder: Path
+    bag: Path
+    camera: str
+    start_s: float
+    end_s: float
+    scale: float
+    config: Config
+    frames: pd.DataFrame
+    detections: pd.DataFrame
+    pedestrians: pd.DataFrame
+    scans: pd.DataFrame
+    timeline: pd.DataFrame
+    sanity: SanityFit | None
+    notes: tuple[str, ...]
+
+
+def read_manifest(folder: Path) -> dict[str, Any]:
+    """The drive folder's manifest; a folder that is not a finished extraction is an error."""
+    if not (folder / FRAMES).is_file() or not (folder / ODOMETRY).is_file():
+        raise PlaybackError(
+            f"{folder}: not an extracted drive (no {FRAMES} and {ODOMETRY}); give a "
+            "DATA/<drive> folder written by `csc extract`"
+        )
+    if (folder / INCOMPLETE).exists():
+        raise PlaybackError(
+            f"{folder}: its extraction was interrupted while writing the tables; re-run "
+            "`csc extract` on it"
+        )
+    found = manifest_mod.read(folder)
+    if found is None or not isinstance(found.get("path"), str):
+        raise PlaybackError(
+            f"{folder / MANIFEST}: missing or unreadable, so the drive's bag is unknown; "
+            "re-run `csc extract` on the bag"
+        )
+    return found
+
+
+def recorded_bag(folder: Path, manifest: dict[str, Any]) -> Path:
+    """The bag the drive was extracted from; it must still be at the recorded path."""
+    bag = Path(manifest["path"])
+    if not bag.exists():
+        raise PlaybackError(
+            f"{folder}: its bag is not at {bag} (the path recorded in {MANIFEST}); put the "
+            "bag (and its camera videos) back there, or re-extract it from where it is now"
+        )
+    return bag
+
+
+def extraction_config(manifest: dict[str, Any], config: Config) -> Config:
+    """CONFIG with the sections extraction read (topics, fusion, ...) as the drive's
+    manifest recorded them, so the bag is read and fused again as it was then."""
+    recorded = manifest.get("config")
+    if not isinstance(recorded, dict):
+        return config
+    sections = {k: v for k, v in recorded.items() if k in CONFIG_SECTIONS}
+    try:
+        then = from_mapping(sections, source=MANIFEST)
+    except ConfigError:  # written by another csc version: the config given is the guess
+        return config
+    return dataclasses.replace(config, **{k: getattr(then, k) for k in sections})
+
+
+def sanity_fit(profiles_dir: Path, matches: pd.DataFrame, config: Config) -> SanityFit | None:
+    """The replay's sanity fit: PROFILES_DIR/sanity.json, else one over MATCHES."""
+    fit = read_sanity(profiles_dir)
+    if fit is None and "camera_range_m" in matches and "box_height_px" in matches:
+        fit = fit_sanity_check(matches, config)
+    return fit
+
+
+def judged(pedestrians: pd.DataFrame, fit: SanityFit | None) -> pd.DataFrame:
+    """The 3D matches with `zscore` (NaN without a fit) and `sane` (all without one)."""
+    if fit is not None and len(pedestrians) and "camera_range_m" in pedestrians:
+        return apply_sanity(pedestrians, fit).reset_index(drop=True)
+    return pedestrians.assign(zscore=np.nan, sane=True).reset_index(drop=True)
+
+
+def drive_timeline(
+    drive: DriveInputs,
+    segments: Segments | None,
+    profiles_dir: Path,
+    config: Config,
+    *,
+    scale: float,
+    notes: list[str],
+) -> pd.DataFrame:
+    """The replay's timeline of one drive at SCALE (its pedestrians: the accepted ones)."""
+    camera = front_camera(config)
+    bins = DensityBins.of(config.profile.density_bins)
+    bare = prepare(drive, segments, ContextTable(bins, {}, {}), config, camera)
+    roads = set(np.unique(bare.road_type).tolist()) - set(SKIP_ROADS)
+    context = context_for(profiles_dir, roads, config, notes)
+    steps = dataclasses.replace(bare, context_kph=context.lookup_kph(bare.road_type, bare.n_2d))
+    return timeline(steps, [scale], config)
+
+
+def load_drive_view(
+    drive_dir: Path,
+    config: Config,
+    k: float | None = None,
+    *,
+    profiles_dir: Path | None = None,
+    segments_path: Path | None = None,
+) -> DriveView:
+    """Read one extracted drive and replay it at scale K (default `[controller] scale`).
+
+    PROFILES_DIR defaults to `profiles` beside the data folder, SEGMENTS_PATH to the data
+    folder's `segments.geojson`; without one the road type is unknown (noted).
+    """
+    folder = drive_dir
+    manifest = read_manifest(folder)
+    bag = recorded_bag(folder, manifest)
+    cfg = extraction_config(manifest, config)
+    scale = cfg.controller.scale if k is None else float(k)
+    if not (np.isfinite(scale) and scale > 0):
+        raise PlaybackError(f"-k {scale:g}: the lateral scaling factor must be > 0")
+    data_dir = folder.parent
+    profiles = profiles_dir if profiles_dir is not None else data_dir.parent / "profiles"
+    notes: list[str] = []
+    segments_file = segments_path or data_dir / "segments.geojson"
+    segments = None
+    if segments_file.is_file() or segments_path is not None:
+        segments = load_segments(segments_file)
+    else:
+        notes.append(f"no {segments_file}: road type unknown (give --segments FILE)")
+    camera = front_camera(cfg)
+    frames = read_table(folder / FRAMES, FRAME_COLUMNS, ("camera", "t_receive"), what="frames")
+    if "camera" in frames:
+        frames = frames[frames["camera"] == camera]
+    frames = frames.sort_values("t", kind="stable").reset_index(drop=True)
+    detections = read_table(folder / DETECTIONS, DETECTION_COLUMNS, (), what="detections")
+    detections = detections[detections["camera"] == camera].reset_index(drop=True)
+    drive, replay_notes = load_drive(folder)
+    notes += replay_notes
+    fit = sanity_fit(profiles, drive.pedestrians, cfg)
+    pedestrians = judged(drive.pedestrians, fit)
+    scans = read_table(folder / SCANS, ("t",), (), what="scans")
+    accepted = pedestrians[pedestrians["sane"].to_numpy(dtype=bool)].reset_index(drop=True)
+    drive = dataclasses.replace(drive, pedestrians=accepted)
+    tl = drive_timeline(drive, segments, profiles, cfg, scale=scale, notes=notes)
+    start_s = float(manifest.get("start_s", frames["t"].min() if len(frames) else 0.0))
+    end_s = float(manifest.get("end_s", frames["t"].max() if len(frames) else start_s))
+    return DriveView(
+        name=folder.name,
+        folder=folder,
+        bag=bag,
+        camera=camera,
+        start_s=start_s,
+        end_s=end_s,
+        scale=scale,
+        config=cfg,
+        frames=frames,
+        detections=detections,
+        pedestrians=pedestrians,
+        scans=scans.sort_values("t").reset_index(drop=True),
+        timeline=tl,
+        sanity=fit,
+        notes=tuple(notes),
+    )
