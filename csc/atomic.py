@@ -58,7 +58,8 @@ def atomic_path(path: Path) -> Iterator[Path]:
             "and has space"
         ) from None
     finally:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # e.g. the "folder" is a file: nothing was made
+            tmp.unlink(missing_ok=True)
 
 
 def write_text(path: Path, text: str) -> Path:

@@ -1,0 +1,323 @@
+"""csc render and csc export on a 6 s synthetic drive (USyd layout, shared space, the real
+detector and fusion): the MP4 decoded back with PyAV, the MCAP read back with `mcap` and
+Foxglove's schemas, and one-line errors for bad input.
+
+The drive is written and extracted once for the module (about 20 s of CPU).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from csc.cli import app
+from csc.config import Config
+
+assets = pytest.importorskip("csc.assets")
+av = pytest.importorskip("av")
+
+runner = CliRunner()
+STEM = "2018-04-12-10-00-00_Dataset_year"
+
+
+@dataclass(frozen=True)
+class Drive:
+    bags: Path
+    data: Path
+    folder: Path
+    video: Path
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Drive]:
+    if not assets.is_fetched("yolov3-tiny.weights"):
+        pytest.skip("yolov3-tiny not fetched (csc models fetch)")
+    from csc.extract import extract_drives
+    from csc.synth import SynthParams, synthesize
+
+    root = tmp_path_factory.mktemp("playback")
+    result = synthesize(
+        root / "bags",
+        minutes=0.1,
+        seed=5,
+        layout="usyd",
+        params=SynthParams(start_m=410.0, stem=STEM),
+    )
+    data = root / "data"
+    (done,) = extract_drives([result.bag], out=data, config=Config())
+    assert done.status == "done", done.error
+    shutil.copyfile(result.segments, data / "segments.geojson")
+    assert result.video is not None
+    yield Drive(root / "bags", data, data / STEM, result.video)
+    shutil.rmtree(root, ignore_errors=True)
+
+
+def _view(drive: Drive):  # type: ignore[no-untyped-def]
+    from csc.playback.inputs import load_drive_view
+
+    return load_drive_view(drive.folder, Config())
+
+
+def _decode(path: Path) -> list[np.ndarray]:
+    with av.open(str(path)) as container:
+        return [f.to_ndarray(format="bgr24") for f in container.decode(video=0)]
+
+
+# -- render -----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def rendered(
+    drive: Drive, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[Path, list[np.ndarray]]:
+    out = tmp_path_factory.mktemp("render") / "drive.mp4"
+    result = runner.invoke(app, ["render", str(drive.folder), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "real time" in result.stdout
+    return out, _decode(out)
+
+
+def test_render_has_one_frame_per_extracted_frame_at_960_wide(
+    drive: Drive, rendered: tuple[Path, list[np.ndarray]]
+) -> None:
+    from csc.playback.render import STRIP_HEIGHT
+
+    frames = pd.read_parquet(drive.folder / "frames.parquet")
+    _, video = rendered
+    assert len(video) == len(frames) == 30  # 6 s at camera_hz 5
+    assert {v.shape for v in video} == {(604 + STRIP_HEIGHT, 960, 3)}
+    with av.open(str(rendered[0])) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264"
+        assert float(stream.average_rate) == pytest.approx(5.0)
+
+
+def _edge_colour(image: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """The median colour along a box's left edge (inside its height, away from corners)."""
+    x1, y1, _, y2 = np.round(box).astype(int)
+    return np.median(image[y1 + 3 : y2 - 2, x1], axis=0)
+
+
+def test_render_draws_the_boxes_where_the_detections_are(
+    drive: Drive, rendered: tuple[Path, list[np.ndarray]]
+) -> None:
+    from csc.playback.draw import UNMATCHED_BGR, match_colour
+    from csc.playback.scene import boxes_by_frame, frame_matches, match_views
+
+    view = _view(drive)
+    _, video = rendered
+    with av.open(str(drive.video)) as container:  # the camera's own frames, undrawn
+        originals = {
+            i: f.to_ndarray(format="bgr24") for i, f in enumerate(container.decode(video=0))
+        }
+    boxes = boxes_by_frame(view.detections)
+    drawn = bare = checked = 0
+    for k, row in enumerate(view.frames.itertuples(index=False)):
+        frame_boxes = boxes.get(int(row.frame_index), np.empty((0, 4)))
+        rows = frame_matches(view.pedestrians, view.camera, int(row.frame_index), float(row.t))
+        matches, box_match = match_views(
+            rows, frame_boxes, None, camera=None, base_to_camera=None, min_depth_m=0.2
+        )
+        for b, box in enumerate(frame_boxes):
+            if box[3] - box[1] < 20 or box[0] < 2:
+                continue
+            m = box_match[b]
+            expected = np.array(UNMATCHED_BGR if m < 0 else match_colour(int(m), matches[m].sane))
+            checked += 1
+            drawn += np.abs(_edge_colour(video[k], box) - expected).mean() < 40
+            bare += (
+                np.abs(_edge_colour(originals[int(row.frame_index)], box) - expected).mean() < 40
+            )
+    assert checked >= 50
+    assert drawn >= 0.9 * checked  # the outline is there, in the box's colour
+    assert bare <= 0.2 * checked  # and it was not in the camera's frame
+
+
+def test_render_moves_the_cursor_along_the_strip(
+    drive: Drive, rendered: tuple[Path, list[np.ndarray]]
+) -> None:
+    from csc.playback.render import STRIP_HEIGHT
+    from csc.playback.strip import StripLayout
+
+    _, video = rendered
+    g = StripLayout(960, STRIP_HEIGHT)
+    xs = []
+    for image in video:
+        strip = image[-STRIP_HEIGHT:]
+        plot = strip[g.top + 4 : g.bottom - 4, g.left : g.right].astype(int)
+        white = (plot.min(axis=2) > 200).mean(axis=0)  # share of white pixels per column
+        xs.append(int(np.argmax(white)) + g.left if white.max() > 0.8 else -1)
+    assert -1 not in xs
+    assert all(b > a for a, b in itertools.pairwise(xs))
+    view = _view(drive)  # the whole drive: the chart spans the bag's start to its end
+    frac = (view.frames["t"] - view.start_s) / (view.end_s - view.start_s)
+    expected = g.left + frac * (g.right - 1 - g.left)
+    np.testing.assert_allclose(xs, expected, atol=2)
+
+
+def test_render_reads_only_the_span(drive: Drive, tmp_path: Path) -> None:
+    out = tmp_path / "span.mp4"
+    result = runner.invoke(
+        app, ["render", str(drive.folder), "-o", str(out), "--from", "2", "--to", "3.5", "-k", "5"]
+    )
+    assert result.exit_code == 0, result.output
+    frames = pd.read_parquet(drive.folder / "frames.parquet")
+    start = json.loads((drive.folder / "manifest.json").read_text())["start_s"]
+    rel = frames["t"] - start
+    assert len(_decode(out)) == int(((rel >= 2) & (rel <= 3.5)).sum()) > 0
+
+
+# -- export -----------------------------------------------------------------------------------
+def _read_mcap(path: Path) -> dict[str, list[tuple[int, object, str]]]:
+    """Topic -> (log time, message, schema name): protobuf channels parsed with Foxglove's
+    own classes (after checking the file carries their schema), JSON channels as dicts."""
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from google.protobuf.descriptor_pb2 import FileDescriptorSet
+    from mcap.reader import make_reader
+
+    classes = {c.DESCRIPTOR.full_name: c for c in (ImageAnnotations, SceneUpdate)}
+    out: dict[str, list[tuple[int, object, str]]] = {}
+    with path.open("rb") as handle:
+        reader = make_reader(handle)
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.message_encoding == "json":
+                decoded: object = json.loads(message.data)
+            else:
+                assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf"
+                cls = classes[schema.name]
+                files = {f.name for f in FileDescriptorSet.FromString(schema.data).file}
+                assert cls.DESCRIPTOR.file.name in files
+                decoded = cls.FromString(message.data)
+            out.setdefault(channel.topic, []).append((message.log_time, decoded, schema.name))
+    return out
+
+
+def test_export_equals_the_tables(drive: Drive, tmp_path: Path) -> None:
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    from csc.fusion.extrinsics import apply
+    from csc.playback.span import Rig, read_calibration
+
+    out = tmp_path / "view.mcap"
+    result = runner.invoke(app, ["export", str(drive.folder), "--mcap", str(out), "-k", "2"])
+    assert result.exit_code == 0, result.output
+    view = _view(drive)
+    topics = _read_mcap(out)
+    assert set(topics) == {
+        "/gmsl/A0/annotations",
+        "/csc/pedestrians",
+        "/csc/speeds",
+        "/csc/road_type",
+    }
+
+    # person boxes: one ImageAnnotations per frame, stamped with the frame's time
+    ann = topics["/gmsl/A0/annotations"]
+    assert {s for _, _, s in ann} == {"foxglove.ImageAnnotations"}
+    assert len(ann) == len(view.frames)
+    det = view.detections
+    for (log_ns, msg, _), row in zip(ann, view.frames.itertuples(index=False), strict=True):
+        assert isinstance(msg, ImageAnnotations)
+        assert log_ns == round(row.t_receive * 1e9)
+        rows = det[det["frame_index"] == row.frame_index]
+        got = [[p.points[0].x, p.points[0].y, p.points[2].x, p.points[2].y] for p in msg.points]
+        np.testing.assert_allclose(
+            np.reshape(got, (-1, 4)), rows[["x1", "y1", "x2", "y2"]], atol=1e-4
+        )
+        assert all(p.timestamp.ToNanoseconds() == round(row.t * 1e9) for p in msg.points)
+
+    # 3D pedestrians: one SceneUpdate per scan, in the lidar frame, back in base_link = table
+    rig = read_calibration(view.bag, view.config, Rig(view.camera), until_s=None, camera=False)
+    to_base = rig.lidar_to_base()
+    assert to_base is not None
+    peds = topics["/csc/pedestrians"]
+    assert len(peds) == len(view.scans)
+    entities = [(u, e) for _, u, _ in peds for e in u.entities]  # type: ignore[attr-defined]
+    assert len(entities) == len(view.pedestrians) > 50
+    table = view.pedestrians.sort_values("t", kind="stable")
+    for (update, e), row in zip(entities, table.itertuples(index=False), strict=True):
+        assert isinstance(update, SceneUpdate)
+        assert e.frame_id == rig.lidar_frame
+        assert e.timestamp.ToNanoseconds() == round(row.t * 1e9)
+        p = e.cylinders[0].pose.position
+        np.testing.assert_allclose(
+            apply(to_base, [[p.x, p.y, p.z]])[0], [row.x, row.y, row.z], atol=1e-6
+        )
+        meta = {kv.key: kv.value for kv in e.metadata}
+        assert float(meta["range_m"]) == pytest.approx(row.range)
+        assert meta["sane"] == repr(bool(row.sane))
+
+    # speeds: one JSON row per replay step at k = 2, NaN as null
+    speeds = topics["/csc/speeds"]
+    tl = _view_k(drive, 2.0).timeline
+    assert len(speeds) == len(tl)
+    for (log_ns, row, _), step in zip(speeds, tl.itertuples(index=False), strict=True):
+        assert isinstance(row, dict)
+        assert log_ns == round(step.t * 1e9)
+        assert row["scale"] == 2.0 and row["binding"] == str(step.binding)
+        for name in ("driver_kph", "legal_kph", "context_kph", "proximity_kph", "final_kph"):
+            want = getattr(step, name)
+            assert (row[name] is None) if np.isnan(want) else row[name] == pytest.approx(want)
+    assert topics["/csc/road_type"], "the zone is shown"
+
+
+def _view_k(drive: Drive, k: float):  # type: ignore[no-untyped-def]
+    from csc.playback.inputs import load_drive_view
+
+    return load_drive_view(drive.folder, Config(), k)
+
+
+# -- bad input: one line, exit 1 -----------------------------------------------------------------
+def _one_line_error(result: object, *needles: str) -> None:
+    exit_code, stderr, output = (getattr(result, a) for a in ("exit_code", "stderr", "output"))
+    assert exit_code == 1, output
+    lines = [line for line in stderr.splitlines() if not line.startswith("note: ")]
+    assert len(lines) == 1 and lines[0].startswith("csc: error: "), stderr
+    assert "Traceback" not in output
+    for needle in needles:
+        assert needle in stderr, stderr
+
+
+def test_a_drive_whose_bag_moved_names_the_recorded_path(drive: Drive, tmp_path: Path) -> None:
+    folder = tmp_path / STEM
+    shutil.copytree(drive.folder, folder)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["path"] = str(tmp_path / "gone" / f"{STEM}.bag")
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    for command in (["render", str(folder), "-o", str(tmp_path / "a.mp4")],
+                    ["export", str(folder), "--mcap", str(tmp_path / "a.mcap")]):  # fmt: skip
+        _one_line_error(runner.invoke(app, command), manifest["path"])
+
+
+def test_an_empty_span_says_what_the_drive_spans(drive: Drive, tmp_path: Path) -> None:
+    out = tmp_path / "a.mp4"
+    result = runner.invoke(
+        app, ["render", str(drive.folder), "-o", str(out), "--from", "100", "--to", "110"]
+    )
+    _one_line_error(result, "no camera frames", "--from/--to")
+    result = runner.invoke(
+        app, ["render", str(drive.folder), "-o", str(out), "--from", "3", "--to", "2"]
+    )
+    _one_line_error(result, "span is empty")
+    assert not out.exists()
+
+
+def test_an_unwritable_output_is_one_line(drive: Drive, tmp_path: Path) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for command in (["render", str(drive.folder), "-o", str(blocker / "x.mp4")],
+                    ["export", str(drive.folder), "--mcap", str(blocker / "x.mcap")]):  # fmt: skip
+        _one_line_error(runner.invoke(app, command), "cannot write")
+
+
+def test_a_folder_that_is_not_an_extracted_drive(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["render", str(tmp_path), "-o", str(tmp_path / "x.mp4")])
+    _one_line_error(result, "not an extracted drive")
