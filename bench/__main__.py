@@ -19,6 +19,7 @@ BENCHMARKS = (
     "pedestrians",
     "profile",
     "replay",
+    "render",
     "validity",
 )
 
