@@ -1,8 +1,8 @@
 """Drawing one frame's overlay (presentation; uses cv2): person boxes, the 3D matches'
 projected lidar points with their range and z-score, and a banner with the road type.
 
-Accepted matches take the fusion overlay's colour-blind-safe palette, one colour each;
-matches the sanity check rejected are red; boxes without a match are thin grey. The
+Accepted matches take the fusion overlay's colour-blind-safe palette (less its vermillion),
+one colour each; matches the sanity check rejected are red; boxes without a match are thin grey. The
 drawing helpers (discs from a mask, label stacking) are the fusion overlay's.
 """
 
@@ -16,7 +16,8 @@ from csc.fusion.overlay import PALETTE, bgr, draw_dots, place_label
 from csc.playback.scene import FrameScene
 
 U8 = npt.NDArray[np.uint8]
-REJECTED_BGR = (40, 40, 230)
+REJECTED_BGR = (0, 0, 255)
+ACCEPTED_RGB = tuple(c for c in PALETTE if c != (213, 94, 0))  # vermillion: too like red
 UNMATCHED_BGR = (170, 170, 170)
 TEXT_BGR = (245, 245, 245)
 FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -32,12 +33,12 @@ ROAD_NAMES = {
 
 def match_colour(index: int, sane: bool) -> tuple[int, int, int]:
     """The BGR colour of the INDEX-th match of a frame."""
-    return bgr(PALETTE[index % len(PALETTE)]) if sane else REJECTED_BGR
+    return bgr(ACCEPTED_RGB[index % len(ACCEPTED_RGB)]) if sane else REJECTED_BGR
 
 
 def match_label(range_m: float, zscore: float, sane: bool) -> str:
     """`6.9 m z -0.3`, and `rejected` where the sanity check rejected the match."""
-    z = "" if not np.isfinite(zscore) else f" z {zscore:+.1f}"
+    z = "" if not np.isfinite(zscore) else f" z {round(zscore, 1) + 0.0:+.1f}"  # no -0.0
     return f"{range_m:.1f} m{z}{'' if sane else ' rejected'}"
 
 
@@ -53,9 +54,11 @@ def draw_scene(image: U8, scene: FrameScene, scale: float, *, radius_px: int = 2
         if len(m.uv):
             draw_dots(image, m.uv * scale, colour, radius_px)
         x1, y1, x2, y2 = (m.box_xyxy * scale).round().astype(int)
-        cv2.rectangle(image, (x1, y1), (x2, y2), colour, 2 if m.sane else 1)
+        cv2.rectangle(image, (x1, y1), (x2, y2), colour, 2)
         label = match_label(m.range_m, m.zscore, m.sane)
-        x, y = place_label(label, (int(x1), int(y1)), font, placed)
+        (tw, _), _ = cv2.getTextSize(label, FONT, font, 1)
+        corner = (max(0, min(int(x1), image.shape[1] - tw - 2)), int(y1))  # inside the frame
+        x, y = place_label(label, corner, font, placed)
         cv2.putText(image, label, (x, y), FONT, font, (0, 0, 0), 3, cv2.LINE_AA)
         cv2.putText(image, label, (x, y), FONT, font, colour, 1, cv2.LINE_AA)
     draw_banner(image, scene)
