@@ -17,12 +17,11 @@ receive time where the tables have it, so both files play on one clock):
   Foxglove has no schema for a row of numbers; the Plot panel plots these fields.
 
 Schemas come from `foxglove-schemas-protobuf` (serialised descriptors, as
-`mcap-protobuf-support` registers them); the file is written by `mcap`.
+`mcap-protobuf-support` registers them); `csc.bags.mcap_view` writes the file.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -43,12 +42,9 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletion
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
-from google.protobuf.message import Message
-from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
-from mcap_protobuf.schema import build_file_descriptor_set
 
 from csc.atomic import atomic_path
+from csc.bags.mcap_view import McapViewWriter
 from csc.controller.final import BINDING_NAMES
 from csc.fusion.extrinsics import apply as to_frame
 from csc.playback.draw import ROAD_NAMES, match_label
@@ -283,47 +279,6 @@ def road_updates(view: DriveView) -> Iterator[tuple[int, SceneUpdate]]:
         yield stamp, msg
 
 
-class _Channels:
-    """The MCAP writer's schemas and channels, registered on first use."""
-
-    def __init__(self, writer: Writer) -> None:
-        self.writer = writer
-        self.ids: dict[str, int] = {}
-        self.counts: dict[str, int] = {}
-
-    def _protobuf(self, topic: str, message: Message) -> int:
-        if topic not in self.ids:
-            cls = type(message)
-            schema = self.writer.register_schema(
-                name=cls.DESCRIPTOR.full_name,
-                encoding=SchemaEncoding.Protobuf,
-                data=build_file_descriptor_set(cls).SerializeToString(),
-            )
-            self.ids[topic] = self.writer.register_channel(topic, MessageEncoding.Protobuf, schema)
-        return self.ids[topic]
-
-    def _json(self, topic: str) -> int:
-        if topic not in self.ids:
-            schema = self.writer.register_schema(
-                name="csc.Speeds",
-                encoding=SchemaEncoding.JSONSchema,
-                data=json.dumps(SPEEDS_SCHEMA).encode(),
-            )
-            self.ids[topic] = self.writer.register_channel(topic, MessageEncoding.JSON, schema)
-        return self.ids[topic]
-
-    def write(self, topic: str, log_ns: int, message: Message | dict[str, Any]) -> None:
-        if isinstance(message, dict):
-            channel, data = self._json(topic), json.dumps(message).encode()
-        else:
-            channel, data = self._protobuf(topic, message), message.SerializeToString()
-        seq = self.counts.get(topic, 0)
-        self.writer.add_message(
-            channel, log_time=log_ns, data=data, publish_time=log_ns, sequence=seq
-        )
-        self.counts[topic] = seq + 1
-
-
 def annotations_topic(config_camera_ns: str) -> str:
     """The image annotations' topic, in the camera's namespace (`/gmsl/A0/annotations`)."""
     return f"{config_camera_ns.rstrip('/')}/annotations"
@@ -342,10 +297,7 @@ def export_drive(view: DriveView, out: Path) -> ExportResult:
         (ROAD_TOPIC, road_updates(view)),
         (SPEEDS_TOPIC, speed_rows(view)),
     ]
-    with atomic_path(out) as tmp, tmp.open("wb") as handle:
-        writer = Writer(handle, compression=CompressionType.ZSTD)
-        writer.start(profile="", library="csc export")
-        channels = _Channels(writer)
+    with atomic_path(out) as tmp, McapViewWriter(tmp, library="csc export") as writer:
         merged = sorted(
             (
                 (log_ns, k, i, msg)
@@ -355,6 +307,10 @@ def export_drive(view: DriveView, out: Path) -> ExportResult:
             key=lambda m: (m[0], m[1], m[2]),
         )
         for log_ns, k, _, msg in merged:
-            channels.write(streams[k][0], log_ns, msg)
-        writer.finish()  # type: ignore[no-untyped-call]
-    return ExportResult(out, dict(channels.counts), frame_id)
+            topic = streams[k][0]
+            if isinstance(msg, dict):
+                writer.write_json(topic, log_ns, msg, name="csc.Speeds", schema=SPEEDS_SCHEMA)
+            else:
+                writer.write_protobuf(topic, log_ns, msg)
+        counts = dict(writer.counts)
+    return ExportResult(out, counts, frame_id)
