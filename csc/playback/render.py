@@ -11,6 +11,7 @@ it is drawn, so only a second or so of frames is held in memory.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from collections import deque
 from collections.abc import Callable
@@ -259,8 +260,13 @@ class _Renderer:
         if image is None:
             self.missing += 1
             image = np.zeros((self.size[1], self.size[0], 3), dtype=np.uint8)
-        draw_scene(image, self._scene(frame), self.scale)
-        writer.write(np.vstack([image, self.strip.frame(frame.t, frame.speeds)]))
+        scene = self._scene(frame)
+        draw_scene(image, scene, self.scale)
+        speeds = frame.speeds
+        if speeds is not None:  # the counts of what the frame shows
+            n_3d = sum(m.sane for m in scene.matches)
+            speeds = dataclasses.replace(speeds, n_2d=float(len(scene.boxes_xyxy)), n_3d=n_3d)
+        writer.write(np.vstack([image, self.strip.frame(frame.t, speeds)]))
         frame.image = None
         if progress is not None:
             progress(writer.frames, len(self.plan))

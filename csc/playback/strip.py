@@ -186,7 +186,8 @@ class StripChart:
 
 
 def counts_text(speeds: Speeds | None) -> str:
-    """`2D 6  3D 4  final 11.2 km/h (proximity)`."""
+    """`2D 6  3D 4  final 11.2 km/h (proximity)`: the persons in the frame, its accepted 3D
+    matches, and the final speed with the layer that sets it."""
     if speeds is None:
         return "no replay step"
     n_2d = "-" if not np.isfinite(speeds.n_2d) else f"{speeds.n_2d:.0f}"
