@@ -676,6 +676,14 @@ def export(
     drive: DriveArgument,
     mcap: Annotated[Path, typer.Option("--mcap", help="MCAP file to write.")],
     scale: PlaybackScale = None,
+    images: Annotated[
+        bool,
+        typer.Option(
+            "--images",
+            help="Also write the extracted camera frames (JPEG), for bags without images "
+            "(the USyd layout keeps them in a video Foxglove cannot read).",
+        ),
+    ] = False,
     profiles: PlaybackProfiles = None,
     segments: PlaybackSegments = None,
     config: ConfigOption = None,
@@ -690,7 +698,7 @@ def export(
     )
     for note in view.notes:
         typer.echo(f"note: {note}", err=True)
-    result = export_drive(view, mcap)
+    result = export_drive(view, mcap, images=images)
     topics = ", ".join(f"{topic} ({n})" for topic, n in result.messages.items())
     typer.echo(f"wrote {result.path}: {topics}; open it in Foxglove beside {view.bag}")
 

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -178,12 +179,13 @@ def test_render_reads_only_the_span(drive: Drive, tmp_path: Path) -> None:
 def _read_mcap(path: Path) -> dict[str, list[tuple[int, object, str]]]:
     """Topic -> (log time, message, schema name): protobuf channels parsed with Foxglove's
     own classes (after checking the file carries their schema), JSON channels as dicts."""
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
     from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
     from google.protobuf.descriptor_pb2 import FileDescriptorSet
     from mcap.reader import make_reader
 
-    classes = {c.DESCRIPTOR.full_name: c for c in (ImageAnnotations, SceneUpdate)}
+    classes = {c.DESCRIPTOR.full_name: c for c in (ImageAnnotations, SceneUpdate, CompressedImage)}
     out: dict[str, list[tuple[int, object, str]]] = {}
     with path.open("rb") as handle:
         reader = make_reader(handle)
@@ -208,16 +210,27 @@ def test_export_equals_the_tables(drive: Drive, tmp_path: Path) -> None:
     from csc.playback.span import Rig, read_calibration
 
     out = tmp_path / "view.mcap"
-    result = runner.invoke(app, ["export", str(drive.folder), "--mcap", str(out), "-k", "2"])
+    result = runner.invoke(
+        app, ["export", str(drive.folder), "--mcap", str(out), "-k", "2", "--images"]
+    )
     assert result.exit_code == 0, result.output
     view = _view(drive)
     topics = _read_mcap(out)
     assert set(topics) == {
         "/gmsl/A0/annotations",
+        "/gmsl/A0/csc_frames/compressed",
         "/csc/pedestrians",
         "/csc/speeds",
         "/csc/road_type",
     }
+
+    # the camera frames (a USyd drive's bag has none): JPEGs stamped as the annotations
+    images = topics["/gmsl/A0/csc_frames/compressed"]
+    assert [m.timestamp.ToNanoseconds() for _, m, _ in images] == [  # type: ignore[attr-defined]
+        round(t * 1e9) for t in view.frames["t"]
+    ]
+    jpeg = np.frombuffer(images[0][1].data, np.uint8)  # type: ignore[attr-defined]
+    assert cv2.imdecode(jpeg, cv2.IMREAD_COLOR).shape == (604, 960, 3)
 
     # person boxes: one ImageAnnotations per frame, stamped with the frame's time
     ann = topics["/gmsl/A0/annotations"]

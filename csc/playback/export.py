@@ -12,6 +12,9 @@ receive time where the tables have it, so both files play on one clock):
   frame), the scan's previous entities deleted first.
 * `/csc/road_type` (`foxglove.SceneUpdate`): the road-type zone and its limit as a text
   above the vehicle (`base_link`), at every change of zone and once a second.
+* `<camera namespace>/csc_frames/compressed` (`foxglove.CompressedImage`, JPEG; only with
+  `images`): the extracted frames themselves, for a USyd-layout drive, whose camera video
+  beside the bag Foxglove cannot read.
 * `/csc/speeds` (JSON, one per replay step): driver, legal, context, proximity and final
   speed (km/h, null where undefined), the binding layer by name and code, the counts.
   Foxglove has no schema for a row of numbers; the Plot panel plots these fields.
@@ -22,16 +25,19 @@ Schemas come from `foxglove-schemas-protobuf` (serialised descriptors, as
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
 from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
@@ -44,13 +50,15 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
 
 from csc.atomic import atomic_path
+from csc.bags import open_drive
 from csc.bags.mcap_view import McapViewWriter
+from csc.bags.records import ImageRecord
 from csc.controller.final import BINDING_NAMES
 from csc.fusion.extrinsics import apply as to_frame
 from csc.playback.draw import ROAD_NAMES, match_label
 from csc.playback.inputs import DriveView
 from csc.playback.scene import boxes_by_frame, groups
-from csc.playback.span import BASE_FRAME, Rig, read_calibration
+from csc.playback.span import BASE_FRAME, Rig, frame_keys, read_calibration, span_records
 
 F64 = npt.NDArray[np.float64]
 SPEEDS_TOPIC = "/csc/speeds"
@@ -279,13 +287,47 @@ def road_updates(view: DriveView) -> Iterator[tuple[int, SceneUpdate]]:
         yield stamp, msg
 
 
+def camera_frames(view: DriveView, *, quality: int = 85) -> Iterator[tuple[int, CompressedImage]]:
+    """(log time ns, JPEG) of every extracted frame of the front camera, read from the bag
+    (its video, for the USyd layout), at the original resolution (the annotations' pixels)."""
+    frames = view.frames
+    if frames.empty:
+        return
+    receive = frames["t_receive"] if "t_receive" in frames else frames["t"]
+    t = frames["t"].to_numpy(np.float64)
+    with open_drive(view.bag, view.config, required=()) as drive:
+        wanted = dict(zip(frame_keys(frames, drive, view.camera), t.tolist(), strict=True))
+        span = (float(receive.min()) - 0.2, float(receive.max()) + 0.2)
+        for key, record in span_records(drive, view.camera, *span):
+            if key is None or key not in wanted or not isinstance(record, ImageRecord):
+                continue
+            ok, jpeg = cv2.imencode(".jpg", record.decode(), [cv2.IMWRITE_JPEG_QUALITY, quality])
+            if not ok:
+                continue
+            stamp = ns(wanted.pop(key))
+            msg = CompressedImage(frame_id=record.frame_id, format="jpeg", data=jpeg.tobytes())
+            msg.timestamp.FromNanoseconds(stamp)
+            yield ns(record.t_s), msg
+
+
+def frames_topic(config_camera_ns: str) -> str:
+    """The exported camera frames' topic (`/gmsl/A0/csc_frames/compressed`)."""
+    return f"{config_camera_ns.rstrip('/')}/csc_frames/compressed"
+
+
 def annotations_topic(config_camera_ns: str) -> str:
     """The image annotations' topic, in the camera's namespace (`/gmsl/A0/annotations`)."""
     return f"{config_camera_ns.rstrip('/')}/annotations"
 
 
-def export_drive(view: DriveView, out: Path) -> ExportResult:
-    """Write VIEW's controller view to the MCAP file OUT (atomically)."""
+def _tagged(k: int, stream: Iterator[tuple[int, Any]]) -> Iterator[tuple[int, int, Any]]:
+    for log_ns, msg in stream:
+        yield log_ns, k, msg
+
+
+def export_drive(view: DriveView, out: Path, *, images: bool = False) -> ExportResult:
+    """Write VIEW's controller view to the MCAP file OUT (atomically); with IMAGES also the
+    extracted camera frames (for bags that hold no images: the USyd layout)."""
     rig = Rig(view.camera, optical=view.config.fusion.camera_frame_optical)
     read_calibration(view.bag, view.config, rig, until_s=None, camera=False)
     to_base = rig.lidar_to_base()
@@ -297,16 +339,12 @@ def export_drive(view: DriveView, out: Path) -> ExportResult:
         (ROAD_TOPIC, road_updates(view)),
         (SPEEDS_TOPIC, speed_rows(view)),
     ]
+    if images:
+        streams.append((frames_topic(view.config.topics.cameras[0]), camera_frames(view)))
     with atomic_path(out) as tmp, McapViewWriter(tmp, library="csc export") as writer:
-        merged = sorted(
-            (
-                (log_ns, k, i, msg)
-                for k, (_, it) in enumerate(streams)
-                for i, (log_ns, msg) in enumerate(it)
-            ),
-            key=lambda m: (m[0], m[1], m[2]),
-        )
-        for log_ns, k, _, msg in merged:
+        # each stream is in time order: merged as they are made, nothing is held back
+        tagged = [_tagged(k, it) for k, (_, it) in enumerate(streams)]
+        for log_ns, k, msg in heapq.merge(*tagged, key=lambda m: (m[0], m[1])):
             topic = streams[k][0]
             if isinstance(msg, dict):
                 writer.write_json(topic, log_ns, msg, name="csc.Speeds", schema=SPEEDS_SCHEMA)
