@@ -163,7 +163,7 @@ def test_render_moves_the_cursor_along_the_strip(
     np.testing.assert_allclose(xs, expected, atol=2)
 
 
-def test_render_reads_only_the_span(drive: Drive, tmp_path: Path) -> None:
+def test_render_of_a_span_has_the_span_s_frames(drive: Drive, tmp_path: Path) -> None:
     out = tmp_path / "span.mp4"
     result = runner.invoke(
         app, ["render", str(drive.folder), "-o", str(out), "--from", "2", "--to", "3.5", "-k", "5"]

@@ -93,11 +93,12 @@ def span_of(view: DriveView, from_s: float | None, to_s: float | None) -> tuple[
     """The span [FROM_S, TO_S] (seconds since the drive's start) as absolute times."""
     lo = view.start_s + (from_s if from_s is not None else 0.0)
     hi = view.start_s + to_s if to_s is not None else max(view.end_s, view.start_s)
-    if (from_s is not None and from_s < 0) or (to_s is not None and to_s <= 0):
-        raise PlaybackError(f"--from {from_s} --to {to_s}: seconds since the drive's start, > 0")
+    if from_s is not None and from_s < 0:
+        raise PlaybackError(f"--from {from_s:g}: give seconds since the drive's start (>= 0)")
     if hi <= lo:
         raise PlaybackError(
-            f"--from {from_s} --to {to_s}: the span is empty (--to must be after --from)"
+            f"--from {lo - view.start_s:g} --to {hi - view.start_s:g}: the span is empty "
+            "(--to must be after --from)"
         )
     return lo, hi
 
