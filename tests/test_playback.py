@@ -110,7 +110,7 @@ def test_render_draws_the_boxes_where_the_detections_are(
     drive: Drive, rendered: tuple[Path, list[np.ndarray]]
 ) -> None:
     from csc.playback.draw import UNMATCHED_BGR, match_colour
-    from csc.playback.scene import boxes_by_frame, frame_matches, match_views
+    from csc.playback.scene import boxes_by_frame, match_views, matches_by_frame
 
     view = _view(drive)
     _, video = rendered
@@ -119,10 +119,11 @@ def test_render_draws_the_boxes_where_the_detections_are(
             i: f.to_ndarray(format="bgr24") for i, f in enumerate(container.decode(video=0))
         }
     boxes = boxes_by_frame(view.detections)
+    by_frame = matches_by_frame(view.pedestrians, view.camera)
     drawn = bare = checked = 0
     for k, row in enumerate(view.frames.itertuples(index=False)):
         frame_boxes = boxes.get(int(row.frame_index), np.empty((0, 4)))
-        rows = frame_matches(view.pedestrians, view.camera, int(row.frame_index), float(row.t))
+        rows = view.pedestrians.iloc[by_frame.get(int(row.frame_index), [])]
         matches, box_match = match_views(
             rows, frame_boxes, None, camera=None, base_to_camera=None, min_depth_m=0.2
         )

@@ -57,7 +57,7 @@ from csc.controller.final import BINDING_NAMES
 from csc.fusion.extrinsics import apply as to_frame
 from csc.playback.draw import ROAD_NAMES, match_label
 from csc.playback.inputs import DriveView
-from csc.playback.scene import boxes_by_frame, groups
+from csc.playback.scene import boxes_by_frame, groups, matches_by_frame
 from csc.playback.span import BASE_FRAME, Rig, frame_keys, read_calibration, span_records
 
 F64 = npt.NDArray[np.float64]
@@ -114,27 +114,24 @@ def _column(table: pd.DataFrame, name: str, dtype: Any = np.float64) -> npt.NDAr
     return table[name].to_numpy(dtype)
 
 
-def _status(pedestrians: pd.DataFrame) -> dict[tuple[int, int], tuple[bool, str]]:
-    """(frame_index, box_id) -> (sane, label) of the matches of the scan nearest each frame."""
+def _status(pedestrians: pd.DataFrame, camera: str) -> dict[tuple[int, int], tuple[bool, str]]:
+    """(frame_index, box_id) -> (sane, label) of each frame's matches (`matches_by_frame`)."""
     out: dict[tuple[int, int], tuple[bool, str]] = {}
-    if pedestrians.empty or "frame_index" not in pedestrians:
+    if pedestrians.empty:
         return out
-    p = pedestrians.assign(_dt=(pedestrians["t"] - pedestrians["frame_t"]).abs())
-    p = p.sort_values("_dt", kind="stable").drop_duplicates(["frame_index", "box_id"])
-    frame, box = _column(p, "frame_index", np.int64), _column(p, "box_id", np.int64)
-    rng, z, sane = _column(p, "range"), _column(p, "zscore"), _column(p, "sane", bool)
-    for i in range(len(p)):
-        label = match_label(float(rng[i]), float(z[i]), bool(sane[i]))
-        out[(int(frame[i]), int(box[i]))] = (bool(sane[i]), label)
+    box = _column(pedestrians, "box_id", np.int64)
+    rng, z = _column(pedestrians, "range"), _column(pedestrians, "zscore")
+    sane = _column(pedestrians, "sane", bool)
+    for frame, rows in matches_by_frame(pedestrians, camera).items():
+        for i in rows.tolist():
+            label = match_label(float(rng[i]), float(z[i]), bool(sane[i]))
+            out[(frame, int(box[i]))] = (bool(sane[i]), label)
     return out
 
 
 def image_annotations(view: DriveView) -> Iterator[tuple[int, ImageAnnotations]]:
     """(log time ns, message) for every extracted frame of the front camera."""
-    peds = view.pedestrians
-    if "camera" in peds:
-        peds = peds[peds["camera"].to_numpy(dtype=object) == view.camera]
-    status = _status(peds)
+    status = _status(view.pedestrians, view.camera)
     det = view.detections
     by_frame = boxes_by_frame(det)
     frames = view.frames

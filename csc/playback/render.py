@@ -36,8 +36,8 @@ from csc.playback.scene import (
     Speeds,
     boxes_by_frame,
     cluster_objects,
-    frame_matches,
     match_views,
+    matches_by_frame,
     speeds_at,
 )
 from csc.playback.span import (
@@ -84,7 +84,7 @@ class _Frame:
     t_receive: float
     frame_index: int
     scan: int | None  # time key of the scan its matches came from
-    matches: pd.DataFrame
+    matches: npt.NDArray[np.intp]  # positions in the pedestrians table
     speeds: Speeds | None
     image: U8 | None = None
 
@@ -127,12 +127,10 @@ def output_size(frame_w: int, frame_h: int, width: int) -> tuple[int, int]:
     return w, h + h % 2
 
 
-def decode_for(record: ImageRecord, size: tuple[int, int]) -> U8:
-    """The frame decoded at the smallest reduction not below SIZE, then resized to it."""
-    full_w = getattr(getattr(record.payload, "frame", None), "width", None)
-    reduce = 1
-    if isinstance(full_w, int):
-        reduce = next(r for r in REDUCES if r == 1 or full_w // r >= size[0])
+def decode_for(record: ImageRecord, size: tuple[int, int], full_width: int) -> U8:
+    """The frame (FULL_WIDTH px wide) decoded at the largest reduction that keeps it at
+    least as wide as SIZE, then resized to SIZE."""
+    reduce = next(r for r in REDUCES if r == 1 or full_width // r >= size[0])
     image = record.decode(reduce)
     if (image.shape[1], image.shape[0]) != size:
         image = np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
@@ -192,11 +190,14 @@ def plan_frames(view: DriveView, table: pd.DataFrame) -> list[_Frame]:
     receive = (table["t_receive"] if "t_receive" in table else table["t"]).to_numpy(np.float64)
     index = table["frame_index"].to_numpy(np.int64)
     speeds = speeds_at(view.timeline, t)
+    by_frame = matches_by_frame(view.pedestrians, view.camera)
+    scan_t = view.pedestrians["t"].to_numpy(np.float64) if len(view.pedestrians) else t
+    none = np.empty(0, dtype=np.intp)
     plan = []
     for i in range(len(table)):
-        matches = frame_matches(view.pedestrians, view.camera, int(index[i]), float(t[i]))
-        scan = time_key(float(matches["t"].to_numpy(np.float64)[0])) if len(matches) else None
-        plan.append(_Frame(float(t[i]), float(receive[i]), int(index[i]), scan, matches, speeds[i]))
+        rows = by_frame.get(int(index[i]), none)
+        scan = time_key(float(scan_t[rows[0]])) if len(rows) else None
+        plan.append(_Frame(float(t[i]), float(receive[i]), int(index[i]), scan, rows, speeds[i]))
     return plan
 
 
@@ -214,6 +215,7 @@ class _Renderer:
         strip: StripChart,
     ) -> None:
         self.view, self.rig, self.size, self.scale, self.strip = view, rig, size, scale, strip
+        self.full_width = round(size[0] / scale)
         self.plan = plan_frames(view, table)
         det = view.detections
         wanted = det[np.isin(det["frame_index"].to_numpy(), table["frame_index"].to_numpy())]
@@ -237,7 +239,7 @@ class _Renderer:
                 frame = by_key.get(key) if key is not None else None
                 if frame is not None and frame.image is None and isinstance(record, ImageRecord):
                     with contextlib.suppress(FrameDecodeError):
-                        frame.image = decode_for(record, self.size)
+                        frame.image = decode_for(record, self.size, self.full_width)
                 elif isinstance(record, PointCloudRecord):
                     self._scan(record)
                 while pending and _ready(pending[0], self.scans, record.t_s):
@@ -277,7 +279,7 @@ class _Renderer:
         objects = self.scans.get(frame.scan) if frame.scan is not None else None
         ex = self.rig.extrinsics()
         matches, box_match = match_views(
-            frame.matches,
+            self.view.pedestrians.iloc[frame.matches],
             boxes,
             objects,
             camera=self.rig.model,

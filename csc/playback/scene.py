@@ -2,8 +2,9 @@
 
 A frame's person boxes are its rows of the detections table; its 3D matches are the
 pedestrians rows fused with it (same `frame_index`), of the one scan nearest to it in
-time. The matches' lidar points are found again by running the fusion's camera-independent
-stage (`detect_objects`, deterministic) on that scan: the rows' `cluster_id` names the
+time (`matches_by_frame`, which `csc export` uses too). The matches' lidar points are
+found again by running the fusion's camera-independent stage (`detect_objects`,
+deterministic) on that scan: the rows' `cluster_id` names the
 cluster, and in `points` mode only the cluster's points inside the box count, as in
 extraction. Pixels are those of the original image.
 """
@@ -85,21 +86,26 @@ def boxes_by_frame(detections: pd.DataFrame) -> dict[int, F64]:
     return {int(k): box_array(rows) for k, rows in groups(detections, "frame_index").items()}
 
 
-def frame_matches(
-    pedestrians: pd.DataFrame, camera: str, frame_index: int, t: float
-) -> pd.DataFrame:
-    """The 3D-match rows fused with this frame, of the scan nearest to it in time."""
+def matches_by_frame(pedestrians: pd.DataFrame, camera: str) -> dict[int, npt.NDArray[np.intp]]:
+    """Row positions in PEDESTRIANS of each frame's 3D matches (by `frame_index`, CAMERA's
+    only): those of the one scan nearest in time to the frame (`frame_t`)."""
     if pedestrians.empty or "frame_index" not in pedestrians:
-        return pedestrians.head(0)
-    sel = pedestrians["frame_index"].to_numpy() == frame_index
+        return {}
+    pos = np.arange(len(pedestrians))
     if "camera" in pedestrians:
-        sel &= pedestrians["camera"].to_numpy(dtype=object) == camera
-    rows: pd.DataFrame = pedestrians[sel]
-    if rows.empty:
-        return rows
-    scan_t = rows["t"].to_numpy(np.float64)
-    nearest = scan_t[np.argmin(np.abs(scan_t - t))]
-    out: pd.DataFrame = rows[scan_t == nearest]
+        pos = pos[pedestrians["camera"].to_numpy(dtype=object) == camera]
+    frame = pedestrians["frame_index"].to_numpy(np.int64)[pos]
+    t = pedestrians["t"].to_numpy(np.float64)[pos]
+    frame_t = pedestrians["frame_t"].to_numpy(np.float64)[pos] if "frame_t" in pedestrians else t
+    order = np.lexsort((t, np.abs(t - frame_t), frame))  # by frame, the nearest scan first
+    frame, t, pos = frame[order], t[order], pos[order]
+    keys, first = np.unique(frame, return_index=True)
+    bounds = [*first.tolist(), len(frame)]
+    out = {}
+    for j, key in enumerate(keys.tolist()):
+        a, b = bounds[j], bounds[j + 1]
+        rows = pos[a:b][t[a:b] == t[a]]
+        out[int(key)] = np.sort(rows).astype(np.intp)
     return out
 
 
