@@ -105,7 +105,7 @@ def inspect(
     paths: Annotated[list[Path], typer.Argument(help="Bags or folders (searched recursively).")],
     config: ConfigOption = None,
 ) -> None:
-    """List the drives found, their layout, topics and what csc will read from each.
+    """List the drives found: layout, topics and what csc reads from each.
 
     A drive that cannot be opened is reported and the others are still listed; the exit
     status is then 1.
@@ -153,7 +153,7 @@ def repair(
     ],
     out: Annotated[Path, typer.Argument(help="The indexed copy to write (must not exist).")],
 ) -> None:
-    """Write an indexed copy of everything SRC's recovery scan can read (SRC is never modified)."""
+    """Write an indexed copy of a cut-off or unindexed bag (SRC is never modified)."""
     from csc.bags.repair import repair as repair_bag
 
     typer.echo(repair_bag(src, out).line())
@@ -240,7 +240,7 @@ def detect(
         typer.Option("--letterbox/--no-letterbox", help="Keep the aspect ratio."),
     ] = None,
 ) -> None:
-    """Detect persons in images; print each image's boxes (pixels) and scores.
+    """Detect persons in images; print their boxes (pixels) and scores.
 
     One line per image (path, count), then one per box: class, score, x1 y1 x2 y2.
     """
@@ -297,7 +297,9 @@ def extract(
         bool, typer.Option("--no-detect", help="List the frames without detecting persons.")
     ] = False,
 ) -> None:
-    """Read each drive once into tables under OUT/<drive>/ (odometry, frames, persons, 3D).
+    """Read each drive once into tables under OUT/<drive>/.
+
+    Odometry, frames, person boxes and 3D pedestrians (docs/tables.md).
 
     A drive whose manifest.json matches its inputs, config and csc version is skipped.
     A drive that fails is reported and the others go on; the exit status is then 1.
@@ -345,7 +347,7 @@ def synth(
     ] = "usyd",
     storage: Annotated[str, typer.Option(help="ros1, mcap or sqlite3.")] = "ros1",
 ) -> None:
-    """Write a synthetic campus drive (bag, camera video, ground truth, segments file)."""
+    """Write a synthetic campus drive (bag, video, ground truth, zones)."""
     import sys
 
     from csc.synth import synthesize
@@ -474,7 +476,7 @@ def profile(
     mixed: MixedOption = False,
     pdf: Annotated[bool, typer.Option(help="Also write the figure as PDF.")] = False,
 ) -> None:
-    """Build the context layer's speed profile for a road type from extracted drives."""
+    """Build the context layer's speed profile of a road type."""
     from csc.profile.store import load_samples, profile_for, write_profile
     from csc.sanity import SANITY_JSON, SANITY_PNG, all_matches, sanity_check
     from csc.segments import load_segments
@@ -545,7 +547,7 @@ def replay(
     camera: CameraOption = None,
     mixed: MixedOption = False,
 ) -> None:
-    """Replay every extracted drive through the controller, for every --scale, in one run.
+    """Replay every extracted drive through the controller, for every --scale.
 
     Without --scale, the config's [controller] scale (3).
     """
@@ -596,7 +598,7 @@ def figures(
         typer.Option(help="bench.pedestrians' per_bin.csv: draw 3D precision/recall vs range."),
     ] = None,
 ) -> None:
-    """Every figure and table of the paper's results, rebuilt from extracted drives."""
+    """Rebuild every figure and table of the paper's results."""
     from csc.controller.replay import check_scales
     from csc.figures.build import DEFAULT_SCALES, FigureDirs, build_figures
     from csc.segments import load_segments
@@ -633,7 +635,7 @@ def run(
     workers: Annotated[int, typer.Option(min=1, help="Drives extracted in parallel.")] = 1,
     config: ConfigOption = None,
 ) -> None:
-    """The whole method: extract, profile, replay, figures, into OUT (resumable).
+    """The whole method: extract, profile, replay, figures (resumable).
 
     OUT/data, OUT/profiles, OUT/replay and OUT/figures, as the separate commands write them.
     """
@@ -684,7 +686,7 @@ def demo(
     workers: Annotated[int, typer.Option(min=1, help="Drives processed in parallel.")] = 2,
     config: ConfigOption = None,
 ) -> None:
-    """`csc run` on synthetic drives: synthesise them, extract, profile, replay, figures."""
+    """`csc run` on synthesised drives: what `make demo` runs."""
     from csc.demo import run_demo
 
     result = run_demo(
@@ -697,6 +699,112 @@ def demo(
     typer.echo(f"demo done in {result.seconds / 60:.1f} min")
     typer.echo(f"  {'bags (synthetic drives + ground truth)':<40} {result.bags}")
     _print_folders(result.data, result.profiles, result.replay, result.figures)
+
+
+# --- playback: render and export (watching a drive) -------------------------------------------
+
+DriveArgument = Annotated[
+    Path, typer.Argument(help="An extracted drive: DATA/<drive> (csc extract --out DATA).")
+]
+PlaybackScale = Annotated[
+    float | None,
+    typer.Option("--scale", "-k", help="Lateral scaling factor k (default: [controller] scale)."),
+]
+PlaybackProfiles = Annotated[
+    Path | None,
+    typer.Option(
+        "--profiles", "-p", help="Built profiles (default: profiles beside the data folder)."
+    ),
+]
+PlaybackSegments = Annotated[
+    Path | None,
+    typer.Option(
+        "--segments", "-s", help="Road-type zones (default: DATA/segments.geojson if it exists)."
+    ),
+]
+
+
+@app.command()
+@user_errors
+def render(
+    drive: DriveArgument,
+    out: Annotated[Path, typer.Option("--out", "-o", help="MP4 file to write.")],
+    from_s: Annotated[
+        float | None, typer.Option("--from", help="Start, seconds since the drive's start.")
+    ] = None,
+    to_s: Annotated[
+        float | None, typer.Option("--to", help="End, seconds since the drive's start.")
+    ] = None,
+    scale: PlaybackScale = None,
+    width: Annotated[int, typer.Option(min=64, help="Width of the video in pixels.")] = 960,
+    profiles: PlaybackProfiles = None,
+    segments: PlaybackSegments = None,
+    config: ConfigOption = None,
+) -> None:
+    """Render a span of a drive to an MP4 playback video.
+
+    The front camera at the extraction's rate with person boxes, the 3D matches' lidar
+    points (range, z-score) and the road type; below, a strip chart of the speeds.
+    """
+    import sys
+
+    from csc.playback.inputs import load_drive_view
+    from csc.playback.progress import frame_progress
+    from csc.playback.render import render_drive
+
+    view = load_drive_view(
+        drive, config_mod.load(config), scale, profiles_dir=profiles, segments_path=segments
+    )
+    for note in view.notes:
+        typer.echo(f"note: {note}", err=True)
+    with frame_progress(sys.stderr, view.name) as progress:
+        result = render_drive(view, out, from_s=from_s, to_s=to_s, width=width, progress=progress)
+    typer.echo(
+        f"wrote {result.path}: {result.frames} frames {result.width}x{result.height} at "
+        f"{result.fps:g} fps ({result.video_s:.1f} s of drive) in {result.seconds:.1f} s, "
+        f"{result.realtime:.1f}x real time"
+    )
+    if result.missing_frames:
+        typer.echo(f"note: {result.missing_frames} frames not found in the bag: drawn black")
+
+
+@app.command()
+@user_errors
+def export(
+    drive: DriveArgument,
+    mcap: Annotated[Path, typer.Option("--mcap", help="MCAP file to write.")],
+    scale: PlaybackScale = None,
+    images: Annotated[
+        bool,
+        typer.Option(
+            "--images",
+            help="Also write the extracted camera frames (JPEG), for bags without images "
+            "(the USyd layout keeps them in a video Foxglove cannot read).",
+        ),
+    ] = False,
+    profiles: PlaybackProfiles = None,
+    segments: PlaybackSegments = None,
+    config: ConfigOption = None,
+) -> None:
+    """Write a drive's controller view as an MCAP to open in Foxglove beside the bag.
+
+    Person boxes, 3D pedestrians, the road type and the layers' speeds, in Foxglove's
+    schemas.
+    """
+    from csc.playback.export import export_drive
+    from csc.playback.inputs import load_drive_view
+
+    view = load_drive_view(
+        drive, config_mod.load(config), scale, profiles_dir=profiles, segments_path=segments
+    )
+    for note in view.notes:
+        typer.echo(f"note: {note}", err=True)
+    result = export_drive(view, mcap, images=images)
+    topics = ", ".join(f"{topic} ({n})" for topic, n in result.messages.items())
+    typer.echo(f"wrote {result.path}: {topics}; open it in Foxglove beside {view.bag}")
+
+
+# --- end playback -------------------------------------------------------------------------------
 
 
 def main() -> None:

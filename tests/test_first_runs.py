@@ -156,7 +156,8 @@ def test_a_synth_drive_replayed_as_written_then_run_whole(tmp_path: Path) -> Non
     [
         [],
         ["inspect"], ["extract"], ["synth"], ["profile"], ["replay"], ["figures"], ["run"],
-        ["demo"], ["detect"], ["config", "dump"], ["config", "check"], ["models", "fetch"],
+        ["demo"], ["detect"], ["render"], ["export"], ["repair"], ["config", "dump"],
+        ["config", "check"], ["models", "fetch"],
         ["models", "list"], ["segments", "show"],
     ],
 )  # fmt: skip

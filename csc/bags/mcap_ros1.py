@@ -185,8 +185,11 @@ class Ros1McapSource:
         return counts
 
     # -- the one pass ---------------------------------------------------------------------
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
-        """The messages of `topics`, in log-time order, in one pass.
+    def messages(
+        self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[RawMessage]:
+        """The messages of `topics`, in log-time order, in one pass (with `start_ns` /
+        `stop_ns`, only those in that span of log time).
 
         Chunks are decompressed ahead by reader threads while one is read out. Raises
         McapFormatError for a chunk that is cut short, fails its CRC or does not decompress.
@@ -194,6 +197,16 @@ class Ros1McapSource:
         wanted = {cid for cid, ch in self._channels.items() if ch.topic in topics}
         if not wanted:
             return
+        if start_ns is not None or stop_ns is not None:
+            lo, hi = start_ns or 0, stop_ns if stop_ns is not None else 1 << 64
+            for message in self._messages(wanted, lo, hi):
+                if lo <= message[2] < hi:
+                    yield message
+            return
+        yield from self._messages(wanted, 0, 1 << 64)
+
+    def _messages(self, wanted: set[int], lo_ns: int, hi_ns: int) -> Iterator[RawMessage]:
+        """The wanted channels' messages from the chunks that overlap [LO_NS, HI_NS)."""
         if not self._chunks:  # `mcap convert --chunked=false`: messages in the data section
             yield from self._scan(wanted)
             return
@@ -201,7 +214,9 @@ class Ros1McapSource:
             chunk
             for chunk in self._chunks
             # a chunk without message indexes may hold any channel
-            if not chunk.message_index_offsets or wanted & chunk.message_index_offsets.keys()
+            if (not chunk.message_index_offsets or wanted & chunk.message_index_offsets.keys())
+            and chunk.message_end_time >= lo_ns
+            and chunk.message_start_time < hi_ns
         ]
         # The merge opens the chunks in this order (by start time): while one is read out,
         # the reading threads decompress the next ones (the codecs release the GIL).

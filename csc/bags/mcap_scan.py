@@ -28,7 +28,7 @@ from typing import Any
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from csc.bags.mcap_ros1 import MAGIC, McapFormatError, _decompress
-from csc.bags.recovery import Recovery, merge_chunks
+from csc.bags.recovery import Recovery, in_span, merge_chunks
 from csc.bags.source import RawMessage, TopicInfo, normalise_type
 
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = range(1, 8)
@@ -300,7 +300,6 @@ class McapScanSource:
         channels = self.channels
 
         def messages(segment: Segment, data: bytes) -> list[tuple[int, Any]]:
-            """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes)."""
             view = memoryview(data)
             out: list[tuple[int, Any]] = []
             for op, start, end in records(view):
@@ -321,14 +320,20 @@ class McapScanSource:
 
         yield from merge_chunks(segments, lambda s: s.start_ns, self._read, messages)
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
-        """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes)."""
+    def messages(
+        self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[RawMessage]:
+        """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes); with
+        START_NS / STOP_NS only those in that span of log time."""
         cids = [cid for cid, ch in self.channels.items() if ch.topic in topics]
         if not cids:
             return
         types = self._types
-        for channel, log_time, _, data in self.raw_messages(cids):
-            yield channel.topic, types[channel.id], log_time, data
+        every = (
+            (channel.topic, types[channel.id], log_time, data)
+            for channel, log_time, _, data in self.raw_messages(cids)
+        )
+        yield from in_span(every, start_ns, stop_ns)
 
     def deserialize(self, data: Any, msgtype: str) -> Any:
         """The message object of one raw message DATA of type MSGTYPE."""

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import heapq
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TypeVar
+
+from csc.bags.source import RawMessage
 
 READERS = 2  # threads decompressing the chunks ahead of the one read out
 
@@ -96,3 +98,16 @@ def merge_chunks(
                 yield message
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def in_span(
+    messages: Iterable[RawMessage], start_ns: int | None, stop_ns: int | None
+) -> Iterator[RawMessage]:
+    """The time-ordered MESSAGES with log times in [START_NS, STOP_NS) (None: unbounded);
+    stops reading at the first message past the span."""
+    for message in messages:
+        t_ns = message[2]
+        if stop_ns is not None and t_ns >= stop_ns:
+            return
+        if start_ns is None or t_ns >= start_ns:
+            yield message

@@ -33,7 +33,7 @@ from typing import Any
 import lz4.frame
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from csc.bags.recovery import Recovery, merge_chunks
+from csc.bags.recovery import Recovery, in_span, merge_chunks
 from csc.bags.source import RawMessage, TopicInfo, normalise_type
 
 MAGIC = b"#ROSBAG V2.0\n"
@@ -353,7 +353,6 @@ class Ros1ScanSource:
         connections = self.connections
 
         def messages(chunk: Chunk, data: bytes) -> list[tuple[int, Any]]:
-            """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes)."""
             view = memoryview(data)
             out: list[tuple[int, Any]] = []
             for op, fields, start, end in chunk_records(data):
@@ -367,13 +366,18 @@ class Ros1ScanSource:
 
         yield from merge_chunks(chunks, lambda c: c.start_ns, self._read, messages)
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
-        """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes)."""
+    def messages(
+        self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[RawMessage]:
+        """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes); with
+        START_NS / STOP_NS only those in that span of log time."""
         conns = [c.id for c in self.connections.values() if c.topic in topics]
         if not conns:
             return
-        for conn, t_ns, data in self.raw_messages(conns):
-            yield conn.topic, conn.msgtype, t_ns, data
+        every = (
+            (conn.topic, conn.msgtype, t_ns, data) for conn, t_ns, data in self.raw_messages(conns)
+        )
+        yield from in_span(every, start_ns, stop_ns)
 
     def deserialize(self, data: Any, msgtype: str) -> Any:
         """The message object of one raw message DATA of type MSGTYPE."""

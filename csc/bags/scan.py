@@ -135,10 +135,17 @@ class SqliteScanSource:
         except sqlite3.DatabaseError:
             pass  # an older bag (no definitions): the store's own types
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
-        """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes)."""
+    def messages(
+        self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[RawMessage]:
+        """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes); with
+        START_NS / STOP_NS only those in that span of log time."""
         wanted = [tid for tid, (name, _) in self._topics.items() if name in topics]
         keep = np.isin(self._topic_ids, wanted)
+        if start_ns is not None:
+            keep &= self._times >= start_ns
+        if stop_ns is not None:
+            keep &= self._times < stop_ns
         ids, times, tids = self._ids[keep], self._times[keep], self._topic_ids[keep]
         batch = 512
         for k in range(0, len(ids), batch):
@@ -223,11 +230,16 @@ class FilesSource:
             sum(p.file_bytes for p in parts if p is not None),
         )
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
-        """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes)."""
+    def messages(
+        self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[RawMessage]:
+        """The raw messages of TOPICS in time order: (topic, type, time in ns, bytes); with
+        START_NS / STOP_NS only those in that span of log time."""
 
         def tagged(k: int, source: MessageSource) -> Iterator[RawMessage]:
-            for topic, msgtype, t_ns, data in source.messages(topics):
+            for topic, msgtype, t_ns, data in source.messages(
+                topics, start_ns=start_ns, stop_ns=stop_ns
+            ):
                 yield topic, msgtype, t_ns, (k, data)
 
         streams = [tagged(k, s) for k, s in enumerate(self._sources)]
