@@ -44,13 +44,20 @@ def remove_stale(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """A temporary path to write; renamed to PATH when the block ends without error."""
+def atomic_path(path: Path, *, sync: bool = False) -> Iterator[Path]:
+    """A temporary path to write; renamed to PATH when the block ends without error.
+
+    SYNC flushes the file to disk before the rename (for the tables and manifests a rerun
+    trusts after a crash).
+    """
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         remove_stale(path)
         yield tmp
+        if sync:
+            with tmp.open("rb+") as handle:
+                os.fsync(handle.fileno())
         tmp.replace(path)
     except OSError as err:  # unwritable folder, full disk, file size limit
         raise WriteError(
@@ -62,9 +69,11 @@ def atomic_path(path: Path) -> Iterator[Path]:
             tmp.unlink(missing_ok=True)
 
 
-def write_text(path: Path, text: str) -> Path:
-    """Write TEXT (UTF-8) to PATH atomically and return PATH; WriteError if it cannot be written."""
-    with atomic_path(path) as tmp:
+def write_text(path: Path, text: str, *, sync: bool = False) -> Path:
+    """Write TEXT (UTF-8) to PATH atomically and return PATH; WriteError if it cannot be written.
+
+    SYNC: flushed to disk before the rename (see atomic_path)."""
+    with atomic_path(path, sync=sync) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return path
 

@@ -34,6 +34,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from csc.atomic import atomic_path
 from csc.errors import CscError
 
 ODOMETRY = "odometry.parquet"
@@ -201,25 +202,10 @@ def _write_synced(tmp: Path, write: Callable[[Path], object]) -> None:
         os.fsync(handle.fileno())
 
 
-def write_atomic(path: Path, write: Callable[[Path], object]) -> None:
-    """Write `path` through a temporary file beside it, flushed and renamed into place.
-
-    A reader (or a rerun after a crash) sees the old file or the new one, never half of one.
-    """
-    tmp = _tmp(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        _write_synced(tmp, write)
-        tmp.replace(path)
-    except OSError as err:
-        raise _cannot_write(path, err) from None
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def write_table(path: Path, table: pa.Table) -> None:
-    """One parquet table, atomically."""
-    write_atomic(path, lambda tmp: pq.write_table(table, tmp))
+    """One parquet table, atomically and flushed to disk (csc.atomic)."""
+    with atomic_path(path, sync=True) as tmp:
+        pq.write_table(table, tmp)
 
 
 def _write_parquet(table: pa.Table, path: Path) -> None:

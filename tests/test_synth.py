@@ -26,9 +26,9 @@ from csc.bags.records import (
 )
 from csc.cli import app
 from csc.config import Config
+from csc.segments import RoadType
 from csc.synth import SynthError, SynthParams, SynthResult, synthesize
 from csc.synth.driver import Driver, DriverParams, person_limit_mps, table_kph
-from csc.synth.route import RoadType
 
 SHARED_START_M = 440.0  # in Science Road, the shared space
 

@@ -8,6 +8,7 @@ ROS1, a `.mcap` whose header names the `ros1` profile ROS1-profile MCAP, other `
 
 from __future__ import annotations
 
+import glob
 from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,6 @@ from pathlib import Path
 from csc.bags import usyd
 from csc.bags.drive import Drive, RosbagDrive, is_ros1_bag, is_ros1_mcap
 from csc.bags.records import Role
-from csc.bags.usyd import glob_escape
 from csc.config import Config
 from csc.errors import BagError
 
@@ -28,7 +28,7 @@ def _is_ros2_folder(path: Path) -> bool:
         return False
     if (path / "metadata.yaml").is_file():
         return True
-    files = [p for p in path.glob(f"{glob_escape(path.name)}*") if p.suffix in (".mcap", ".db3")]
+    files = [p for p in path.glob(f"{glob.escape(path.name)}*") if p.suffix in (".mcap", ".db3")]
     return bool(files) and all(
         p.stem == path.name or p.stem.removeprefix(path.name + "_").isdigit() for p in files
     )

@@ -15,6 +15,7 @@ camera clock is already ROS time and `camera_timestamp` is used as it is. A fram
 
 from __future__ import annotations
 
+import glob
 import re
 from collections.abc import Collection
 from pathlib import Path
@@ -35,15 +36,10 @@ def find_videos(bag: Path, suffix: str = ".h264") -> dict[str, Path]:
     folders = [bag.parent] + ([bag] if bag.is_dir() else [])
     videos: dict[str, Path] = {}
     for folder in folders:
-        for candidate in sorted(folder.glob(f"{glob_escape(stem)}*{suffix}")):
+        for candidate in sorted(folder.glob(f"{glob.escape(stem)}*{suffix}")):
             if match := pattern.match(candidate.name):
                 videos.setdefault(match["cam"], candidate)
     return videos
-
-
-def glob_escape(text: str) -> str:
-    """`text` with the glob metacharacters `[`, `]`, `*`, `?` bracketed, to match literally."""
-    return re.sub(r"([\[\]*?])", r"[\1]", text)
 
 
 def detect(path: Path, config: Config) -> bool:

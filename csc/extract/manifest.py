@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from csc import __version__
+from csc.atomic import write_text
 from csc.bags.usyd import find_videos
 from csc.config import Config, camera_name
-from csc.tables import INCOMPLETE, MANIFEST, TABLES, write_atomic
+from csc.tables import INCOMPLETE, MANIFEST, TABLES
 
 MIB = 1 << 20
 KEY_FIELDS = ("csc_version", "inputs", "config", "detector")
@@ -101,4 +102,4 @@ def is_current(folder: Path, key: Mapping[str, Any]) -> dict[str, Any] | None:
 def write(folder: Path, manifest: Mapping[str, Any]) -> None:
     """Write MANIFEST as FOLDER's `manifest.json`, atomically; DataError if it cannot be written."""
     text = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
-    write_atomic(folder / MANIFEST, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    write_text(folder / MANIFEST, text, sync=True)

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from csc.synth.route import RoadType, Route
+from csc.segments import RoadType
+from csc.synth.route import Route
 from csc.units import MPS_TO_KPH
 
 PAPER_TABLE_KPH: dict[RoadType, tuple[float, float, float, float]] = {

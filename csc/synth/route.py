@@ -11,24 +11,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import StrEnum
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from csc.segments import RoadType
 from csc.units import MPS_TO_KPH
 
 F64 = npt.NDArray[np.float64]
-
-
-class RoadType(StrEnum):
-    """The road types of the loop, the same values as csc.segments.RoadType."""
-
-    SHARED = "shared"
-    SEMI_SHARED = "semi-shared"
-    REGULAR = "regular"
-    EXCLUDE = "exclude"
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,9 @@ import pyarrow.parquet as pq
 import shapely
 from shapely.geometry import LineString, mapping
 
+from csc.segments import RoadType
 from csc.synth.geo import to_lat_lon
-from csc.synth.route import RoadType, Route
+from csc.synth.route import Route
 
 FRAMES_SCHEMA = pa.schema(
     [
