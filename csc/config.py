@@ -566,7 +566,7 @@ def dump(config: Config | None = None) -> str:
     """The config as commented TOML that `load` reads back unchanged."""
     config = config or Config()
     lines = [
-        "# csc config. Every key is optional; the values below are the defaults.",
+        "# csc config; every key is optional (csc config dump --sources: where values come from)",
         "# Use it with: csc <command> --config csc.toml",
     ]
     for section in dataclasses.fields(config):
