@@ -156,20 +156,25 @@ def bare_odometry(bag: Path) -> list[tuple[float, ...]]:
                 msg = reader.deserialize(data, conn.msgtype)
             except Exception:
                 continue
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            tw = msg.twist.twist
-            t_s = t_ns * 1e-9
-            row = (
-                stamp if stamp > 0 else t_s,
-                t_s,
-                float(tw.linear.x),
-                float(tw.angular.z),
-                float(msg.pose.pose.position.x),
-                float(msg.pose.pose.position.y),
-            )
+            row = _odometry_row(msg, t_ns)
             if math.isfinite(row[0] + row[2] + row[3]):
                 rows.append(row)
     return sorted(rows, key=lambda row: row[0])
+
+
+def _odometry_row(msg: Any, t_ns: int) -> tuple[float, ...]:
+    """(stamp or receive time, receive time, speed, yaw rate, x, y) of an Odometry message."""
+    stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    tw = msg.twist.twist
+    t_s = t_ns * 1e-9
+    return (
+        stamp if stamp > 0 else t_s,
+        t_s,
+        float(tw.linear.x),
+        float(tw.angular.z),
+        float(msg.pose.pose.position.x),
+        float(msg.pose.pose.position.y),
+    )
 
 
 def _odometry_rows(messages: list[tuple[str, int, Any]], ros1: bool) -> list[tuple[float, ...]]:
@@ -186,17 +191,7 @@ def _odometry_rows(messages: list[tuple[str, int, Any]], ros1: bool) -> list[tup
             msg = deserialize(bytes(data), "nav_msgs/msg/Odometry")
         except Exception:
             continue
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        tw = msg.twist.twist
-        t_s = t_ns * 1e-9
-        row = (
-            stamp if stamp > 0 else t_s,
-            t_s,
-            float(tw.linear.x),
-            float(tw.angular.z),
-            float(msg.pose.pose.position.x),
-            float(msg.pose.pose.position.y),
-        )
+        row = _odometry_row(msg, t_ns)
         if math.isfinite(row[0] + row[2] + row[3]):
             rows.append(row)
     return sorted(rows, key=lambda row: row[0])

@@ -39,7 +39,7 @@ from mcap.reader import SeekingReader
 from mcap.records import ChunkIndex
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from csc.bags.source import RawMessage, TopicInfo, normalise_type
+from csc.bags.source import RawMessage, normalise_type, topics_of
 
 MAGIC = b"\x89MCAP0\r\n"
 READERS = 2  # threads reading and decompressing the chunks ahead of the one read out
@@ -137,14 +137,8 @@ class Ros1McapSource:
             else:  # no type of the typestore: its messages are skipped as undeserialisable
                 self._types[cid] = f"{channel.message_encoding}:{name}"
         counts = self._counts(summary.statistics, self._chunks)
-        by_topic: dict[str, list[int]] = {}
-        for cid, channel in sorted(self._channels.items()):
-            by_topic.setdefault(channel.topic, []).append(cid)
-        self.topics = {}
-        for topic, cids in sorted(by_topic.items()):
-            types = {self._types[c].rsplit(":", 1)[-1] for c in cids}
-            msgtype = types.pop() if len(types) == 1 else "?"
-            self.topics[topic] = TopicInfo(topic, msgtype, sum(counts[c] for c in cids))
+        channel_topics = {cid: ch.topic for cid, ch in self._channels.items()}
+        self.topics = topics_of(channel_topics, self._types, counts)
         stats = summary.statistics
         if stats is not None and stats.message_count:
             self.start_s = stats.message_start_time * 1e-9

@@ -29,7 +29,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 
 from csc.bags.mcap_ros1 import MAGIC, McapFormatError, _decompress
 from csc.bags.recovery import Recovery, in_span, merge_chunks
-from csc.bags.source import RawMessage, TopicInfo, normalise_type
+from csc.bags.source import RawMessage, normalise_type, topics_of
 
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = range(1, 8)
 OP_DATA_END = 0x0F
@@ -252,14 +252,8 @@ class McapScanSource:
         typestore = get_typestore(Stores.EMPTY)
         typestore.register(defs)
         self._deserialize = typestore.deserialize_ros1 if ros1 else typestore.deserialize_cdr
-        by_topic: dict[str, list[int]] = {}
-        for cid, channel in sorted(self.channels.items()):
-            by_topic.setdefault(channel.topic, []).append(cid)
-        self.topics = {}
-        for topic, cids in sorted(by_topic.items()):
-            types = {self._types[c].rsplit(":", 1)[-1] for c in cids}
-            msgtype = types.pop() if len(types) == 1 else "?"
-            self.topics[topic] = TopicInfo(topic, msgtype, sum(counts[c] for c in cids))
+        channel_topics = {cid: ch.topic for cid, ch in self.channels.items()}
+        self.topics = topics_of(channel_topics, self._types, counts)
         timed = [s for s in self.segments if sum(s.counts.values())]
         self.start_s = min(s.start_ns for s in timed) * 1e-9 if timed else 0.0
         self.end_s = max(s.end_ns for s in timed) * 1e-9 if timed else 0.0

@@ -9,7 +9,7 @@ where the file says `pkg/Type` (ROS1 names, Foxglove's writers).
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterator
+from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -111,3 +111,22 @@ class RosbagsSource:
         """Close the reader (again is fine)."""
         if self._reader.stack is not None:
             self._reader.close()
+
+
+def topics_of(
+    channel_topics: Mapping[int, str], types: Mapping[int, str], counts: Mapping[int, int]
+) -> dict[str, TopicInfo]:
+    """Each topic of an MCAP's channels (id -> topic) with its type and message count.
+
+    TYPES maps a channel to its type (`encoding:name` where csc cannot read it); a topic
+    whose channels disagree on the type has type `?`.
+    """
+    by_topic: dict[str, list[int]] = {}
+    for cid, topic in sorted(channel_topics.items()):
+        by_topic.setdefault(topic, []).append(cid)
+    out = {}
+    for topic, cids in sorted(by_topic.items()):
+        names = {types[c].rsplit(":", 1)[-1] for c in cids}
+        msgtype = names.pop() if len(names) == 1 else "?"
+        out[topic] = TopicInfo(topic, msgtype, sum(counts.get(c, 0) for c in cids))
+    return out
