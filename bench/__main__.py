@@ -15,6 +15,7 @@ BENCHMARKS = (
     "synth",
     "detect",
     "extract",
+    "cluster",
     "fusion",
     "pedestrians",
     "profile",

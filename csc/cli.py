@@ -37,7 +37,7 @@ ConfigOption = Annotated[
     typer.Option(
         "--config",
         "-c",
-        help="TOML config file (default: $CSC_CONFIG, else ./csc.toml; see csc config dump).",
+        help="TOML config (else $CSC_CONFIG, ./csc.toml).",
     ),
 ]
 
@@ -272,37 +272,34 @@ def detect(
 @user_errors
 def extract(
     paths: Annotated[list[Path], typer.Argument(help="Bags or folders (searched recursively).")],
-    out: Annotated[
-        Path, typer.Option("--out", "-o", help="Output folder: one subfolder per drive.")
-    ] = Path("data"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="One subfolder per drive.")] = Path(
+        "data"
+    ),
     config: ConfigOption = None,
-    model: Annotated[
-        str | None, typer.Option(help="yolov3-tiny (fetched) or yolov3 (with --weights, --cfg).")
-    ] = None,
+    model: Annotated[str | None, typer.Option(help="yolov3-tiny or yolov3.")] = None,
     weights: Annotated[Path | None, typer.Option(help="Darknet .weights file.")] = None,
     cfg: Annotated[Path | None, typer.Option(help="Darknet .cfg file.")] = None,
     camera_hz: Annotated[
-        float | None, typer.Option("--camera-hz", help="Frames per second fed to the detector.")
+        float | None, typer.Option("--camera-hz", help="Detector frames/s.")
     ] = None,
     device: Annotated[str | None, typer.Option(help="cpu or cuda.")] = None,
-    workers: Annotated[int, typer.Option(min=1, help="Drives extracted in parallel.")] = 1,
+    workers: Annotated[int, typer.Option(min=1, help="Drives in parallel.")] = 1,
     scheduler: Annotated[
         str | None,
-        typer.Option(help="Run on this Dask scheduler (e.g. tcp://host:8786) instead."),
+        typer.Option(help="Dask scheduler address."),
     ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Redo drives that are up to date.")
-    ] = False,
+    threads_per_drive: Annotated[
+        int | None,
+        typer.Option(min=1, help="torch/OpenCV/decoder threads."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Redo up-to-date drives.")] = False,
     no_detect: Annotated[
-        bool, typer.Option("--no-detect", help="List the frames without detecting persons.")
+        bool, typer.Option("--no-detect", help="Frames only, no detector.")
     ] = False,
 ) -> None:
-    """Read each drive once into tables under OUT/<drive>/.
+    """Read each drive once into tables under OUT/<drive>/ (docs/tables.md).
 
-    Odometry, frames, person boxes and 3D pedestrians (docs/tables.md).
-
-    A drive whose manifest.json matches its inputs, config and csc version is skipped.
-    A drive that fails is reported and the others go on; the exit status is then 1.
+    Up-to-date drives are skipped; a drive that fails is reported, the others go on (exit 1).
     """
     import dataclasses
     import sys
@@ -318,7 +315,9 @@ def extract(
     detector = dataclasses.replace(cfg_.detector, **{k: getattr(checked, k) for k in overrides})
     extract_cfg = dataclasses.replace(cfg_.extract, detect=cfg_.extract.detect and not no_detect)
     cfg_ = dataclasses.replace(cfg_, detector=detector, extract=extract_cfg)
-    options = ExtractOptions(force=force, weights=weights, cfg=cfg)
+    options = ExtractOptions(
+        force=force, weights=weights, cfg=cfg, threads_per_drive=threads_per_drive
+    )
     results = extract_drives(
         paths,
         out=out,

@@ -26,6 +26,15 @@ class DecodedFrame:
     error: str | None = None
 
 
+_DECODER_THREADS = [0]  # 0: FFmpeg picks (as many as the machine's cores)
+
+
+def set_decoder_threads(threads: int) -> None:
+    """Decode videos opened from now on in this process with THREADS threads (0: FFmpeg's
+    choice); csc.extract.threads sets it from the drive's thread budget."""
+    _DECODER_THREADS[0] = max(0, int(threads))
+
+
 def _frames(path: Path) -> Generator[DecodedFrame, None, None]:
     try:
         container = av.open(str(path), mode="r")
@@ -36,6 +45,8 @@ def _frames(path: Path) -> Generator[DecodedFrame, None, None]:
             raise VideoError(f"{path}: holds no video stream")
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
+        if _DECODER_THREADS[0]:
+            stream.codec_context.thread_count = _DECODER_THREADS[0]
         index = 0
         packets = container.demux(stream)
         while True:

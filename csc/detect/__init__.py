@@ -14,7 +14,14 @@ from csc.detect.detections import Detections
 if TYPE_CHECKING:
     from csc.detect.detector import Detector, load_detector
 
-__all__ = ["Detections", "Detector", "load_detector"]
+__all__ = ["Detections", "Detector", "load_detector", "set_threads"]
+
+
+def set_threads(threads: int) -> None:
+    """Run torch's CPU kernels in this process with THREADS intra-op threads."""
+    torch: Any = importlib.import_module("torch")
+    if torch.get_num_threads() != threads:
+        torch.set_num_threads(threads)
 
 
 def __getattr__(name: str) -> Any:

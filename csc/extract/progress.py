@@ -188,6 +188,8 @@ def print_summary(results: Sequence[DriveResult], stream: TextIO) -> None:
     """The summary table, then one line per failed drive saying why."""
     console = Console(file=stream, width=None if stream.isatty() else 160, highlight=False)
     console.print(summary_table(results))
+    for budget in sorted({r.threads for r in results if r.threads}):
+        console.print(f"threads: {budget}", soft_wrap=True)
     for r in results:
         if r.status == FAILED:
             console.print(f"failed: {r.drive}: {r.error}", soft_wrap=True)

@@ -38,6 +38,7 @@ class DriveResult:
     scans: int = 0
     seconds: float = 0.0
     recovered: bool = False  # read from a bag cut short or never indexed, as far as valid
+    threads: str = ""  # the thread budget it ran with (csc.extract.threads), when extracted
 
 
 class Sink(Protocol):

@@ -38,6 +38,7 @@ from csc.extract.pipeline import DriveOutput, FrameDetector, extract_drive
 from csc.extract.progress import View
 from csc.extract.report import DONE, FAILED, SKIPPED, DriveResult, Reporter, Sink
 from csc.extract.scans import ScanStage, ScanStageFactory
+from csc.extract.threads import ThreadBudget, apply_budget, dask_worker, thread_budget
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +68,8 @@ class ExtractOptions:
 
     `detector` builds the detector once per worker process (default: csc.detect's YOLOv3
     from `weights` and `cfg`, or the fetched model of `[detector] model`); `scan_stage`
-    builds the per-drive 3D-pedestrian stage (see csc.extract.scans).
+    builds the per-drive 3D-pedestrian stage (see csc.extract.scans); `threads_per_drive`
+    overrides the thread budget (csc.extract.threads).
     """
 
     force: bool = False
@@ -75,6 +77,7 @@ class ExtractOptions:
     cfg: Path | None = None
     detector: DetectorFactory | None = None
     scan_stage: ScanStageFactory | None = None
+    threads_per_drive: int | None = None
 
     def detector_factory(self) -> DetectorFactory:
         """The factory given, else YOLOv3 from `weights` and `cfg`."""
@@ -129,7 +132,9 @@ def _scan_stage(options: ExtractOptions, config: Config) -> ScanStage | None:
     return None
 
 
-def _manifest(task: DriveTask, key: dict[str, Any], out: DriveOutput) -> dict[str, Any]:
+def _manifest(
+    task: DriveTask, key: dict[str, Any], out: DriveOutput, budget: ThreadBudget
+) -> dict[str, Any]:
     return {
         **key,
         "drive": out.name,
@@ -146,12 +151,19 @@ def _manifest(task: DriveTask, key: dict[str, Any], out: DriveOutput) -> dict[st
         "tables": out.tables,
         "recovered": out.recovered,
         "timings": vars(out.timings),
+        "threads": {"per_drive": budget.threads, "source": budget.source},
         "extracted_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
 
 
 def _result_from(task: DriveTask, data: dict[str, Any], status: str) -> DriveResult:
     counts = data.get("counts", {})
+    recorded = data.get("threads")
+    budget = (
+        ThreadBudget(int(recorded["per_drive"]), str(recorded["source"]))
+        if isinstance(recorded, dict) and {"per_drive", "source"} <= set(recorded)
+        else None
+    )
     return DriveResult(
         drive=drive_name(task.path),
         path=str(task.path),
@@ -162,6 +174,7 @@ def _result_from(task: DriveTask, data: dict[str, Any], status: str) -> DriveRes
         scans=int(counts.get("scans", 0)),
         seconds=float(data.get("timings", {}).get("total_s", 0.0)),
         recovered=bool(data.get("recovered")),
+        threads=budget.describe() if status == DONE and budget else "",
     )
 
 
@@ -196,8 +209,19 @@ def drive_lock(folder: Path) -> Iterator[None]:
 
 
 def _extract(task: DriveTask, reporter: Reporter) -> DriveResult:
-    with drive_lock(task.folder):
-        return _extract_locked(task, reporter)
+    worker = dask_worker()
+    if worker is not None and not task.path.exists():
+        raise ExtractError(
+            f"{task.path}: not found on Dask worker {worker.address}; every worker must see "
+            "the bags at the path given (a shared filesystem, mounted alike)"
+        )
+    try:
+        with drive_lock(task.folder):
+            return _extract_locked(task, reporter)
+    except ExtractError as err:
+        if worker is None:
+            raise
+        raise ExtractError(f"{err} (on Dask worker {worker.address})") from None
 
 
 def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
@@ -211,6 +235,8 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
     if not options.force and (current := manifest.is_current(task.folder, key)):
         return _result_from(task, current, SKIPPED)
     reporter(0.0)
+    budget = thread_budget(options.threads_per_drive)
+    apply_budget(budget, torch=config.extract.detect)
     detector = _detector(options, config.detector) if config.extract.detect else None
     scan_stage = _scan_stage(options, config)
     out = extract_drive(
@@ -221,7 +247,7 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
         scan_stage=scan_stage,
         progress=reporter,
     )
-    data = _manifest(task, key, out)
+    data = _manifest(task, key, out, budget)
     tables.mark_complete(task.folder)  # every table is in place; the manifest seals them
     manifest.write(task.folder, data)
     return _result_from(task, data, DONE)

@@ -1,0 +1,175 @@
+"""Benchmark of `csc extract --scheduler` on a real Dask cluster of this machine.
+
+A real `dask scheduler` and `dask worker --nthreads 1` processes (no nanny), extracting
+synthetic USyd drives with YOLOv3-tiny at camera_hz 5 and the fusion stage on:
+
+* one worker at one thread per drive (`--threads-per-drive 1`) on 2 and on 4 drives, and
+  at its own budget (both cores of this machine) on 2;
+* two workers (the budget gives each drive 1 thread, pinned to its own CPU) on 2 and 4;
+* the local `--workers 2` pool on the same 2 drives.
+
+Times count from the first task's start (the cluster is up and its workers connected; each
+worker loads the detector in its first task, as a local pool worker does). Targets: two
+workers >= 1.6x one worker and >= 0.95x the local pool; on 4 drives the speed-up within
+10 % of the 2-drive one. The drives (`--seconds` long, default 20) are written once into
+`.bench/cluster/`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from csc.config import Config
+from csc.extract import ExtractOptions, extract_drives
+from csc.synth import SynthParams, synthesize
+
+ROOT = Path(__file__).resolve().parents[1]
+CACHE = ROOT / ".bench" / "cluster"
+
+
+def bags(seconds: float, n: int) -> list[Path]:
+    """N synthetic USyd drives of SECONDS each (cached), each in its own week folder."""
+    out = []
+    for k in range(n):
+        week = CACHE / f"{seconds:g}s" / f"Week{k + 1}"
+        done = week / ".done"
+        if not done.is_file():
+            shutil.rmtree(week, ignore_errors=True)
+            stem = f"2018-03-{22 + k:02d}-10-00-00_Dataset_year"
+            synthesize(
+                week,
+                minutes=seconds / 60,
+                seed=100 + k,
+                params=SynthParams(stem=stem, start_m=150.0 * k),
+            )
+            done.touch()
+        out.append(week)
+    return out
+
+
+@contextmanager
+def cluster(workers: int) -> Iterator[str]:
+    """A `dask scheduler` and WORKERS `dask worker --nthreads 1 --no-nanny` processes."""
+    folder = CACHE / "run"
+    folder.mkdir(parents=True, exist_ok=True)
+    scheduler_file = folder / "scheduler.json"
+    scheduler_file.unlink(missing_ok=True)
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    procs = [
+        subprocess.Popen(
+            [*dask, "--scheduler-file", str(scheduler_file), "--no-dashboard", "--port", "0"],
+            **quiet,  # type: ignore[call-overload]
+        )
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())["address"]
+        worker = [sys.executable, "-m", "distributed.cli.dask_worker", address]
+        for _ in range(workers):
+            procs.append(
+                subprocess.Popen(
+                    [*worker, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+                    **quiet,  # type: ignore[call-overload]
+                )
+            )
+        distributed: Any = importlib.import_module("distributed")
+        with distributed.Client(address, timeout="30s") as client:
+            client.wait_for_workers(workers, timeout=60)
+        yield address
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:  # a worker still closing: it holds nothing
+                proc.kill()
+                proc.wait()
+
+
+def extract_seconds(
+    drives: Sequence[Path],
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    threads: int | None = None,
+) -> float:
+    """Seconds of one `extract_drives` over DRIVES into a fresh folder (every drive done)."""
+    out = CACHE / "out"
+    shutil.rmtree(out, ignore_errors=True)
+    start = time.perf_counter()
+    results = extract_drives(
+        list(drives),
+        out=out,
+        config=Config(),
+        options=ExtractOptions(threads_per_drive=threads),
+        workers=workers,
+        scheduler=scheduler,
+    )
+    seconds = time.perf_counter() - start
+    bad = [r for r in results if r.status != "done"]
+    if bad:
+        raise SystemExit(f"bench.cluster: {bad[0].drive}: {bad[0].status} {bad[0].error}")
+    budgets = sorted({r.threads for r in results})
+    print(f"    {len(drives)} drives, {seconds:.1f} s; {'; '.join(budgets)}", flush=True)
+    return seconds
+
+
+def run(seconds: float) -> None:
+    """Every configuration, then the ratios against the targets."""
+    two, four = bags(seconds, 2), bags(seconds, 4)
+    print(f"  drives of {seconds:g} s, YOLOv3-tiny at 5 Hz, fusion on; {os.cpu_count()} cores")
+    print("  dask, 1 worker, 1 thread per drive (--threads-per-drive 1):")
+    with cluster(1) as address:
+        one_2 = extract_seconds(two, scheduler=address, threads=1)
+        one_4 = extract_seconds(four, scheduler=address, threads=1)
+        print("  dask, 1 worker, its own budget:")
+        whole_2 = extract_seconds(two, scheduler=address)
+    print("  dask, 2 workers:")
+    with cluster(2) as address:
+        two_2 = extract_seconds(two, scheduler=address)
+        two_4 = extract_seconds(four, scheduler=address)
+    print("  local pool, --workers 2:")
+    local_2 = extract_seconds(two, workers=2)
+    speedup_2, speedup_4 = one_2 / two_2, one_4 / two_4
+    rows = (
+        ("2 workers / 1 worker, 2 drives", speedup_2, ">= 1.6", speedup_2 >= 1.6),
+        ("2 workers / local --workers 2", local_2 / two_2, ">= 0.95", local_2 / two_2 >= 0.95),
+        (
+            "2 workers / 1 worker, 4 drives",
+            speedup_4,
+            f"within 10 % of {speedup_2:.2f}",
+            abs(speedup_4 / speedup_2 - 1) <= 0.1,
+        ),
+        ("2 workers / 1 worker at its budget", whole_2 / two_2, "(no target)", True),
+    )
+    print(f"  {'ratio':<36} {'value':>6}  target")
+    for name, value, target, ok in rows:
+        print(f"  {name:<36} {value:>6.2f}  {target} {'ok' if ok else 'MISSED'}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m bench cluster [--seconds S]`."""
+    parser = argparse.ArgumentParser(prog="python -m bench cluster", description=__doc__)
+    parser.add_argument("--seconds", type=float, default=20.0, help="length of each drive")
+    args = parser.parse_args(argv)
+    run(args.seconds)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

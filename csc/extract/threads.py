@@ -1,0 +1,128 @@
+"""A drive's thread budget: how many threads torch, OpenCV and the video decoder may use.
+
+Left alone, each of them starts as many threads as the machine has cores, in every worker
+process: 8 Dask workers on a 32-core node would run 256 compute threads on 32 cores and
+fight for them. A drive task sizes the three pools from the resources it was given:
+
+* `--threads-per-drive N`, where given;
+* on a Dask worker, the cores of its machine shared out among the worker threads the
+  scheduler knows on that machine (`dask worker --nworkers 2 --nthreads 1` on 2 cores:
+  1 each);
+* in a local `--workers N` pool, the CPU the worker is pinned to (1);
+* in a single-process run, the cores the process may run on.
+
+The pools are per process, so the budget is applied per task, before its drive runs
+(`apply_budget`); the summary and the manifest report it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ThreadBudget:
+    """THREADS for each of torch, OpenCV and the video decoder, and where the number came from.
+
+    `cpus`, where set, are the CPUs the task's threads are pinned to (a Dask worker's share
+    of its machine, as a local pool worker has its own CPU).
+    """
+
+    threads: int
+    source: str
+    cpus: tuple[int, ...] = ()
+
+    def describe(self) -> str:
+        """One phrase for the summary: `1 thread (dask: 2 cores, 2 worker threads on host)`."""
+        noun = "thread" if self.threads == 1 else "threads"
+        return f"{self.threads} {noun} per drive ({self.source})"
+
+
+def _allowed_cores() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def dask_worker() -> Any | None:
+    """The Dask worker running this task, or None (distributed is never imported here)."""
+    if "distributed" not in sys.modules:
+        return None
+    distributed: Any = importlib.import_module("distributed")
+    try:
+        return distributed.get_worker()
+    except ValueError:  # not inside a worker's task
+        return None
+
+
+_FIRST_AFFINITY: list[tuple[int, ...]] = []
+
+
+def _machine_cpus() -> tuple[int, ...]:
+    """The CPUs this process could run on when first asked (before any pinning)."""
+    if not _FIRST_AFFINITY:
+        cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+        _FIRST_AFFINITY.append(tuple(sorted(cpus or range(os.cpu_count() or 1))))
+    return _FIRST_AFFINITY[0]
+
+
+def _dask_budget(worker: Any) -> ThreadBudget:
+    """The machine's cores over the worker threads the scheduler has on that machine; each
+    worker pinned to its own share of the CPUs (in the order of the workers' addresses)."""
+    cpus = _machine_cpus()
+    cores = len(cpus)
+    host = worker.address.rsplit(":", 1)[0]
+    mine = max(int(worker.state.nthreads), 1)
+    try:
+        workers = worker.client.scheduler_info()["workers"]
+        on_host = sorted(
+            (str(address), max(int(w.get("nthreads", 1)), 1))
+            for address, w in workers.items()
+            if str(address).rsplit(":", 1)[0] == host
+        )
+    except Exception:  # the scheduler's view is unavailable: this worker alone
+        on_host = []
+    if worker.address not in {a for a, _ in on_host}:
+        on_host = [(worker.address, mine)]
+    threads = sum(n for _, n in on_host)
+    per = max(1, cores // threads)
+    noun = "thread" if threads == 1 else "threads"
+    source = f"dask: {cores} cores, {threads} worker {noun} on the host"
+    if threads * per > cores or threads == 1:
+        return ThreadBudget(per, source)
+    offset = sum(n for a, n in on_host if a < worker.address) * per
+    return ThreadBudget(per, source, cpus[offset : offset + mine * per])
+
+
+def thread_budget(threads_per_drive: int | None = None) -> ThreadBudget:
+    """This task's budget (see the module docstring for the order of the sources)."""
+    if threads_per_drive is not None:
+        return ThreadBudget(threads_per_drive, "--threads-per-drive")
+    worker = dask_worker()
+    if worker is not None:
+        return _dask_budget(worker)
+    cores = _allowed_cores()
+    total = os.cpu_count() or cores
+    if cores < total:
+        return ThreadBudget(cores, f"pinned to {cores} of {total} CPUs")
+    return ThreadBudget(cores, f"{cores} cores")
+
+
+def apply_budget(budget: ThreadBudget, *, torch: bool) -> None:
+    """Size OpenCV's, the video decoder's and (with TORCH, when detecting) torch's pools."""
+    import cv2  # noqa: PLC0415  (OpenCV only when extracting)
+
+    from csc.bags.video import set_decoder_threads  # noqa: PLC0415
+
+    if budget.cpus and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, budget.cpus)  # this thread, and the drive's threads it starts
+    cv2.setNumThreads(budget.threads)
+    set_decoder_threads(budget.threads)
+    if torch:
+        from csc.detect import set_threads  # noqa: PLC0415  (torch only when detecting)
+
+        set_threads(budget.threads)
