@@ -349,9 +349,15 @@ def read_table(
         if missing:
             raise DataError(f"{path}: {kind} lacks {', '.join(missing)}; re-run csc extract")
         _check_schema(path, have, wanted)
-        arrow = pq.read_table(path, columns=wanted)
-        # numpy columns straight from arrow: a third of the time of to_pandas on 50 Hz tables
-        return pd.DataFrame({c: arrow.column(c).to_numpy() for c in wanted}, copy=False)
+        text = [c for c in wanted if _kind(have.field(c).type) == "string"]
+        arrow = pq.read_table(path, columns=wanted, read_dictionary=text)
+        # numpy columns straight from arrow (a third of the time of to_pandas on 50 Hz
+        # tables); text columns (camera, mode) as categoricals, from parquet's dictionary
+        return pd.DataFrame(
+            {c: arrow.column(c).to_pandas() if c in text else arrow.column(c).to_numpy()
+             for c in wanted},
+            copy=False,
+        )  # fmt: skip
     except FileNotFoundError:
         raise DataError(f"{path}: no {kind}; re-run `csc extract` on this drive") from None
     except (OSError, ValueError) as err:

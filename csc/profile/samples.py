@@ -10,7 +10,6 @@ negative speed (reversing) are dropped: the profile describes driving forward.
 from __future__ import annotations
 
 import numpy as np
-import numpy.typing as npt
 import pandas as pd
 
 from csc.segments import UNLABELLED, Segments, label_rows
@@ -32,15 +31,18 @@ def drive_samples(
     t_f = f["t"].to_numpy(np.float64)
     t_o = odometry["t"].to_numpy(np.float64)
     speed = join_by_time(t_f, t_o, odometry["speed_kph"].to_numpy(np.float64), max_gap_s=MAX_GAP_S)
-    lat = _column_at(t_f, odometry, "lat")
-    lon = _column_at(t_f, odometry, "lon")
+    if {"lat", "lon"} <= set(odometry.columns):  # one join for both: fixes have both or none
+        fixes = np.column_stack([odometry["lat"].to_numpy(np.float64), odometry["lon"]])
+        lat, lon = join_by_time(t_f, t_o, fixes, max_gap_s=MAX_GAP_S).T
+    else:
+        lat = lon = np.full(t_f.shape, np.nan)
     if segments is None:
         road = np.full(t_f.shape, UNLABELLED)
     else:
         road = label_rows(segments, lon, lat, t_f, drive).road_type
     out = pd.DataFrame(
         {
-            "drive": drive,
+            "drive": pd.Categorical.from_codes(np.zeros(t_f.size, np.int8), pd.Index([drive])),
             "t": t_f,
             "n_persons": f["n_persons"].to_numpy(np.int64),
             "speed_kph": speed,
@@ -52,12 +54,3 @@ def drive_samples(
     )
     keep = np.isfinite(speed) & (speed >= 0)
     return out.loc[keep].reset_index(drop=True)
-
-
-def _column_at(
-    t_query: npt.NDArray[np.float64], table: pd.DataFrame, name: str
-) -> npt.NDArray[np.float64]:
-    if name not in table:
-        return np.full(t_query.shape, np.nan)
-    t = table["t"].to_numpy(np.float64)
-    return join_by_time(t_query, t, table[name].to_numpy(np.float64), max_gap_s=MAX_GAP_S)

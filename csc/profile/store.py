@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
+from pandas.api.types import union_categoricals
 
 from csc.atomic import write_csv, write_parquet
 from csc.config import Config
@@ -17,6 +19,8 @@ from csc.profile.table import Profile, build_profile
 from csc.segments import PROFILE_ROADS, UNLABELLED, Segments
 from csc.style import save
 from csc.tables import FRAMES, ODOMETRY, extracted_drives, read_table
+
+READ_THREADS = 2  # drives read at once: decoding overlaps the other drive's numpy work
 
 
 class ProfileError(CscError):
@@ -40,20 +44,28 @@ def load_samples(data_dir: Path, segments: Segments | None, camera: str) -> pd.D
     No frame of CAMERA in any drive is a ProfileError listing the drives and the cameras
     their frames tables hold.
     """
-    parts, seen = [], {}
-    for folder in extracted_drives(data_dir):
+
+    def one(folder: Path) -> tuple[pd.DataFrame, list[str] | None]:
         frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",))
         odometry = read_table(folder / ODOMETRY, ("t", "speed_kph"), ("lat", "lon"))
-        if "camera" in frames:
-            seen[folder.name] = sorted(str(c) for c in pd.unique(frames["camera"]))
-        parts.append(drive_samples(folder.name, frames, odometry, segments, camera))
+        cams = sorted(str(c) for c in pd.unique(frames["camera"])) if "camera" in frames else None
+        return drive_samples(folder.name, frames, odometry, segments, camera), cams
+
+    folders = extracted_drives(data_dir)
+    with ThreadPoolExecutor(max_workers=min(READ_THREADS, len(folders))) as pool:
+        done = list(pool.map(one, folders))  # parquet decoding and numpy release the GIL
+    parts = [samples for samples, _ in done]
+    seen = {f.name: cams for f, (_, cams) in zip(folders, done, strict=True) if cams is not None}
     if seen and not any(camera in cams for cams in seen.values()):
         listed = "; ".join(f"{d}: {', '.join(c) or 'none'}" for d, c in seen.items())
         raise ProfileError(
             f"{data_dir}: no frames of camera {camera} in the {len(seen)} drive(s) found "
             f"(cameras in their frames tables: {listed}); pass --camera NAME"
         )
-    return pd.concat(parts, ignore_index=True)
+    drives = union_categoricals([p["drive"].array for p in parts])  # no string per row
+    samples = pd.concat([p.drop(columns="drive") for p in parts], ignore_index=True)
+    samples.insert(0, "drive", pd.Series(drives, index=samples.index))
+    return samples
 
 
 def group_name(roads: Sequence[str]) -> str:
