@@ -34,7 +34,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from csc.atomic import atomic_path
+from csc.atomic import WriteError, atomic_path
 from csc.errors import CscError
 
 ODOMETRY = "odometry.parquet"
@@ -185,8 +185,8 @@ written until the manifest is, so a crash in between leaves the folder marked (c
 and csc replay refuse it, csc extract redoes it)."""
 
 
-def _cannot_write(path: Path, err: OSError) -> DataError:
-    return DataError(
+def _cannot_write(path: Path, err: OSError) -> WriteError:
+    return WriteError(
         f"{path}: cannot write ({err.strerror or err}); check that the output folder is "
         "writable and has space"
     )
