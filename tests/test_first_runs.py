@@ -121,8 +121,10 @@ def test_arguments_are_checked_before_files(tmp_path: Path) -> None:
 
 def test_make_figures_before_make_demo(tmp_path: Path) -> None:
     shutil.copyfile(ROOT / "Makefile", tmp_path / "Makefile")
+    # as typed in a shell: not inside `make test`, whose MAKEFLAGS would add "Entering directory"
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS")}
     done = subprocess.run(
-        ["make", "figures"], cwd=tmp_path, capture_output=True, text=True, check=False
+        ["make", "figures"], cwd=tmp_path, env=env, capture_output=True, text=True, check=False
     )
     assert done.returncode == 2
     assert done.stdout == ""
