@@ -1,8 +1,8 @@
-"""Benchmark of `csc profile` (`make bench`, issue "road types and speed profiles").
+"""Benchmark of `csc profile` (`make bench`).
 
 Builds a profile from 1 million detector-frame rows over 50 extracted drives (each drive:
 frames.parquet with 20,000 frames at 5 Hz, odometry.parquet at 50 Hz with GPS, 1,000 s
-long), labelled by a segments file of three zones; target: <= 2 s for the whole command
+long), labelled by a segments file of three zones; target: <= 1 s for the whole command
 (reading the tables, interpolating speeds, labelling by zone, the table, the tallies),
 figure excluded and timed apart. The drives are generated into `.bench/profile/` once.
 """
@@ -91,10 +91,10 @@ def run(n_drives: int, frames_per_drive: int, runs: int) -> None:
     best = min(times)
     print(f"profile of {rows:,} frame rows over {n_drives} drives (shared+semi-shared)")
     labelled = prof.table["n_samples"].sum()
-    verdict = "OK" if best <= 2 else "MISSED"
+    verdict = "OK" if best <= 1 else "MISSED"
     print(f"  samples kept: {len(samples):,}; labelled shared/semi-shared: {labelled:,}")
     print(f"  build (read, interpolate, label, table): best {best:.2f} s of {runs}")
-    print(f"  target <= 2 s: {verdict}; rate {rows / best / 1e6:.2f} M rows/s")
+    print(f"  target <= 1 s: {verdict}; rate {rows / best / 1e6:.2f} M rows/s")
     print(f"  writing the table, tallies and figure: {t_write:.2f} s")
 
 

@@ -21,14 +21,12 @@ import struct
 from collections import Counter
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
-from io import BufferedReader
-from pathlib import Path
 from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from csc.bags.mcap_ros1 import MAGIC, McapFormatError, _decompress
-from csc.bags.recovery import Recovery, in_span, merge_chunks
+from csc.bags.recovery import Recovery, ScanFile, in_span, merge_chunks
 from csc.bags.source import RawMessage, normalise_type, topics_of
 
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = range(1, 8)
@@ -124,20 +122,11 @@ class Segment:
     indexed: bool = False
 
 
-class McapScanSource:
+class McapScanSource(ScanFile):
     """One MCAP file read without its summary: topics, time span and messages in one pass.
 
     `recovery` says how much was read and how many bytes at the end were lost.
     """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._file: BufferedReader = path.open("rb")
-        try:
-            self._open()
-        except BaseException:
-            self._file.close()
-            raise
 
     def _head(self, pos: int) -> tuple[int, int] | None:
         head = os.pread(self._fd, _RECORD.size, pos)
@@ -328,11 +317,3 @@ class McapScanSource:
             for channel, log_time, _, data in self.raw_messages(cids)
         )
         yield from in_span(every, start_ns, stop_ns)
-
-    def deserialize(self, data: Any, msgtype: str) -> Any:
-        """The message object of one raw message DATA of type MSGTYPE."""
-        return self._deserialize(data, msgtype)
-
-    def close(self) -> None:
-        """Close the file(s) read."""
-        self._file.close()

@@ -26,14 +26,12 @@ import struct
 from collections import Counter
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
-from io import BufferedReader
-from pathlib import Path
 from typing import Any
 
 import lz4.frame
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from csc.bags.recovery import Recovery, in_span, merge_chunks
+from csc.bags.recovery import Recovery, ScanFile, in_span, merge_chunks
 from csc.bags.source import RawMessage, TopicInfo, normalise_type
 
 MAGIC = b"#ROSBAG V2.0\n"
@@ -169,20 +167,11 @@ def connection_from(fields: dict[str, bytes], data: bytes | memoryview) -> Conne
     )
 
 
-class Ros1ScanSource:
+class Ros1ScanSource(ScanFile):
     """One ROS1 bag read without its index: topics, time span and messages in one pass.
 
     `recovery` says how much was read and how many bytes at the end were lost.
     """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._file: BufferedReader = path.open("rb")
-        try:
-            self._open()
-        except BaseException:
-            self._file.close()
-            raise
 
     # -- the walk over the top-level records -------------------------------------------------
     def _record(self, pos: int) -> _Record | None:
@@ -378,11 +367,3 @@ class Ros1ScanSource:
             (conn.topic, conn.msgtype, t_ns, data) for conn, t_ns, data in self.raw_messages(conns)
         )
         yield from in_span(every, start_ns, stop_ns)
-
-    def deserialize(self, data: Any, msgtype: str) -> Any:
-        """The message object of one raw message DATA of type MSGTYPE."""
-        return self._deserialize(data, msgtype)
-
-    def close(self) -> None:
-        """Close the file(s) read."""
-        self._file.close()
