@@ -134,9 +134,13 @@ def test_truncated_anywhere_only_bag_error_escapes(tmp_path: Path, storage: str)
 @pytest.mark.parametrize("storage", STORAGES)
 def test_flipped_bytes_give_bag_error_or_skips(tmp_path: Path, storage: str) -> None:
     path = small_bag(tmp_path, storage)
-    target = data_file(path)
+    assert_flips_give_bag_error_or_skips(path, data_file(path), random.Random(storage))
+
+
+def assert_flips_give_bag_error_or_skips(path: Path, target: Path, rng: random.Random) -> None:
+    """Flip 1-64 bytes in the middle half of TARGET (the bag PATH's data) 16 times: each read
+    is a BagError naming PATH, or gives records or counts what it skipped."""
     data = target.read_bytes()
-    rng = random.Random(storage)
     outcomes = set()
     for _ in range(16):
         start = rng.randrange(len(data) // 4, 3 * len(data) // 4)  # the data section

@@ -41,7 +41,7 @@ from tests.factory import (
     write_bag,
 )
 from tests.mcap_tools import FrameInfo, mcap_convert, write_foxglove_ros1, write_foxglove_ros2
-from tests.test_bags_errors import flip, read_all
+from tests.test_bags_errors import assert_flips_give_bag_error_or_skips, read_all
 from tests.test_extract import FakeFactory, assert_same_table, drive_records
 
 STEM = "2018-03-08-14-30-00_Dataset_year"
@@ -476,21 +476,7 @@ def test_flipped_bytes_give_bag_error_or_skips(
     tmp_path: Path, compression: CompressionType
 ) -> None:
     path = small_convert(tmp_path, compression=compression)
-    data = path.read_bytes()
-    rng = random.Random(str(compression))
-    outcomes = set()
-    for _ in range(16):
-        start = rng.randrange(len(data) // 4, 3 * len(data) // 4)
-        path.write_bytes(flip(data, start, rng.choice([1, 4, 16, 64]), rng))
-        try:
-            records, stats = read_all(path)
-        except BagError as err:
-            assert str(path) in str(err)
-            outcomes.add("error")
-        else:
-            assert records or stats.skipped
-            outcomes.add("skipped" if stats.skipped else "read")
-    assert outcomes
+    assert_flips_give_bag_error_or_skips(path, path, random.Random(str(compression)))
 
 
 def test_corrupt_chunk_is_a_bag_error_while_reading(tmp_path: Path) -> None:

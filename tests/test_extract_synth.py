@@ -42,6 +42,20 @@ def test_usyd_and_topics_layouts_of_one_seed_give_the_same_tables(
     assert pq.read_table(tmp_path / "usyd" / "frames.parquet").num_rows > 0
 
 
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_every_storage_of_one_seed_gives_the_ros1_tables(
+    synth_drives: dict[str, Path], tmp_path: Path, storage: str
+) -> None:
+    """The extraction reads the bag in its reader thread: every storage, as `make demo`'s."""
+    bag = synth.synthesize(tmp_path / "bags", minutes=0.05, seed=3, storage=storage).bag
+    extract_drive(bag, folder=tmp_path / storage, config=Config(), detector=None)
+    extract_drive(synth_drives["usyd"], folder=tmp_path / "ros1", config=Config(), detector=None)
+    for name in TABLES:
+        assert_same_table(
+            pq.read_table(tmp_path / "ros1" / name), pq.read_table(tmp_path / storage / name)
+        )
+
+
 def test_odometry_and_gps_are_the_bags(synth_drives: dict[str, Path], tmp_path: Path) -> None:
     bag = synth_drives["usyd"]
     extract_drive(bag, folder=tmp_path, config=Config(), detector=None)

@@ -29,7 +29,6 @@ import zlib
 from collections import Counter, deque
 from collections.abc import Callable, Collection, Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
-from io import BufferedReader
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +38,7 @@ from mcap.reader import SeekingReader
 from mcap.records import ChunkIndex
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from csc.bags.source import RawMessage, normalise_type, topics_of
+from csc.bags.source import FileSource, RawMessage, normalise_type, topics_of
 
 MAGIC = b"\x89MCAP0\r\n"
 READERS = 2  # threads reading and decompressing the chunks ahead of the one read out
@@ -93,19 +92,13 @@ def _decompress(compression: str, data: Any, size: int) -> Any:
     return out
 
 
-class Ros1McapSource:
+class Ros1McapSource(FileSource):
     """One ROS1-profile MCAP file, open: topics, time span and its messages in one pass."""
 
     def __init__(self, path: Path) -> None:
-        self.path = path
-        self._file: BufferedReader = path.open("rb")
         self._buffers = threading.local()  # each reading thread's buffer
         self._pools: set[ThreadPoolExecutor] = set()  # the reading threads of open passes
-        try:
-            self._open()
-        except BaseException:
-            self._file.close()
-            raise
+        super().__init__(path)
 
     def _open(self) -> None:
         reader = SeekingReader(self._file)  # checks the magic
@@ -345,12 +338,8 @@ class Ros1McapSource:
             raise McapFormatError(f"chunk at {offset} fails its CRC")
         return records
 
-    def deserialize(self, data: Any, msgtype: str) -> Any:
-        """One ROS1 message of (normalised) `msgtype`, by the file's own definitions."""
-        return self._deserialize(data, msgtype)
-
     def close(self) -> None:
         """Stop the reader threads of any unfinished pass, then close the file."""
         for pool in list(self._pools):  # a pass left unfinished: its threads stop reading first
             pool.shutdown(wait=True, cancel_futures=True)
-        self._file.close()
+        super().close()

@@ -26,8 +26,8 @@ from typing import Any
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from csc.bags.mcap_ros1 import MAGIC, McapFormatError, _decompress
-from csc.bags.recovery import Recovery, ScanFile, in_span, merge_chunks
-from csc.bags.source import RawMessage, normalise_type, topics_of
+from csc.bags.recovery import Recovery, in_span, merge_chunks
+from csc.bags.source import FileSource, RawMessage, normalise_type, topics_of
 
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = range(1, 8)
 OP_DATA_END = 0x0F
@@ -122,7 +122,7 @@ class Segment:
     indexed: bool = False
 
 
-class McapScanSource(ScanFile):
+class McapScanSource(FileSource):
     """One MCAP file read without its summary: topics, time span and messages in one pass.
 
     `recovery` says how much was read and how many bytes at the end were lost.

@@ -16,8 +16,6 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from io import BufferedReader
-from pathlib import Path
 from typing import Any, TypeVar
 
 from csc.bags.source import RawMessage
@@ -113,33 +111,3 @@ def in_span(
             return
         if start_ns is None or t_ns >= start_ns:
             yield message
-
-
-class ScanFile:
-    """The file handling of a linear-scan source: opened at construction, closed by `close`.
-
-    A subclass surveys the file in `_open` (which may raise: the file is then closed) and
-    sets `_deserialize`.
-    """
-
-    _deserialize: Callable[[Any, str], Any]
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._file: BufferedReader = path.open("rb")
-        try:
-            self._open()
-        except BaseException:
-            self._file.close()
-            raise
-
-    def _open(self) -> None:
-        raise NotImplementedError
-
-    def deserialize(self, data: Any, msgtype: str) -> Any:
-        """The message object of one raw message DATA of type MSGTYPE."""
-        return self._deserialize(data, msgtype)
-
-    def close(self) -> None:
-        """Close the file read."""
-        self._file.close()

@@ -31,8 +31,8 @@ from typing import Any
 import lz4.frame
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from csc.bags.recovery import Recovery, ScanFile, in_span, merge_chunks
-from csc.bags.source import RawMessage, TopicInfo, normalise_type
+from csc.bags.recovery import Recovery, in_span, merge_chunks
+from csc.bags.source import FileSource, RawMessage, TopicInfo, normalise_type
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MSG_DATA, OP_BAG_HEADER, OP_INDEX_DATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = range(2, 8)
@@ -167,7 +167,7 @@ def connection_from(fields: dict[str, bytes], data: bytes | memoryview) -> Conne
     )
 
 
-class Ros1ScanSource(ScanFile):
+class Ros1ScanSource(FileSource):
     """One ROS1 bag read without its index: topics, time span and messages in one pass.
 
     `recovery` says how much was read and how many bytes at the end were lost.

@@ -80,7 +80,10 @@ class SqliteScanSource:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self._db = sqlite3.connect(f"file:{path}?mode=ro&immutable=1", uri=True)
+        # opened here, read by the extraction's reader thread: one thread at a time uses it
+        self._db = sqlite3.connect(
+            f"file:{path}?mode=ro&immutable=1", uri=True, check_same_thread=False
+        )
         try:
             self._open()
         except BaseException:

@@ -9,8 +9,9 @@ where the file says `pkg/Type` (ROS1 names, Foxglove's writers).
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass
+from io import BufferedReader
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -130,3 +131,34 @@ def topics_of(
         msgtype = names.pop() if len(names) == 1 else "?"
         out[topic] = TopicInfo(topic, msgtype, sum(counts.get(c, 0) for c in cids))
     return out
+
+
+class FileSource:
+    """The file handling of a source that reads one bag file of its own (the ROS1 and
+    MCAP scans, the ROS1-profile MCAP reader): opened at construction, closed by `close`.
+
+    A subclass surveys the file in `_open` (which may raise: the file is then closed) and
+    sets `_deserialize`.
+    """
+
+    _deserialize: Callable[[Any, str], Any]
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._file: BufferedReader = path.open("rb")
+        try:
+            self._open()
+        except BaseException:
+            self._file.close()
+            raise
+
+    def _open(self) -> None:
+        raise NotImplementedError
+
+    def deserialize(self, data: Any, msgtype: str) -> Any:
+        """The message object of one raw message DATA of type MSGTYPE."""
+        return self._deserialize(data, msgtype)
+
+    def close(self) -> None:
+        """Close the file read."""
+        self._file.close()

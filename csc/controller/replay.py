@@ -28,7 +28,7 @@ from csc.controller.metrics import SKIP_ROADS, replay_metrics
 from csc.controller.timeline import DriveInputs, timeline, track_of
 from csc.errors import CscError
 from csc.profile.binning import DensityBins
-from csc.sanity import keep_sane, sanity_check
+from csc.sanity import SanityCheck, keep_sane, sanity_check
 from csc.segments import Segments
 from csc.tables import (
     FRAMES,
@@ -54,13 +54,15 @@ class ReplayInputs:
 
     `drives` hold only the 3D matches the sanity check accepts; `profiles` are the built
     profile tables by name (`shared`, `shared+semi-shared`, ...), empty before any is built;
-    `camera` is the front camera, whose count is the density.
+    `camera` is the front camera, whose count is the density; `sanity` the check the drives'
+    matches went through (its fit and all the matches, for the figure).
     """
 
     drives: tuple[DriveInputs, ...]
     segments: Segments | None
     profiles: Mapping[str, pd.DataFrame]
     camera: str
+    sanity: SanityCheck
     notes: tuple[str, ...]
 
 
@@ -143,12 +145,14 @@ def load_inputs(
     config: Config,
     *,
     camera: str | None = None,
+    refit: bool = False,
 ) -> ReplayInputs:
     """Read every extracted drive under DATA_DIR, sanity-check its 3D matches with the fit
     in PROFILES_DIR (or one made over these drives), and read the built profiles.
 
     CAMERA is the front camera (None: the config's; csc.settings resolves it from the
-    drives' manifests)."""
+    drives' manifests). REFIT (csc figures) fits over these drives' matches and saves the
+    fit into PROFILES_DIR first, as csc profile does (csc.sanity.sanity_check)."""
     notes: list[str] = []
     loaded = []
     for folder in extracted_drives(data_dir):
@@ -157,7 +161,7 @@ def load_inputs(
         notes += drive_notes
     parts = [d.pedestrians.assign(drive=d.name) for d in loaded if len(d.pedestrians)]
     matches = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
-    check = sanity_check(matches, config, profiles_dir, refit=False)
+    check = sanity_check(matches, config, profiles_dir, refit=refit)
     if check.note is not None:
         notes.append(check.note)
     drives = tuple(replace(d, pedestrians=keep_sane(d.pedestrians, check.fit)) for d in loaded)
@@ -165,7 +169,7 @@ def load_inputs(
     if not profiles:
         notes.append(f"no profiles built in {profiles_dir}: the paper's table is the context layer")
     front = camera if camera is not None else config.topics.front_camera
-    return ReplayInputs(drives, segments, profiles, front, tuple(notes))
+    return ReplayInputs(drives, segments, profiles, front, check, tuple(notes))
 
 
 def context_table(

@@ -35,7 +35,6 @@ from csc.figures.plots import binding_figure, evaluation_figure
 from csc.figures.tables import lookup_table, to_latex, to_markdown
 from csc.profile.plot import profile_figure
 from csc.profile.store import ProfileError, group_name, load_samples, profile_for, write_profile
-from csc.sanity import all_matches, sanity_check
 from csc.sanity.plot import sanity_figure
 from csc.segments import Segments
 from csc.style import save
@@ -106,13 +105,14 @@ def build_figures(
                 to_latex(lut, "density (persons in view) -> mean speed (km/h) per road type"),
             ),
         ]
-    check = sanity_check(all_matches(dirs.data), config, dirs.profiles, refit=True)
+    # one read of the drives: the sanity fit over their matches is saved, then applied
+    inputs = load_inputs(dirs.data, dirs.profiles, segments, config, camera=front, refit=True)
+    check = inputs.sanity
     if check.fit is not None:
         figure = sanity_figure(check.matches, check.fit)
         written.append(save(figure, dirs.out / "sanity.png", pdf=pdf))
     else:
         say("no 3D matches in the drives: no sanity-check figure")
-    inputs = load_inputs(dirs.data, dirs.profiles, segments, config, camera=front)
     ks = ", ".join(f"{k:g}" for k in scales)
     say(f"replaying {len(inputs.drives)} drive(s) at k = {ks}")
     result = replay(inputs, config, scales)

@@ -26,7 +26,7 @@ from csc.controller.timeline import DriveInputs
 from csc.errors import ConfigError, CscError
 from csc.extract import manifest as manifest_mod
 from csc.extract.manifest import CONFIG_SECTIONS
-from csc.sanity import SanityFit, all_matches, apply_sanity, sanity_check
+from csc.sanity import SanityCheck, SanityFit, all_matches, apply_sanity, sanity_check
 from csc.segments import Segments, load_segments
 from csc.tables import (
     DETECTIONS,
@@ -118,10 +118,10 @@ def extraction_config(manifest: dict[str, Any], config: Config) -> Config:
     return dataclasses.replace(config, **{k: getattr(then, k) for k in sections})
 
 
-def sanity_fit(profiles_dir: Path, data_dir: Path, config: Config) -> SanityFit | None:
-    """The replay's sanity fit: PROFILES_DIR/sanity.json, else one over the matches of
+def replay_sanity(profiles_dir: Path, data_dir: Path, config: Config) -> SanityCheck:
+    """The replay's sanity check: PROFILES_DIR/sanity.json, else a fit over the matches of
     every drive in DATA_DIR (as `csc replay` makes it)."""
-    return sanity_check(all_matches(data_dir), config, profiles_dir, refit=False).fit
+    return sanity_check(all_matches(data_dir), config, profiles_dir, refit=False)
 
 
 def judged(pedestrians: pd.DataFrame, fit: SanityFit | None) -> pd.DataFrame:
@@ -138,13 +138,14 @@ def drive_timeline(
     config: Config,
     *,
     scale: float,
+    sanity: SanityCheck,
     notes: list[str],
 ) -> pd.DataFrame:
     """The replay's timeline of one drive at SCALE (its pedestrians: the accepted ones)."""
     profiles = built_profiles(profiles_dir)
     if not profiles:
         notes.append(f"no profiles built in {profiles_dir}: the paper's table is the context layer")
-    inputs = ReplayInputs((drive,), segments, profiles, config.topics.front_camera, ())
+    inputs = ReplayInputs((drive,), segments, profiles, config.topics.front_camera, sanity, ())
     return replay(inputs, config, [scale]).timelines[drive.name]
 
 
@@ -186,12 +187,13 @@ def load_drive_view(
     detections = detections[detections["camera"] == camera].reset_index(drop=True)
     drive, replay_notes = load_drive(folder)
     notes += replay_notes
-    fit = sanity_fit(profiles, data_dir, cfg)
+    sanity = replay_sanity(profiles, data_dir, cfg)
+    fit = sanity.fit
     pedestrians = judged(drive.pedestrians, fit)
     scans = read_table(folder / SCANS, ("t",), ())
     accepted = pedestrians[pedestrians["sane"].to_numpy(dtype=bool)].reset_index(drop=True)
     drive = dataclasses.replace(drive, pedestrians=accepted)
-    tl = drive_timeline(drive, segments, profiles, cfg, scale=scale, notes=notes)
+    tl = drive_timeline(drive, segments, profiles, cfg, scale=scale, sanity=sanity, notes=notes)
     start_s = float(manifest.get("start_s", frames["t"].min() if len(frames) else 0.0))
     end_s = float(manifest.get("end_s", frames["t"].max() if len(frames) else start_s))
     return DriveView(
