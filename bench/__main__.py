@@ -15,6 +15,7 @@ BENCHMARKS = (
     "synth",
     "detect",
     "extract",
+    "realistic",
     "cluster",
     "fusion",
     "pedestrians",

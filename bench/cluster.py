@@ -6,7 +6,10 @@ synthetic USyd drives with YOLOv3-tiny at camera_hz 5 and the fusion stage on:
 * one worker at one thread per drive (`--threads-per-drive 1`) on 2 and on 4 drives, and
   at its own budget (both cores of this machine) on 2;
 * two workers (the budget gives each drive 1 thread, pinned to its own CPU) on 2 and 4;
-* the local `--workers 2` pool on the same 2 drives.
+* the local `--workers 2` pool on the same 2 drives;
+* the machine's own ceiling: two plain `csc extract --threads-per-drive 1` processes, each
+  pinned to its own CPU, against one alone. No scheduler can beat it; on this project's
+  2-vCPU machine it is well under 2 (the vCPUs share a physical core's resources).
 
 Times count from the first task's start (the cluster is up and its workers connected; each
 worker loads the detector in its first task, as a local pool worker does). Targets: two
@@ -129,10 +132,45 @@ def extract_seconds(
     return seconds
 
 
+def _pinned_extract(drive: Path, cpu: int, out: Path) -> subprocess.Popen[bytes]:
+    """`csc extract DRIVE --threads-per-drive 1` in its own process, pinned to CPU."""
+    cli = Path(sys.executable).with_name("csc")
+    cmd = [str(cli), "extract", str(drive), "--out", str(out), "--threads-per-drive", "1"]
+    return subprocess.Popen(
+        [*cmd, "--force"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=lambda: os.sched_setaffinity(0, {cpu}),  # noqa: PLW1509
+    )
+
+
+def machine_ceiling(drives: Sequence[Path]) -> float:
+    """What 2 cores give 2 independent drives here: two plain `csc extract` processes, each
+    pinned to its own CPU at one thread, against one of them alone (no Dask at all)."""
+    out = CACHE / "ceiling"
+    shutil.rmtree(out, ignore_errors=True)
+    start = time.perf_counter()
+    _pinned_extract(drives[0], 0, out / "alone").wait()
+    alone = time.perf_counter() - start
+    start = time.perf_counter()
+    procs = [_pinned_extract(d, cpu, out / f"pair{cpu}") for cpu, d in enumerate(drives[:2])]
+    for proc in procs:
+        proc.wait()
+    pair = time.perf_counter() - start
+    ceiling = 2 * alone / pair
+    print(
+        f"  machine: one pinned 1-thread `csc extract` alone {alone:.1f} s, two at once "
+        f"{pair:.1f} s: 2 cores give {ceiling:.2f}x one",
+        flush=True,
+    )
+    return ceiling
+
+
 def run(seconds: float) -> None:
     """Every configuration, then the ratios against the targets."""
     two, four = bags(seconds, 2), bags(seconds, 4)
     print(f"  drives of {seconds:g} s, YOLOv3-tiny at 5 Hz, fusion on; {os.cpu_count()} cores")
+    ceiling = machine_ceiling(two) if len(os.sched_getaffinity(0)) >= 2 else float("nan")
     print("  dask, 1 worker, 1 thread per drive (--threads-per-drive 1):")
     with cluster(1) as address:
         one_2 = extract_seconds(two, scheduler=address, threads=1)
@@ -156,6 +194,8 @@ def run(seconds: float) -> None:
             abs(speedup_4 / speedup_2 - 1) <= 0.1,
         ),
         ("2 workers / 1 worker at its budget", whole_2 / two_2, "(no target)", True),
+        ("machine ceiling (2 pinned processes)", ceiling, "(no target)", True),
+        ("2 workers / 1 worker, of the ceiling", speedup_2 / ceiling, "(no target)", True),
     )
     print(f"  {'ratio':<36} {'value':>6}  target")
     for name, value, target, ok in rows:

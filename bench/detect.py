@@ -7,8 +7,12 @@ What it measures, and why:
   person.jpg, cycled). Each engine does the whole job from BGR frames to person boxes:
   OpenCV = `blobFromImages` + `forward` + person scores + `NMSBoxes`; csc =
   `Detector.detect` (resize, network, decoding, NMS). Batch 1 and batch 8; csc in fp32
-  and under bf16 autocast. Passes are interleaved, best of `--runs`. The ratio csc /
-  OpenCV is the figure of merit; the target is >= 1.5 (fp32 and bf16 are both shown).
+  and in bf16. Passes are interleaved, best of `--runs`. The ratio csc / OpenCV is the
+  figure of merit; the target (issue 17) is >= 2 for fp32 at both batches (bf16, on AMX,
+  is shown without a target).
+* Full YOLOv3 (the paper's detector; `yolov3.cfg` with random Darknet weights, written
+  once into `.bench/`: the timing does not depend on the values) at 416 and 608, fp32,
+  batch 1: csc against OpenCV 4 DNN on the same file, target >= 1.5 at each size.
 * Agreement. The persons (score >= 0.25) each engine finds on each photo: the same count,
   and the worst IoU of a csc box with its OpenCV counterpart.
 
@@ -20,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -34,10 +39,14 @@ from numpy.typing import NDArray
 from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import Detections, Detector, load_detector
+from csc.detect.cfg import parse_cfg
 from csc.detect.decode import iou_matrix
 from csc.detect.preprocess import read_image
+from csc.detect.weights import random_weights, write_weights
 
-TARGET_RATIO = 1.5
+TARGET_TINY_FP32 = 2.0  # YOLOv3-tiny fp32, batch 1 and 8 (bf16 is shown, untargeted)
+TARGET_YOLOV3 = 1.5  # full YOLOv3 fp32 at 416 and 608
+CACHE = Path(__file__).resolve().parent.parent / ".bench"
 THREADS = 2
 PHOTOS = tuple(n for n in ("bus.jpg", "person.jpg") if is_fetched(n))  # person.jpg: optional
 INPUT_PX = 416  # the size the earlier figures were measured at; 608 is the default now
@@ -48,8 +57,11 @@ Engine = Callable[[Sequence[U8]], list[Detections]]
 class OpenCvDetector:
     """OpenCV 4 DNN's Darknet importer with the usual person post-processing."""
 
-    def __init__(self, config: DetectorConfig) -> None:
-        cfg, weights = asset_path("yolov3-tiny.cfg"), asset_path("yolov3-tiny.weights")
+    def __init__(
+        self, config: DetectorConfig, cfg: Path | None = None, weights: Path | None = None
+    ) -> None:
+        cfg = cfg or asset_path("yolov3-tiny.cfg")
+        weights = weights or asset_path("yolov3-tiny.weights")
         self.net = cv2.dnn.readNetFromDarknet(str(cfg), str(weights))
         self.net.setPreferableBackend(cv2.dnn.DNN_BACKEND_OPENCV)
         self.net.setPreferableTarget(cv2.dnn.DNN_TARGET_CPU)
@@ -114,10 +126,12 @@ def _seconds(engine: Engine, frames: Sequence[U8]) -> float:
     return time.perf_counter() - start
 
 
-def time_engines(engines: dict[str, Engine], frames: Sequence[U8], runs: int) -> dict[str, float]:
+def time_engines(
+    engines: dict[str, Engine], frames: Sequence[U8], runs: int, *, warm_up: int = 8
+) -> dict[str, float]:
     """Best-of-RUNS seconds per engine, interleaved, after one untimed warm-up each."""
     for engine in engines.values():
-        engine(frames[:8])
+        engine(frames[:warm_up])
     best = dict.fromkeys(engines, float("inf"))
     for _ in range(runs):
         for name, engine in engines.items():
@@ -185,24 +199,72 @@ def run(n_frames: int, runs: int, device: str, *, eager: bool = False) -> list[R
                     f"{photo} {agreement(o, r)}"
                     for photo, o, r in zip(PHOTOS, det.detect(photos), ref, strict=True)
                 ]
-    print_table(rows)
+    print_table(rows, targets={"csc fp32": TARGET_TINY_FP32})
     print("\npersons at score >= 0.25, csc vs OpenCV")
     for name, lines in agree.items():
         print(f"  {name:<14} " + "; ".join(lines))
     return rows
 
 
-def print_table(rows: Sequence[Row]) -> None:
-    print(f"\n  {'engine':<15} {'batch':>5} {'ms/frame':>9} {'frames/s':>9} {'csc/OpenCV':>11}")
-    reference = {r.batch: r for r in rows if r.name.startswith("OpenCV")}
+def print_table(
+    rows: Sequence[Row],
+    *,
+    target: float = 0.0,
+    by: Callable[[Row], object] = lambda r: r.batch,
+    targets: dict[str, float] | None = None,
+) -> None:
+    """Each engine against OpenCV at the same batch (or input size): ratio and verdict."""
+    print(f"\n  {'engine':<18} {'batch':>5} {'ms/frame':>9} {'frames/s':>9} {'csc/OpenCV':>11}")
+    reference = {by(r): r for r in rows if r.name.startswith("OpenCV")}
     for row in rows:
-        ref = reference[row.batch]
+        ref = reference[by(row)]
         ratio = ""
+        goal = (targets or {}).get(row.name, target)
         if row is not ref:
             value = row.fps / ref.fps
-            ratio = f"{value:11.2f}  {'ok' if value >= TARGET_RATIO else 'below target'}"
-        print(f"  {row.name:<15} {row.batch:>5} {row.ms_per_frame:9.1f} {row.fps:9.1f} {ratio}")
-    print(f"  (target: csc / OpenCV >= {TARGET_RATIO})")
+            verdict = f"(target >= {goal:g}: {'ok' if value >= goal else 'MISSED'})" if goal else ""
+            ratio = f"{value:11.2f}  {verdict}"
+        print(f"  {row.name:<18} {row.batch:>5} {row.ms_per_frame:9.1f} {row.fps:9.1f} {ratio}")
+
+
+def yolov3_files(size_px: int) -> tuple[Path, Path]:
+    """The stock yolov3.cfg at SIZE_PX and random Darknet weights for it (cached in .bench/)."""
+    folder = CACHE / "yolov3-random"
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg_path = folder / f"yolov3-{size_px}.cfg"
+    text = asset_path("yolov3.cfg").read_text()
+    cfg_path.write_text(re.sub(r"^(width|height)=\d+", rf"\g<1>={size_px}", text, flags=re.M))
+    weights_path = folder / "yolov3-random.weights"
+    if not weights_path.is_file():
+        cfg = parse_cfg(cfg_path)
+        write_weights(weights_path, random_weights(cfg, seed=7), cfg)
+    return cfg_path, weights_path
+
+
+def run_yolov3(n_frames: int, runs: int, device: str) -> list[Row]:
+    """Full YOLOv3 (the paper's detector) at 416 and 608, batch 1, fp32: csc vs OpenCV."""
+    if not is_fetched("yolov3.cfg"):
+        print("\nfull YOLOv3: skipped (yolov3.cfg not fetched: `csc models fetch yolov3.cfg`)")
+        return []
+    photos = [read_image(asset_path(name)) for name in PHOTOS]
+    frames = [photos[i % len(photos)] for i in range(n_frames)]
+    print(
+        f"\nfull YOLOv3 (yolov3.cfg, random Darknet weights: the timing, not the answers), "
+        f"fp32, batch 1, {THREADS} threads, {n_frames} frames, best of {runs}, csc on {device}"
+    )
+    rows: list[Row] = []
+    for size in (416, 608):
+        cfg, weights = yolov3_files(size)
+        config = DetectorConfig(model="yolov3", batch_size=1, device=device, input_size=size)
+        ours = load_detector(config, weights=weights, cfg=cfg)
+        engines: dict[str, Engine] = {
+            f"OpenCV 4 DNN {size}": OpenCvDetector(config, cfg, weights).detect,
+            f"csc fp32 {size}": ours.detect,
+        }
+        best = time_engines(engines, frames, runs, warm_up=1)
+        rows += [Row(name, 1, seconds, n_frames) for name, seconds in best.items()]
+    print_table(rows, target=TARGET_YOLOV3, by=lambda r: r.name.split()[-1])
+    return rows
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -211,6 +273,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--runs", type=int, default=5, help="timed passes per engine")
     parser.add_argument("--quick", action="store_true", help="8 frames, 1 run")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    parser.add_argument(
+        "--yolov3-frames", type=int, default=4, help="frames per timed pass of full YOLOv3"
+    )
+    parser.add_argument("--no-yolov3", action="store_true", help="skip full YOLOv3")
     parser.add_argument(
         "--eager", action="store_true", help="also time plain torch convs (no oneDNN packing)"
     )
@@ -224,6 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     frames, runs = (8, 1) if args.quick else (args.frames, args.runs)
     start = time.perf_counter()
     run(frames, runs, args.device, eager=args.eager)
+    if not args.no_yolov3:
+        run_yolov3(2 if args.quick else args.yolov3_frames, min(runs, 3), args.device)
     print(f"\nbenchmark wall time {time.perf_counter() - start:.1f} s")
     return 0
 

@@ -250,12 +250,22 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--detect-minutes", type=float, default=10, help="length of the detection drive (0: skip)"
     )
+    parser.add_argument(
+        "--realistic",
+        action="store_true",
+        help="instead: the drive at the car's rates (python -m bench.realistic --help)",
+    )
     parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--detect", action="store_true", help=argparse.SUPPRESS)
     return parser.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--realistic" in argv:  # the drive at the car's rates
+        from bench import realistic  # noqa: PLC0415
+
+        return realistic.main(argv)
     args = parse_args(argv)
     if args.child:
         child_main(args.child, args.detect)

@@ -13,12 +13,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
+import torch.nn.functional as F  # noqa: N812
 from numpy.typing import NDArray
 
 from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import Detections, Detector, load_detector
-from csc.detect.darknet import onednn_available
+from csc.detect.cfg import MaxpoolSpec
+from csc.detect.darknet import maxpool, onednn_available
 from csc.detect.decode import iou_matrix, nms
 from csc.detect.preprocess import read_image
 from csc.errors import DetectorError
@@ -297,3 +300,37 @@ def test_boxes_span_whole_people_with_the_trained_anchor_masks(
     assert len(ratios) >= 8
     lo, hi = ratio_range
     assert lo <= float(np.median(ratios)) <= hi, ratios
+
+
+@pytest.mark.parametrize("shape", [(1, 16, 32, 48), (2, 8, 13, 13), (1, 4, 7, 9)])
+@pytest.mark.parametrize(
+    "spec", [MaxpoolSpec(2, 2, 0), MaxpoolSpec(2, 1, 1), MaxpoolSpec(3, 1, 2)], ids=str
+)
+def test_maxpool_on_channels_last_equals_max_pool2d(
+    shape: tuple[int, int, int, int], spec: MaxpoolSpec
+) -> None:
+    """The strided-maximum paths (NHWC) give max_pool2d's answer on Darknet's padding."""
+    x = torch.randn(*shape, generator=torch.Generator().manual_seed(1))
+    x[0, 0, 0, 0] = float("nan")
+    before = spec.padding // 2
+    padded = F.pad(x, (before, spec.padding - before) * 2, value=float("-inf"))
+    want = F.max_pool2d(padded, spec.size, spec.stride)
+    got = maxpool(x.contiguous(memory_format=torch.channels_last), spec)
+    assert got.shape == want.shape
+    assert torch.equal(torch.nan_to_num(got, nan=9.0), torch.nan_to_num(want, nan=9.0))
+
+
+def test_pruned_heads_are_the_full_heads_kept_rows(detector: Detector) -> None:
+    """Packed heads computing the kept classes only equal those rows of the full heads."""
+    if not detector.packed:
+        pytest.skip("this torch has no oneDNN packed convolutions")
+    network = detector.network
+    x = torch.rand(1, 3, 416, 416, generator=torch.Generator().manual_seed(2))
+    x = x.contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode():
+        full, kept = network(x), network(x, kept_classes=True)
+    yolo = sorted(network.head_inputs)
+    for head, pruned, index in zip(full, kept, yolo, strict=True):
+        rows = network.head_rows(index - 1, detector.keep_class_ids.tolist())
+        assert pruned.shape[1] == 3 * (5 + 1) == len(rows)
+        torch.testing.assert_close(pruned, head[:, rows], rtol=1e-5, atol=1e-5)

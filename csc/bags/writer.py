@@ -266,6 +266,29 @@ class BagWriter:
         )
         self.write_msg(r.topic, "sensor_msgs/msg/PointCloud2", r.t_s, msg)
 
+    def write_imu(
+        self,
+        topic: str,
+        *,
+        t_s: float,
+        stamp_s: float,
+        frame_id: str,
+        orientation_xyzw: npt.ArrayLike,
+        angular_radps: npt.ArrayLike,
+        linear_mps2: npt.ArrayLike,
+    ) -> None:
+        """sensor_msgs/Imu (as the USyd car's `/vn100/imu`), covariances zero."""
+        msg = self.t["sensor_msgs/msg/Imu"](
+            header=self._header(stamp_s, frame_id),
+            orientation=self._quat(orientation_xyzw),
+            orientation_covariance=np.zeros(9),
+            angular_velocity=self._vec3(angular_radps),
+            angular_velocity_covariance=np.zeros(9),
+            linear_acceleration=self._vec3(linear_mps2),
+            linear_acceleration_covariance=np.zeros(9),
+        )
+        self.write_msg(topic, "sensor_msgs/msg/Imu", t_s, msg)
+
     def write_frame_info(
         self,
         topic: str,
@@ -291,7 +314,17 @@ class BagWriter:
 class H264Writer:
     """Encodes BGR frames into a raw H.264 stream, as the USyd car's cameras record."""
 
-    def __init__(self, path: Path, *, width: int, height: int, fps: float = 30.0) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        width: int,
+        height: int,
+        fps: float = 30.0,
+        preset: str = "ultrafast",
+        bit_rate: int = 0,
+    ) -> None:
+        """PRESET: libx264's; BIT_RATE (bit/s): a target rate (0: libx264's constant quality)."""
         self.path = path
         self._container = av.open(str(path), mode="w", format="h264")
         codec = "libx264" if "libx264" in av.codecs_available else "h264"
@@ -301,7 +334,9 @@ class H264Writer:
         self._stream.width, self._stream.height = width, height
         self._stream.pix_fmt = "yuv420p"
         if codec == "libx264":
-            self._stream.options = {"preset": "ultrafast", "tune": "zerolatency"}
+            self._stream.options = {"preset": preset, "tune": "zerolatency"}
+        if bit_rate:
+            self._stream.bit_rate = bit_rate
         self.frames = 0
 
     def write(self, bgr: npt.NDArray[np.uint8]) -> None:

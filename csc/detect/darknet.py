@@ -12,6 +12,7 @@ lives in `csc.detect.decode`.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -69,12 +70,35 @@ def maxpool(x: Tensor, spec: MaxpoolSpec) -> Tensor:
     height, width = x.shape[-2:]
     out_h, out_w = maxpool_out(height, spec), maxpool_out(width, spec)
     plain = ((height - spec.size) // spec.stride + 1, (width - spec.size) // spec.stride + 1)
+    if spec.size == 2 and x.is_contiguous(memory_format=torch.channels_last):
+        if spec.stride == 2 and spec.padding == 0 and height % 2 == 0 and width % 2 == 0:
+            return _max_2x2_stride_2(x)
+        if spec.stride == 1 and spec.padding == 1:
+            return _max_2x2_stride_1(x)
     if before == 0 and plain == (out_h, out_w):  # the padding is never reached
         return F.max_pool2d(x, spec.size, spec.stride)
     if before == after and before <= spec.size // 2:
         return F.max_pool2d(x, spec.size, spec.stride, padding=before)
     padded = F.pad(x, (before, after, before, after), value=float("-inf"))
     return F.max_pool2d(padded, spec.size, spec.stride)
+
+
+# Elementwise maxima of strided views: on channels_last (NHWC) tensors they read memory
+# in order, where max_pool2d also computes the indices of the maxima. NaN propagates in both.
+def _max_2x2_stride_2(x: Tensor) -> Tensor:
+    nhwc = x.permute(0, 2, 3, 1)
+    rows = torch.maximum(nhwc[:, 0::2], nhwc[:, 1::2])
+    return torch.maximum(rows[:, :, 0::2], rows[:, :, 1::2]).permute(0, 3, 1, 2)
+
+
+def _max_2x2_stride_1(x: Tensor) -> Tensor:
+    """Size 2, stride 1, the one padding row and column after (-inf): the shape stays."""
+    nhwc = x.permute(0, 2, 3, 1)
+    rows = nhwc.clone()
+    torch.maximum(rows[:, :-1], nhwc[:, 1:], out=rows[:, :-1])
+    out = rows.clone()
+    torch.maximum(out[:, :, :-1], rows[:, :, 1:], out=out[:, :, :-1])
+    return out.permute(0, 3, 1, 2)
 
 
 # oneDNN's fused convolution (what torch.compile's CPU backend emits): a kernel packed
@@ -110,16 +134,23 @@ class PackedConv(nn.Module):
         *,
         input_shape: tuple[int, int, int, int],
         dtype: torch.dtype,
+        rows: Sequence[int] | None = None,
     ) -> None:
+        """ROWS: the output channels computed (default all)."""
         super().__init__()
         self.padding = list(conv.padding)
         self.stride = list(conv.stride)
         self.dilation = list(conv.dilation)
         self.groups = conv.groups
         assert conv.bias is not None
-        self.bias = conv.bias.detach().float()
+        weight, bias = conv.weight.detach(), conv.bias.detach()
+        if rows is not None:
+            index = torch.as_tensor(list(rows), dtype=torch.long)
+            weight = weight.index_select(0, index).contiguous(memory_format=torch.channels_last)
+            bias = bias.index_select(0, index)
+        self.bias = bias.float()
         self.packed = torch.ops.mkldnn._reorder_convolution_weight(
-            conv.weight.detach().to(dtype),
+            weight.to(dtype),
             self.padding,
             self.stride,
             self.dilation,
@@ -166,6 +197,7 @@ class Darknet(nn.Module):
                 referenced.add(index - 1)
         self.referenced = frozenset(referenced)
         self.packed: dict[str, PackedConv] = {}
+        self.pruned: dict[str, PackedConv] = {}  # head convs computing the kept classes only
         self.input_dtype = torch.float32
 
     def set_memory_format(self, memory_format: torch.memory_format) -> None:
@@ -174,11 +206,29 @@ class Darknet(nn.Module):
             assert isinstance(conv, nn.Conv2d)
             conv.weight.data = conv.weight.data.contiguous(memory_format=memory_format)
 
-    def pack(self, *, batch: int, height: int, width: int, dtype: torch.dtype) -> bool:
+    def head_rows(self, index: int, class_ids: Sequence[int]) -> list[int]:
+        """The output channels of head conv INDEX that box, objectness and CLASS_IDS use."""
+        spec = self.cfg.layers[index + 1]
+        assert isinstance(spec, YoloSpec)
+        per_anchor = 5 + spec.classes
+        kept = [0, 1, 2, 3, 4, *(5 + int(c) for c in class_ids)]
+        return [a * per_anchor + k for a in range(len(spec.anchors)) for k in kept]
+
+    def pack(
+        self,
+        *,
+        batch: int,
+        height: int,
+        width: int,
+        dtype: torch.dtype,
+        head_classes: Sequence[int] | None = None,
+    ) -> bool:
         """Switch the convs to oneDNN's packed, fused ones (CPU, channels_last input).
 
-        A self-check on a random input must agree with the eager network (float32), else
-        nothing changes; returns whether the packed path is on.
+        With HEAD_CLASSES, the convs feeding the yolo layers are also packed computing only
+        the channels of those classes (`forward(x, kept_classes=True)`). A self-check on a
+        random input must agree with the eager network (float32), else nothing changes;
+        returns whether the packed path is on.
         """
         if not onednn_available():
             return False
@@ -186,29 +236,49 @@ class Darknet(nn.Module):
         channels = [self.cfg.net.channels, *(s.channels for s in shapes)]
         sizes = [(height, width), *((s.height, s.width) for s in shapes)]
         try:
-            packed = {}
+            packed, pruned = {}, {}
             with torch.no_grad():
                 for index, spec in enumerate(self.cfg.layers):
                     conv = self.convs[str(index)] if isinstance(spec, ConvSpec) else None
                     if isinstance(spec, ConvSpec) and isinstance(conv, nn.Conv2d):
+                        shape = (batch, channels[index], *sizes[index])
                         packed[str(index)] = PackedConv(
-                            conv,
-                            spec.activation,
-                            input_shape=(batch, channels[index], *sizes[index]),
-                            dtype=dtype,
+                            conv, spec.activation, input_shape=shape, dtype=dtype
                         )
-            agrees = self._agrees_with_eager(packed, height=height, width=width, dtype=dtype)
+                        if head_classes is not None and index + 1 in self.head_inputs:
+                            pruned[str(index)] = PackedConv(
+                                conv,
+                                spec.activation,
+                                input_shape=shape,
+                                dtype=dtype,
+                                rows=self.head_rows(index, head_classes),
+                            )
+            agrees = self._agrees_with_eager(
+                packed, pruned, head_classes, height=height, width=width, dtype=dtype
+            )
         except (RuntimeError, TypeError) as err:
             log.warning("oneDNN packed convolutions unavailable (%s); using eager torch", err)
             return False
         if not agrees:
             log.warning("oneDNN packed convolutions disagree with eager torch; not used")
             return False
-        self.packed, self.input_dtype = packed, dtype
+        self.packed, self.pruned, self.input_dtype = packed, pruned, dtype
         return True
 
+    @property
+    def head_inputs(self) -> frozenset[int]:
+        """The indices of the yolo layers (each reads the layer before it)."""
+        return frozenset(i for i, s in enumerate(self.cfg.layers) if isinstance(s, YoloSpec))
+
     def _agrees_with_eager(
-        self, packed: dict[str, PackedConv], *, height: int, width: int, dtype: torch.dtype
+        self,
+        packed: dict[str, PackedConv],
+        pruned: dict[str, PackedConv],
+        head_classes: Sequence[int] | None,
+        *,
+        height: int,
+        width: int,
+        dtype: torch.dtype,
     ) -> bool:
         x = torch.rand(
             1, self.cfg.net.channels, height, width, generator=torch.Generator().manual_seed(0)
@@ -216,11 +286,15 @@ class Darknet(nn.Module):
         x = x.contiguous(memory_format=torch.channels_last)
         with torch.inference_mode():
             want = self(x)
-            self.packed, self.input_dtype = packed, dtype
+            self.packed, self.pruned, self.input_dtype = packed, pruned, dtype
             try:
                 got = self(x)
+                if head_classes is not None:
+                    rows = [self.head_rows(i - 1, head_classes) for i in sorted(self.head_inputs)]
+                    got += self(x, kept_classes=True)
+                    want += [w[:, r] for w, r in zip(want, rows, strict=True)]
             finally:
-                self.packed, self.input_dtype = {}, torch.float32
+                self.packed, self.pruned, self.input_dtype = {}, {}, torch.float32
         tol = 1e-3 if dtype == torch.float32 else 0.25
         return all(
             g.shape == w.shape
@@ -229,11 +303,12 @@ class Darknet(nn.Module):
             for g, w in zip(got, want, strict=True)
         )
 
-    def forward(self, x: Tensor) -> list[Tensor]:
+    def forward(self, x: Tensor, *, kept_classes: bool = False) -> list[Tensor]:
         """The raw inputs of the yolo layers, in cfg order, for an image batch X.
 
         X is (N, C, H, W), RGB scaled to 0-1, at the network's input size; decoding the heads into
-        boxes is the detector's job.
+        boxes is the detector's job. KEPT_CLASSES (packed with head classes): each head has
+        only the channels of `head_rows`, 5 + K per anchor.
         """
         kept: dict[int, Tensor] = {}
         heads: list[Tensor] = []
@@ -241,7 +316,9 @@ class Darknet(nn.Module):
         for index, spec in enumerate(self.cfg.layers):
             if isinstance(spec, ConvSpec):
                 key = str(index)
-                if self.packed:
+                if kept_classes and key in self.pruned:
+                    x = self.pruned[key](x)
+                elif self.packed:
                     x = self.packed[key](x)
                 else:
                     x = activate(self.convs[key](x), spec.activation)

@@ -8,6 +8,7 @@ each frame's boxes in that frame's pixels.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -99,8 +100,11 @@ class Detector:
                 height=self.input_size,
                 width=self.input_size,
                 dtype=torch.bfloat16 if config.bf16 else torch.float32,
+                head_classes=self.keep_class_ids.tolist(),
             )
         )
+        # the packed heads compute only the kept classes: box, objectness, then class k
+        self.kept_heads = [dataclasses.replace(h, classes=len(config.classes)) for h in self.heads]
 
     def detect(self, frames: Sequence[NDArray[np.uint8]]) -> list[Detections]:
         """Persons (or the configured classes) in each BGR frame, in batches."""
@@ -138,20 +142,23 @@ class Detector:
             return contextlib.nullcontext()
         return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
 
-    def _decoded(self, images: torch.Tensor) -> torch.Tensor:
+    def _decoded(self, images: torch.Tensor, *, kept_classes: bool = False) -> torch.Tensor:
         with torch.inference_mode(), self._autocast():
-            heads = self.network(images)
+            heads = self.network(images, kept_classes=kept_classes)
+        specs = self.kept_heads if kept_classes else self.heads
         with torch.inference_mode():
             rows = [
                 decode_head(raw, spec, net_height=self.input_size, net_width=self.input_size)
-                for raw, spec in zip(heads, self.heads, strict=True)
+                for raw, spec in zip(heads, specs, strict=True)
             ]
             return torch.cat(rows, dim=1)
 
     def _run(self, images: torch.Tensor) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """Boxes (B, N, 4) cx, cy, w, h and kept-class scores (B, N, K), on the CPU."""
-        rows = self._decoded(images)
-        ids = torch.as_tensor(self.keep_class_ids + 5, device=rows.device)
+        pruned = bool(self.packed)  # the packed heads hold the kept classes only
+        rows = self._decoded(images, kept_classes=pruned)
+        class_ids = np.arange(len(self.keep_class_ids)) if pruned else self.keep_class_ids
+        ids = torch.as_tensor(class_ids + 5, device=rows.device)
         scores = rows[..., 4:5] * rows.index_select(2, ids)
         return rows[..., :4].cpu().numpy(), scores.cpu().numpy()
 
