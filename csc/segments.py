@@ -56,6 +56,8 @@ class RoadType(StrEnum):
 UNLABELLED = ""
 # Road types a profile can be built for (exclude marks stretches to leave out).
 PROFILE_ROADS: tuple[str, ...] = (RoadType.SHARED, RoadType.SEMI_SHARED, RoadType.REGULAR)
+# Every label a row can get, unlabelled first: what `road_codes` index into.
+ROAD_LABELS: tuple[str, ...] = (UNLABELLED, *(r.value for r in RoadType))
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +94,11 @@ class Segments:
     zones: tuple[Zone, ...]
     time_ranges: tuple[TimeRange, ...]
     source: str = "<memory>"
+
+    @property
+    def items(self) -> tuple[Zone | TimeRange, ...]:
+        """The zones, then the time ranges: what `label_items` indexes."""
+        return (*self.zones, *self.time_ranges)
 
     def bounds_lonlat(self) -> tuple[float, float, float, float] | None:
         """The zones' bounding box (min lon, min lat, max lon, max lat); None without zones."""
@@ -205,6 +212,42 @@ def _zone_priority(zones: Sequence[Zone]) -> list[int]:
     )
 
 
+def label_items(
+    segments: Segments,
+    lon: npt.ArrayLike,
+    lat: npt.ArrayLike,
+    t_s: npt.ArrayLike,
+    drive: str,
+) -> npt.NDArray[np.intp]:
+    """Per row, the index in `segments.items` of what labels it (-1: nothing), by the rules
+    above (lon/lat may be NaN: no GPS)."""
+    lon_a = np.asarray(lon, dtype=np.float64)
+    lat_a = np.asarray(lat, dtype=np.float64)
+    t_a = np.asarray(t_s, dtype=np.float64)
+    item = np.full(t_a.shape[0], -1, dtype=np.intp)
+    for i in _zone_priority(segments.zones):
+        geometry = segments.zones[i].geometry
+        x0, y0, x1, y1 = geometry.bounds  # outside its bounds no point is in a zone (nor NaN)
+        near = np.flatnonzero((lon_a >= x0) & (lon_a <= x1) & (lat_a >= y0) & (lat_a <= y1))
+        if near.size:
+            item[near[shapely.intersects_xy(geometry, lon_a[near], lat_a[near])]] = i
+    ranges = sorted(
+        range(len(segments.time_ranges)),
+        key=lambda j: segments.time_ranges[j].road_type == RoadType.EXCLUDE,
+    )
+    for j in ranges:
+        r = segments.time_ranges[j]
+        if r.drive == drive:
+            item[(t_a >= r.t_start_s) & (t_a <= r.t_end_s)] = len(segments.zones) + j
+    return item
+
+
+def road_codes(segments: Segments, items: npt.NDArray[np.intp]) -> npt.NDArray[np.int8]:
+    """Per row, the index in `ROAD_LABELS` of its road type, from its `label_items` (-1: '')."""
+    lookup = [ROAD_LABELS.index(it.road_type.value) for it in segments.items]
+    return np.asarray([*lookup, ROAD_LABELS.index(UNLABELLED)], dtype=np.int8)[items]
+
+
 def label_rows(
     segments: Segments,
     lon: npt.ArrayLike,
@@ -213,35 +256,9 @@ def label_rows(
     drive: str,
 ) -> Labels:
     """Road type, speed limit and zone name of each row (lon/lat may be NaN: no GPS)."""
-    lon_a = np.asarray(lon, dtype=np.float64)
-    lat_a = np.asarray(lat, dtype=np.float64)
-    t_a = np.asarray(t_s, dtype=np.float64)
-    n = t_a.shape[0]
-    road = np.full(n, UNLABELLED, dtype=object)
-    limit = np.full(n, np.nan)
-    zone_name = np.full(n, "", dtype=object)
-    has_fix = np.isfinite(lon_a) & np.isfinite(lat_a)
-    for i in _zone_priority(segments.zones):
-        z = segments.zones[i]
-        inside = np.zeros(n, dtype=bool)
-        inside[has_fix] = shapely.intersects_xy(z.geometry, lon_a[has_fix], lat_a[has_fix])
-        _assign(road, limit, zone_name, inside, z)
-    ranges = sorted(segments.time_ranges, key=lambda r: r.road_type == RoadType.EXCLUDE)
-    for r in ranges:
-        if r.drive != drive:
-            continue
-        inside = (t_a >= r.t_start_s) & (t_a <= r.t_end_s)
-        _assign(road, limit, zone_name, inside, r)
-    return Labels(road.astype(str), limit, zone_name.astype(str))
-
-
-def _assign(
-    road: npt.NDArray[np.object_],
-    limit: npt.NDArray[np.float64],
-    zone_name: npt.NDArray[np.object_],
-    inside: npt.NDArray[np.bool_],
-    item: Zone | TimeRange,
-) -> None:
-    road[inside] = item.road_type.value
-    limit[inside] = item.speed_limit_kph
-    zone_name[inside] = item.name
+    items = label_items(segments, lon, lat, t_s, drive)
+    every = segments.items  # index -1 (nothing) takes the entry appended last
+    road = np.asarray([*(it.road_type.value for it in every), UNLABELLED], dtype=np.str_)
+    limit = np.asarray([*(it.speed_limit_kph for it in every), np.nan], dtype=np.float64)
+    zone = np.asarray([*(it.name for it in every), ""], dtype=np.str_)
+    return Labels(road[items], limit[items], zone[items])

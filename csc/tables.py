@@ -332,29 +332,36 @@ def _check_schema(
 
 
 def read_table(
-    path: Path, columns: Sequence[str], optional: Sequence[str] | None = ()
+    path: Path,
+    columns: Sequence[str],
+    optional: Sequence[str] | None = (),
+    *,
+    copy: bool = True,
 ) -> pd.DataFrame:
     """An extracted table with its required COLUMNS and those of OPTIONAL it has (None: all).
 
     The columns read are checked against the table's schema. A missing, unreadable or
     incomplete table, or one whose column types differ from the schema, is one line
-    naming it and saying to re-run csc extract.
+    naming it and saying to re-run csc extract. Text columns come as categoricals; with
+    COPY false a numeric column without nulls is a read-only view of the decoded data
+    (for a reader that only reads it: no copy of every value).
     """
     kind = f"{_what(path.name)} table"
     try:
-        have = pq.read_schema(path)
-        extra = have.names if optional is None else optional
-        wanted = [c for c in dict.fromkeys((*columns, *extra)) if c in have.names]
-        missing = [c for c in columns if c not in have.names]
-        if missing:
-            raise DataError(f"{path}: {kind} lacks {', '.join(missing)}; re-run csc extract")
-        _check_schema(path, have, wanted)
-        text = [c for c in wanted if _kind(have.field(c).type) == "string"]
-        arrow = pq.read_table(path, columns=wanted, read_dictionary=text)
+        with pq.ParquetFile(path, memory_map=True) as parquet:  # the footer, read once
+            have = parquet.schema_arrow
+            extra = have.names if optional is None else optional
+            wanted = [c for c in dict.fromkeys((*columns, *extra)) if c in have.names]
+            missing = [c for c in columns if c not in have.names]
+            if missing:
+                raise DataError(f"{path}: {kind} lacks {', '.join(missing)}; re-run csc extract")
+            _check_schema(path, have, wanted)
+            text = [c for c in wanted if _kind(have.field(c).type) == "string"]
+            arrow = _read_columns(path, parquet.metadata, wanted, text)
         # numpy columns straight from arrow (a third of the time of to_pandas on 50 Hz
         # tables); text columns (camera, mode) as categoricals, from parquet's dictionary
         return pd.DataFrame(
-            {c: arrow.column(c).to_pandas() if c in text else arrow.column(c).to_numpy()
+            {c: arrow.column(c).to_pandas() if c in text else _numpy(arrow.column(c), copy=copy)
              for c in wanted},
             copy=False,
         )  # fmt: skip
@@ -363,6 +370,24 @@ def read_table(
     except (OSError, ValueError) as err:
         msg = f"{path}: unreadable {kind} ({err}); re-run `csc extract --force`"
         raise DataError(msg) from None
+
+
+def _read_columns(
+    path: Path, metadata: pq.FileMetaData, columns: list[str], text: list[str]
+) -> pa.Table:
+    """COLUMNS of the parquet file PATH (its footer METADATA already read); TEXT columns
+    as dictionaries, straight from parquet's (a ParquetFile: without the dataset layer of
+    pq.read_table, a millisecond a file less)."""
+    with pq.ParquetFile(path, metadata=metadata, read_dictionary=text, memory_map=True) as f:
+        return f.read(columns=columns)
+
+
+def _numpy(column: pa.ChunkedArray, *, copy: bool) -> npt.NDArray[Any]:
+    """COLUMN as numpy: a read-only view of its one chunk where it can be (not COPY, no
+    nulls, a fixed-width type), else a copy (nulls NaN)."""
+    if not copy and column.num_chunks == 1 and column.null_count == 0:
+        return np.asarray(column.chunk(0).to_numpy(zero_copy_only=False))
+    return np.asarray(column.to_numpy())
 
 
 def has_table(folder: Path, name: str) -> bool:

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+_LOOKUP_MAX = 4096  # counts up to this are binned through a table of every count
+
 
 @dataclass(frozen=True, slots=True)
 class DensityBins:
@@ -38,7 +40,12 @@ class DensityBins:
         c = np.asarray(counts)
         if c.size and (c.min() < 0):
             raise ValueError("person counts must be >= 0")
-        return np.searchsorted(np.asarray(self.edges), c, side="right") - 1
+        edges = np.asarray(self.edges)
+        if c.dtype.kind in "iu" and c.size > _LOOKUP_MAX and c.max() <= _LOOKUP_MAX:
+            # many small integer counts: one bin per possible count, then a gather
+            lookup = np.searchsorted(edges, np.arange(int(c.max()) + 1), side="right") - 1
+            return np.asarray(lookup[c], dtype=np.intp)
+        return np.searchsorted(edges, c, side="right") - 1
 
     def label_of(self, counts: npt.ArrayLike) -> npt.NDArray[np.str_]:
         """The bin label of each person count (ValueError for a negative count)."""

@@ -8,13 +8,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
-from pandas.api.types import union_categoricals
 
 from csc.atomic import write_csv, write_parquet
 from csc.config import Config
 from csc.errors import CscError
 from csc.profile.plot import profile_figure
-from csc.profile.samples import drive_samples
+from csc.profile.samples import DriveSamples, sample_arrays, samples_frame
 from csc.profile.table import Profile, build_profile
 from csc.segments import PROFILE_ROADS, UNLABELLED, Segments
 from csc.style import save
@@ -45,11 +44,11 @@ def load_samples(data_dir: Path, segments: Segments | None, camera: str) -> pd.D
     their frames tables hold.
     """
 
-    def one(folder: Path) -> tuple[pd.DataFrame, list[str] | None]:
-        frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",))
-        odometry = read_table(folder / ODOMETRY, ("t", "speed_kph"), ("lat", "lon"))
+    def one(folder: Path) -> tuple[DriveSamples, list[str] | None]:
+        frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",), copy=False)
+        odometry = read_table(folder / ODOMETRY, ("t", "speed_kph"), ("lat", "lon"), copy=False)
         cams = sorted(str(c) for c in pd.unique(frames["camera"])) if "camera" in frames else None
-        return drive_samples(folder.name, frames, odometry, segments, camera), cams
+        return sample_arrays(folder.name, frames, odometry, segments, camera), cams
 
     folders = extracted_drives(data_dir)
     with ThreadPoolExecutor(max_workers=min(READ_THREADS, len(folders))) as pool:
@@ -62,10 +61,7 @@ def load_samples(data_dir: Path, segments: Segments | None, camera: str) -> pd.D
             f"{data_dir}: no frames of camera {camera} in the {len(seen)} drive(s) found "
             f"(cameras in their frames tables: {listed}); pass --camera NAME"
         )
-    drives = union_categoricals([p["drive"].array for p in parts])  # no string per row
-    samples = pd.concat([p.drop(columns="drive") for p in parts], ignore_index=True)
-    samples.insert(0, "drive", pd.Series(drives, index=samples.index))
-    return samples
+    return samples_frame([f.name for f in folders], parts)
 
 
 def group_name(roads: Sequence[str]) -> str:
@@ -80,18 +76,17 @@ def profile_for(
     for road in roads:
         if road not in PROFILE_ROADS:
             raise ProfileError(f"--road {road}: use one of {', '.join(PROFILE_ROADS)}")
-    chosen = samples[samples["road_type"].isin(list(roads))]
+    chosen = samples["road_type"].isin(list(roads)).to_numpy(bool)
     name = group_name(roads)
-    if chosen.empty:
+    if not chosen.any():
         labelled = samples[samples["road_type"] != UNLABELLED]["road_type"].value_counts()
         have = ", ".join(f"{k} {v}" for k, v in labelled.items()) or "none"
         raise ProfileError(
             f"{data_dir}: no samples of road type {name} in {samples['drive'].nunique()} "
             f"drive(s) (samples per road type: {have}); check the segments file's zones"
         )
-    return build_profile(
-        chosen["n_persons"].to_numpy(), chosen["speed_kph"].to_numpy(), config.profile, name
-    )
+    n_persons, speed = samples["n_persons"].to_numpy(), samples["speed_kph"].to_numpy()
+    return build_profile(n_persons[chosen], speed[chosen], config.profile, name)
 
 
 def write_profile(profile: Profile, out_dir: Path, *, pdf: bool = False) -> ProfileFiles:
