@@ -1,10 +1,10 @@
 """Benchmark of `csc profile` (`make bench`).
 
 Builds a profile from 1 million detector-frame rows over 50 extracted drives (each drive:
-frames.parquet with 20,000 frames at 5 Hz, odometry.parquet at 50 Hz with GPS, 1,000 s
-long), labelled by a segments file of three zones; target: <= 1 s for the whole command
-(reading the tables, interpolating speeds, labelling by zone, the table, the tallies),
-figure excluded and timed apart. The drives are generated into `.bench/profile/` once.
+frames.parquet with 20,000 frames at 5 Hz, odometry.parquet at 50 Hz with GPS, 4,000 s:
+200,000 rows), labelled by a segments file of three zones; target: <= 1 s for the whole
+command (reading the tables, interpolating speeds, labelling by zone, the table, the
+tallies), figure excluded and timed apart. The drives are generated into `.bench/profile/` once.
 """
 
 from __future__ import annotations

@@ -357,7 +357,7 @@ def read_table(
                 raise DataError(f"{path}: {kind} lacks {', '.join(missing)}; re-run csc extract")
             _check_schema(path, have, wanted)
             text = [c for c in wanted if _kind(have.field(c).type) == "string"]
-            arrow = _read_columns(path, parquet.metadata, wanted, text)
+            arrow = _read_columns(path, parquet, wanted, text)
         # numpy columns straight from arrow (a third of the time of to_pandas on 50 Hz
         # tables); text columns (camera, mode) as categoricals, from parquet's dictionary
         return pd.DataFrame(
@@ -373,12 +373,15 @@ def read_table(
 
 
 def _read_columns(
-    path: Path, metadata: pq.FileMetaData, columns: list[str], text: list[str]
+    path: Path, parquet: pq.ParquetFile, columns: list[str], text: list[str]
 ) -> pa.Table:
-    """COLUMNS of the parquet file PATH (its footer METADATA already read); TEXT columns
-    as dictionaries, straight from parquet's (a ParquetFile: without the dataset layer of
-    pq.read_table, a millisecond a file less)."""
-    with pq.ParquetFile(path, metadata=metadata, read_dictionary=text, memory_map=True) as f:
+    """COLUMNS of the parquet file PATH, open as PARQUET; TEXT columns as dictionaries,
+    straight from parquet's (a ParquetFile: without the dataset layer of pq.read_table, a
+    millisecond a file less)."""
+    if not text:
+        return parquet.read(columns=columns)
+    meta = parquet.metadata  # the footer, not parsed again
+    with pq.ParquetFile(path, metadata=meta, read_dictionary=text, memory_map=True) as f:
         return f.read(columns=columns)
 
 

@@ -28,22 +28,24 @@ class Bracket:
     @classmethod
     def of(cls, t_s: F64, fix_t_s: F64, max_gap_s: float) -> Bracket:
         """The bracket of times T_S among FIX_T_S (finite, sorted ascending, at least one)."""
-        ft = fix_t_s
-        right = np.searchsorted(ft, t_s, side="right")
-        lo = np.clip(right - 1, 0, len(ft) - 1)
-        hi = np.clip(right, 0, len(ft) - 1)
-        t_lo = ft[lo]
-        gap = ft[hi] - t_lo
-        between = (right > 0) & (right < len(ft)) & (gap <= max_gap_s)
-        at_fix = (right > 0) & (t_s == t_lo)
-        weight = np.where(gap > 0, (t_s - t_lo) / np.where(gap > 0, gap, 1.0), 0.0)
+        right = np.searchsorted(fix_t_s, t_s, side="right")
+        hi = np.minimum(right, len(fix_t_s) - 1)
+        lo = np.maximum(right - 1, 0)
+        t_lo = fix_t_s[lo]
+        gap = fix_t_s[hi] - t_lo
+        after_first = right > 0
+        between = after_first & (right < len(fix_t_s)) & (gap <= max_gap_s)
+        at_fix = after_first & (t_s == t_lo)
+        apart = gap > 0
+        weight = np.where(apart, (t_s - t_lo) / np.where(apart, gap, 1.0), 0.0)
         return cls(lo, hi, weight, between | at_fix)
 
     def interpolate(self, values: F64) -> F64:
         """VALUES (one per fix, finite) linearly interpolated; NaN where a time gets none."""
         v_lo = values[self.lo]
-        out = v_lo + self.weight * (values[self.hi] - v_lo)
-        return np.asarray(np.where(self.valid, out, np.nan), dtype=np.float64)
+        out = np.asarray(v_lo + self.weight * (values[self.hi] - v_lo), dtype=np.float64)
+        out[~self.valid] = np.nan
+        return out
 
 
 def join_series(
@@ -60,29 +62,53 @@ def join_series(
     t_s = np.asarray(t_s, dtype=np.float64)
     ft_all = np.asarray(fix_t_s, dtype=np.float64)
     t_ok = np.isfinite(ft_all)
+    every_t = bool(t_ok.all())
+    in_order: bool | None = None  # whether ft_all is sorted: checked once, if needed
     shared: Bracket | None = None
     out = []
     for columns in series:
         cols = [np.asarray(c, dtype=np.float64) for c in columns]
-        ok = t_ok.copy()
-        for c in cols:
-            ok &= np.isfinite(c)
+        ok = _usable_fixes(cols, t_ok, every_t)
+        if ok is None and len(ft_all):
+            in_order = _ascending(ft_all) if in_order is None else in_order
+            if in_order:  # every fix kept, in order: one bracket for every such series
+                shared = Bracket.of(t_s, ft_all, max_gap_s) if shared is None else shared
+                out.append([shared.interpolate(c) for c in cols])
+                continue
         ft = ft_all
-        if not ok.all():
-            ft, cols = ft[ok], [c[ok] for c in cols]
-        if ft.size > 1 and not (ft[1:] >= ft[:-1]).all():  # tables are written sorted: rare
-            order = np.argsort(ft, kind="stable")
-            ft, cols = ft[order], [c[order] for c in cols]
-        if len(ft) == 0:
-            out.append([np.full(t_s.shape, np.nan) for _ in cols])
-            continue
-        if ft is ft_all:  # every fix kept, in order: the same bracket for each such series
-            shared = shared or Bracket.of(t_s, ft, max_gap_s)
-            bracket = shared
-        else:
-            bracket = Bracket.of(t_s, ft, max_gap_s)
-        out.append([bracket.interpolate(c) for c in cols])
+        if ok is not None:
+            ft, cols = ft_all[ok], [c[ok] for c in cols]
+        out.append(_join(t_s, ft, cols, max_gap_s))
     return out
+
+
+def _usable_fixes(
+    cols: list[F64], t_ok: npt.NDArray[np.bool_], every_t: bool
+) -> npt.NDArray[np.bool_] | None:
+    """The fixes with a finite time (T_OK; EVERY_T: all) and finite COLS; None: all."""
+    if not cols:
+        return None if every_t else t_ok
+    ok = np.isfinite(cols[0])
+    for c in cols[1:]:
+        ok &= np.isfinite(c)
+    if not every_t:
+        ok &= t_ok
+    return None if ok.all() else ok
+
+
+def _ascending(t: F64) -> bool:
+    return bool(t.size < 2 or (t[1:] >= t[:-1]).all())
+
+
+def _join(t_s: F64, ft: F64, cols: list[F64], max_gap_s: float) -> list[F64]:
+    """COLS (finite, one value per fix) at T_S among the finite fix times FT (any order)."""
+    if not _ascending(ft):  # tables are written sorted: rare
+        order = np.argsort(ft, kind="stable")
+        ft, cols = ft[order], [c[order] for c in cols]
+    if len(ft) == 0:
+        return [np.full(t_s.shape, np.nan) for _ in cols]
+    bracket = Bracket.of(t_s, ft, max_gap_s)
+    return [bracket.interpolate(c) for c in cols]
 
 
 def join_by_time(t_s: F64, fix_t_s: F64, values: F64, *, max_gap_s: float) -> F64:
