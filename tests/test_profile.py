@@ -17,9 +17,9 @@ from csc.profile.paper import paper_table
 from csc.profile.samples import drive_samples
 from csc.profile.store import ProfileError, load_samples, profile_for, write_profile
 from csc.profile.table import TABLE_COLUMNS, build_profile
-from csc.segments import parse_segments
+from csc.segments import ROAD_LABELS, label_items, label_rows, parse_segments, road_codes
 from csc.tables import DataError
-from csc.timejoin import join_by_time
+from csc.timejoin import join_by_time, join_series
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -98,6 +98,56 @@ def test_interpolation_respects_gaps_and_span() -> None:
     assert got[2] == pytest.approx(20.0)
     assert got[4] == pytest.approx(105.0)
     assert np.isnan(got[[0, 3, 5]]).all()
+
+
+def test_series_joined_together_are_each_joined_alone() -> None:
+    """join_series shares one search among series that keep every fix; a series with
+    non-finite values (or unsorted fix times) gets its own, with the same values."""
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.uniform(0, 10, 300))
+    speed = rng.normal(10, 3, t.size)
+    lat, lon = rng.uniform(0, 1, t.size), rng.uniform(0, 1, t.size)
+    lat[rng.random(t.size) < 0.2] = np.nan
+    at = np.sort(rng.uniform(-1, 11, 500))
+    for fix_t in (t, t[::-1].copy()):
+        s, ll = (speed, (lat, lon)) if fix_t is t else (speed[::-1], (lat[::-1], lon[::-1]))
+        (got_s,), got_ll = join_series(at, fix_t, [[s], [ll[0], ll[1]]], max_gap_s=0.2)
+        np.testing.assert_array_equal(got_s, join_by_time(at, fix_t, s, max_gap_s=0.2))
+        both = join_by_time(at, fix_t, np.column_stack(ll), max_gap_s=0.2)
+        np.testing.assert_array_equal(np.column_stack(got_ll), both)
+        assert np.isfinite(got_s).sum() > 100 and np.isnan(got_ll[0]).sum() > 0
+
+
+def test_road_codes_are_the_road_types_of_label_rows() -> None:
+    seg = parse_segments(
+        {
+            "type": "FeatureCollection",
+            "features": [
+                {
+                    "type": "Feature",
+                    "geometry": {
+                        "type": "Polygon",
+                        "coordinates": [[[0, 0], [0.5, 0], [0.5, 1], [0, 1], [0, 0]]],
+                    },
+                    "properties": {"road_type": "shared", "name": "west"},
+                },
+                {
+                    "type": "Feature",
+                    "geometry": None,
+                    "properties": {
+                        "drive": "d", "t_start_s": 2, "t_end_s": 3, "road_type": "exclude"
+                    },
+                },
+            ],
+        }
+    )  # fmt: skip
+    lon = np.array([0.25, 0.5, 0.75, np.nan, 0.25])  # inside, on the edge, outside, no fix
+    t = np.array([0.0, 1.0, 1.5, 1.8, 2.5])  # the last in the time range
+    items = label_items(seg, lon, np.full(5, 0.5), t, "d")
+    assert items.tolist() == [0, 0, -1, -1, 1]
+    names = np.asarray(ROAD_LABELS)[road_codes(seg, items)].tolist()
+    assert names == label_rows(seg, lon, np.full(5, 0.5), t, "d").road_type.tolist()
+    assert names == ["shared", "shared", "", "", "exclude"]
 
 
 def test_drive_samples_take_the_front_camera_and_label_by_gps() -> None:
