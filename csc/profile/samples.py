@@ -80,10 +80,8 @@ def samples_frame(drives: Sequence[str], parts: Sequence[DriveSamples]) -> pd.Da
     column made from the codes in one pass.
     """
     sizes = [len(p) for p in parts]
-    drive = pd.Categorical.from_codes(
-        np.repeat(np.arange(len(parts), dtype=np.int8 if len(parts) < 128 else np.int32), sizes),
-        pd.Index(list(drives)),
-    )
+    codes_of_drive = np.repeat(np.arange(len(parts), dtype=np.int32), sizes)
+    drive = pd.Categorical.from_codes(codes_of_drive, pd.Index(list(drives)))  # codes narrowed
 
     def cat(name: str, dtype: type[np.generic]) -> npt.NDArray[np.generic]:
         return np.concatenate([getattr(p, name) for p in parts] or [np.empty(0, dtype)])
