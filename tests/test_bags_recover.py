@@ -2,7 +2,8 @@
 
 ROS1 bags are written by ROS's own rosbag library (Debian's python3-rosbag) and the
 reference for every cut is what ROS's `rosbag reindex` recovers; MCAP's reference is
-Foxglove's stream reader; sqlite3's is the table's rows themselves.
+Foxglove's stream reader; sqlite3's is sqlite's own dbstat table of the whole file
+(which pages hold each row) and, where it works, the sqlite3 CLI's `.recover`.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from tests.ros1_bags import (
     rosbag_missing,
     write_with_rosbag,
 )
+from tests.sqlite_reference import PageReference, recover_cli_missing, recover_with_cli, write_db3
 
 CUTS = 220  # offsets per storage and compression
 NO_DETECT = Config(extract=ExtractConfig(detect=False))
@@ -58,7 +60,11 @@ def offsets(size: int, n: int = CUTS) -> list[int]:
 
 
 def keys(messages: Iterator[tuple[str, Any, int, Any]]) -> list[Key]:
-    return [(t, ns, hashlib.sha256(bytes(d)).hexdigest()) for t, _, ns, d in messages]
+    """(topic, time, digest) of raw messages (a folder's are (file, bytes) pairs)."""
+    return [
+        (t, ns, hashlib.sha256(bytes(d[1] if isinstance(d, tuple) else d)).hexdigest())
+        for t, _, ns, d in messages
+    ]
 
 
 def read_keys(path: Path) -> list[Key] | None:
@@ -344,31 +350,149 @@ def test_ros2_folder_without_metadata_is_read_from_its_files(tmp_path: Path, sto
         assert [(type(r).__name__, r.t_s) for r in drive.records()] == whole
 
 
-def sqlite_rows(path: Path) -> list[Key]:
-    db = sqlite3.connect(path)
-    try:
-        names = dict(db.execute("SELECT id, name FROM topics"))
-        rows = db.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id").fetchall()
-    finally:
-        db.close()
-    return [(names[t], ns, hashlib.sha256(d).hexdigest()) for t, ns, d in rows]
+@pytest.fixture(scope="module")
+def db3(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, PageReference]:
+    path = write_db3(tmp_path_factory.mktemp("sqlite") / "bag")
+    return path, PageReference(path)
 
 
-@pytest.mark.timeout(120)
-def test_sqlite_with_a_damaged_tail_gives_the_rows_sqlite_reads(tmp_path: Path) -> None:
-    bag = write_usyd_drive(tmp_path / "bags", n_frames=40, storage="sqlite3")
-    db3 = next(bag.glob("*.db3"))
-    data = db3.read_bytes()
-    complete = sqlite_rows(db3)
+@pytest.mark.timeout(180)
+def test_sqlite_truncated_anywhere_gives_every_complete_row(
+    db3: tuple[Path, PageReference], tmp_path: Path
+) -> None:
+    """Cut anywhere, csc reads exactly the rows whose pages (leaf and overflow chain, as
+    sqlite's own dbstat table of the whole file places them) are all before the cut."""
+    path, reference = db3
+    data = path.read_bytes()
+    cuts = [*offsets(len(data)), len(data)]
+    assert len(cuts) >= 200
+    assert reference.overflow_pages > len(reference.rows) // 2  # most rows spill
     cut_path = tmp_path / "cut.db3"
-    previous = -1
+    complete = {r.key for r in reference.rows}
+    previous = 0
+    for cut in cuts:
+        cut_path.write_bytes(data[:cut])
+        got = read_keys(cut_path) or []
+        assert got == reference.expected(cut), f"cut at {cut}/{len(data)}"
+        assert set(got) <= complete  # never a partial or wrong row
+        assert len(got) >= previous, f"cut at {cut}: fewer rows than a shorter cut"
+        previous = len(got)
+    assert previous == len(reference.rows)  # the whole file: every row
+    cut = len(data) // 2
+    cut_path.write_bytes(data[:cut])
+    source = open_source(cut_path)
+    try:
+        assert source.recovery is not None  # type: ignore[attr-defined]
+        assert source.recovery.messages == len(reference.expected(cut))  # type: ignore[attr-defined]
+    finally:
+        source.close()
+    source = open_source(path)
+    assert getattr(source, "recovery", None) is None  # a whole file: sqlite's own read
+    source.close()
+
+
+@pytest.mark.skipif(recover_cli_missing() is not None, reason=str(recover_cli_missing()))
+@pytest.mark.timeout(300)
+def test_sqlite_truncated_gives_what_sqlite3_recover_recovers(
+    db3: tuple[Path, PageReference], tmp_path: Path
+) -> None:
+    """`sqlite3 cut.db3 .recover | sqlite3 out.db3`: its messages rows (and the orphan rows
+    of their shape it files under lost_and_found) are csc's rows, less any whose blob it
+    recovers cut short (its overflow chain past the end), which csc never returns."""
+    path, reference = db3
+    data = path.read_bytes()
+    cut_path = tmp_path / "cut.db3"
     for cut in offsets(len(data)):
         cut_path.write_bytes(data[:cut])
-        got = read_keys(cut_path)
-        if got is None:
-            continue
-        assert set(got) <= set(complete), f"cut at {cut}: a row not in the bag"
-        assert_time_ordered(got)
-        assert len(got) >= previous or previous == len(complete)
-        previous = len(got)
-    assert read_keys(db3) == sorted(complete, key=lambda k: k[1])
+        got = read_keys(cut_path) or []
+        recovered = recover_with_cli(cut_path, tmp_path)
+        whole = {
+            i
+            for i, (_, _, d) in recovered.items()
+            if i in reference.by_id and hashlib.sha256(d).hexdigest() == reference.by_id[i].key[2]
+        }
+        named = cut // reference.page_size >= reference.needs  # the topics rows are there
+        want = {reference.by_id[i].key for i in whole} if named else set()
+        assert set(got) == want, f"cut at {cut}/{len(data)}"
+
+
+def test_sqlite_cut_is_said_and_extracted(tmp_path: Path) -> None:
+    """A USyd-topics sqlite3 drive cut at 70 %: `csc inspect` says what was recovered,
+    `csc extract` marks the drive recovered."""
+    bag = write_usyd_drive(tmp_path / "bags", n_frames=40, storage="sqlite3")
+    db3_file = next(bag.glob("*.db3"))
+    data = db3_file.read_bytes()
+    db3_file.write_bytes(data[: int(len(data) * 0.7)])
+    result = CliRunner().invoke(app, ["inspect", str(bag)])
+    assert result.exit_code == 0, result.output
+    assert "recovered: " in result.stdout and "bytes lost at the end" in result.stdout
+    (done,) = extract_drives([bag], out=tmp_path / "data", config=NO_DETECT)
+    assert done.status == "done" and done.recovered, done.error
+    manifest = json.loads((tmp_path / "data" / done.drive / "manifest.json").read_text())
+    assert manifest["recovered"]["messages"] > 0
+
+
+def test_sqlite_repair_round_trip(db3: tuple[Path, PageReference], tmp_path: Path) -> None:
+    """`csc repair cut.db3 out.db3`: a whole sqlite3 file that rosbags' reader reads, equal
+    to the recovered rows; the schema, topics and definitions tables come along."""
+    path, reference = db3
+    data = path.read_bytes()
+    src = tmp_path / "cut.db3"
+    cut = int(len(data) * 0.6)
+    src.write_bytes(data[:cut])
+    out = tmp_path / "repaired.db3"
+    result = CliRunner().invoke(app, ["repair", str(src), str(out)])
+    assert result.exit_code == 0, result.output
+    assert src.read_bytes() == data[:cut]
+    want = reference.expected(cut)
+    assert want and read_keys(src) == want
+    with AnyReader([out]) as reader:
+        indexed = [
+            (c.topic, ns, hashlib.sha256(bytes(d)).hexdigest()) for c, ns, d in reader.messages()
+        ]
+        assert {c.msgtype for c in reader.connections} == {"std_msgs/msg/String"}
+    assert indexed == want
+    db = sqlite3.connect(out)
+    assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+    assert db.execute("SELECT COUNT(*) FROM message_definitions").fetchone() == (1,)
+    db.close()
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_ros2_folder_repair_round_trip(
+    db3: tuple[Path, PageReference], tmp_path: Path, storage: str
+) -> None:
+    """`csc repair IN OUT` on a ROS2 folder whose metadata.yaml disagrees with its files
+    (or is missing) and whose files are cut: OUT is a folder rosbags' indexed reader
+    reads, equal to what csc recovers of IN, and IN is untouched."""
+    src = tmp_path / "in"
+    src.mkdir()
+    if storage == "sqlite3":
+        path, _ = db3
+        data = path.read_bytes()
+        (src / "drive_0.db3").write_bytes(data)
+        (src / "drive_1.db3").write_bytes(data[: int(len(data) * 0.4)])
+    else:
+        data = small_chunk_mcap(tmp_path, CompressionType.ZSTD).read_bytes()
+        (src / "drive_0.mcap").write_bytes(data[: int(len(data) * 0.6)])
+        (src / "metadata.yaml").write_text("rosbag2_bagfile_information: {version: 9}\n")
+    before = {p.name: p.read_bytes() for p in src.iterdir()}
+    recovered = read_keys(src)
+    assert recovered
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["repair", str(src), str(out)])
+    assert result.exit_code == 0, result.output
+    assert f"{len(recovered)} messages written" in result.stdout
+    assert {p.name: p.read_bytes() for p in src.iterdir()} == before
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        {*(n for n in before if n != "metadata.yaml"), "metadata.yaml"}
+    )
+    with AnyReader([out]) as reader:  # by its metadata.yaml, indexed
+        indexed = [
+            (c.topic, ns, hashlib.sha256(bytes(d)).hexdigest()) for c, ns, d in reader.messages()
+        ]
+        assert reader.message_count == len(recovered)
+    assert sorted(indexed) == sorted(recovered)  # rosbags reads a folder's files in turn
+    whole = open_source(out)
+    assert getattr(whole, "recovery", None) is None  # whole again
+    whole.close()

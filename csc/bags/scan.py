@@ -25,10 +25,11 @@ from csc.bags.mcap_scan import McapScanSource
 from csc.bags.recovery import NothingRecoveredError, Recovery
 from csc.bags.ros1_scan import Ros1FormatError, Ros1ScanSource
 from csc.bags.source import MessageSource, RawMessage, RosbagsSource, TopicInfo, normalise_type
+from csc.bags.sqlite_pages import SqlitePages, SqlitePagesError, declared_bytes
 
 ACTIVE = ".bag.active"
 DATA_SUFFIXES = (".mcap", ".db3")
-_FORMAT_ERRORS = (Ros1FormatError, McapFormatError, sqlite3.DatabaseError)
+_FORMAT_ERRORS = (Ros1FormatError, McapFormatError, sqlite3.DatabaseError, SqlitePagesError)
 
 
 def open_source(path: Path) -> MessageSource:
@@ -71,47 +72,80 @@ def _indexed_or(
 
 # -- sqlite3 ---------------------------------------------------------------------------------
 class SqliteScanSource:
-    """A ROS2 sqlite3 bag (`.db3`) whose tail is damaged: the rows sqlite can still read.
+    """A ROS2 sqlite3 bag (`.db3`), also one whose tail is damaged or cut: every row that
+    can still be read.
 
-    A first pass reads the messages table in row order up to the first row sqlite cannot
-    read, keeping (time, row id, topic) of each; the messages are then fetched by row id
-    in log-time order.
+    sqlite reads a whole file (as long as its header says): the messages table in row
+    order, keeping (time, row id, topic) of each; the messages are then fetched by row id
+    in log-time order. A file cut short, or one where sqlite fails ("database disk image
+    is malformed"), is read by its pages instead (csc.bags.sqlite_pages): every complete
+    row of every page in the file.
     """
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self._pages: SqlitePages | None = None
         # opened here, read by the extraction's reader thread: one thread at a time uses it
         self._db = sqlite3.connect(
             f"file:{path}?mode=ro&immutable=1", uri=True, check_same_thread=False
         )
         try:
-            self._open()
+            declared = declared_bytes(path)
+            try:
+                if declared is None or declared[1] > path.stat().st_size:
+                    # sqlite reads a page past the end as zeros: the last page of a blob's
+                    # overflow chain would be read so, unnoticed
+                    raise sqlite3.DatabaseError("the file is shorter than its header says")
+                self._read_with_sqlite()
+            except sqlite3.DatabaseError:
+                self._read_pages()
+            self._finish()
         except BaseException:
-            self._db.close()
+            self.close()
             raise
 
-    def _open(self) -> None:
+    def _read_with_sqlite(self) -> None:
         db = self._db
         topics = db.execute("SELECT id, name, type FROM topics").fetchall()
         self._topics = {int(i): (str(name), normalise_type(str(t))) for i, name, t in topics}
         ids: list[int] = []
         times: list[int] = []
         topic_ids: list[int] = []
-        try:
-            for row_id, topic_id, t_ns, _ in db.execute(
-                "SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"
-            ):
-                ids.append(row_id)
-                topic_ids.append(topic_id)
-                times.append(t_ns)
-        except sqlite3.DatabaseError:
-            damaged = True  # the first row sqlite cannot read ends what is recovered
-        else:
-            damaged = False
+        # the data too: sqlite reads a row's overflow pages only where its blob is read
+        for row_id, topic_id, t_ns, _ in db.execute(
+            "SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"
+        ):
+            ids.append(row_id)
+            topic_ids.append(topic_id)
+            times.append(t_ns)
         order = np.lexsort((np.array(ids, np.int64), np.array(times, np.int64)))
         self._ids = np.array(ids, np.int64)[order]
         self._times = np.array(times, np.int64)[order]
         self._topic_ids = np.array(topic_ids, np.int64)[order]
+        try:
+            self._definitions = db.execute(
+                "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
+            ).fetchall()
+        except sqlite3.OperationalError:
+            self._definitions = []  # an older bag (no definitions): the store's own types
+        self._lost: int | None = None  # sqlite read every row of a whole file
+
+    def _read_pages(self) -> None:
+        pages = self._pages = SqlitePages(self.path)
+        self._topics = {
+            int(row[0]): (str(row[1]), normalise_type(str(row[2])))
+            for row in pages.rows("topics")
+            if isinstance(row[0], int) and len(row) >= 3
+        }
+        self._definitions = [row[1:4] for row in pages.rows("message_definitions")]
+        index = pages.messages()
+        known = np.isin(index.topic_ids, list(self._topics))  # a row of a topic cut off
+        self._ids, self._times = index.ids[known], index.times[known]
+        self._topic_ids = index.topic_ids[known]
+        self._where = np.stack([index.pages[known], index.offsets[known]], axis=1)
+        self._lost = index.lost_bytes
+
+    def _finish(self) -> None:
         counts = Counter(int(t) for t in self._topic_ids)
         self.topics = {
             name: TopicInfo(name, msgtype, counts[tid])
@@ -121,22 +155,25 @@ class SqliteScanSource:
         self.start_s = float(self._times[0]) * 1e-9 if n else 0.0
         self.end_s = float(self._times[-1]) * 1e-9 if n else 0.0
         size = self.path.stat().st_size
-        self.recovery = Recovery(n, self.end_s, 0, size) if damaged else None
-        self._typestore = get_typestore(Stores.LATEST)
-        try:
-            defs: dict[str, Any] = {}
-            for msgtype, encoding, text in db.execute(
-                "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
-            ):
-                if encoding == "ros2msg" and text:
-                    defs.update(get_types_from_msg(text, normalise_type(msgtype)))
-                elif encoding == "ros2idl" and text:
-                    defs.update(get_types_from_idl(text))
-            self._typestore.register(
-                {k: v for k, v in defs.items() if k not in self._typestore.types}
+        self.recovery = (
+            Recovery(n, self.end_s, self._lost, size) if self._lost is not None else None
+        )
+        if self.recovery is not None and not n:
+            raise NothingRecoveredError(
+                f"the database is cut or damaged, and no complete row of its messages is "
+                f"before its end at byte {size}"
             )
-        except sqlite3.DatabaseError:
-            pass  # an older bag (no definitions): the store's own types
+        self._typestore = get_typestore(Stores.LATEST)
+        defs: dict[str, Any] = {}
+        for msgtype, encoding, text in self._definitions:
+            try:
+                if encoding == "ros2msg" and text:
+                    defs.update(get_types_from_msg(str(text), normalise_type(str(msgtype))))
+                elif encoding == "ros2idl" and text:
+                    defs.update(get_types_from_idl(str(text)))
+            except Exception:  # a damaged definition: the store's own type, if it has one
+                continue
+        self._typestore.register({k: v for k, v in defs.items() if k not in self._typestore.types})
 
     def messages(
         self, topics: Collection[str], *, start_ns: int | None = None, stop_ns: int | None = None
@@ -149,19 +186,58 @@ class SqliteScanSource:
             keep &= self._times >= start_ns
         if stop_ns is not None:
             keep &= self._times < stop_ns
+        for _row_id, t_ns, tid, data in self._rows(keep):
+            name, msgtype = self._topics[tid]
+            yield name, msgtype, t_ns, data
+
+    def _rows(self, keep: Any) -> Iterator[tuple[int, int, int, bytes]]:
+        """(row id, time, topic id, data) of the rows KEEP selects, in time order."""
         ids, times, tids = self._ids[keep], self._times[keep], self._topic_ids[keep]
+        if self._pages is not None:
+            pages = self._pages
+            for row_id, t_ns, tid, (page, offset) in zip(
+                ids.tolist(), times.tolist(), tids.tolist(), self._where[keep].tolist(), strict=True
+            ):
+                yield row_id, t_ns, tid, pages.data(page, offset)
+            return
         batch = 512
         for k in range(0, len(ids), batch):
-            chunk = [int(i) for i in ids[k : k + batch]]
+            chunk = ids[k : k + batch].tolist()
             marks = ",".join("?" * len(chunk))
             rows = dict(
                 self._db.execute(f"SELECT id, data FROM messages WHERE id IN ({marks})", chunk)
             )
             for row_id, t_ns, tid in zip(
-                chunk, times[k : k + batch], tids[k : k + batch], strict=True
+                chunk, times[k : k + batch].tolist(), tids[k : k + batch].tolist(), strict=True
             ):
-                name, msgtype = self._topics[int(tid)]
-                yield name, msgtype, int(t_ns), rows[row_id]
+                yield row_id, t_ns, tid, rows[row_id]
+
+    def message_rows(self) -> Iterator[tuple[int, int, int, bytes]]:
+        """Every readable row of the messages table, (id, topic id, time, data), in time order."""
+        for row_id, t_ns, tid, data in self._rows(np.ones(len(self._ids), bool)):
+            yield row_id, tid, t_ns, data
+
+    def schema(self) -> list[tuple[str, str, str]]:
+        """(type, name, CREATE statement) of every table and index the file declares."""
+        if self._pages is None:
+            rows = self._db.execute(
+                "SELECT type, name, sql FROM sqlite_master WHERE sql IS NOT NULL"
+            ).fetchall()
+            return [(str(t), str(n), str(q)) for t, n, q in rows]
+        return self._pages.schema()
+
+    def table_rows(self, name: str) -> list[tuple[Any, ...]]:
+        """The readable rows of table NAME (not `messages`), in row id order."""
+        if self._pages is not None:
+            return self._pages.rows(name)
+        try:
+            return self._db.execute(f'SELECT * FROM "{name}" ORDER BY rowid').fetchall()
+        except sqlite3.DatabaseError:  # damaged where the messages are not: read its pages
+            pages = SqlitePages(self.path)
+            try:
+                return pages.rows(name)
+            finally:
+                pages.close()
 
     def deserialize(self, data: Any, msgtype: str) -> Any:
         """The message object of one raw message DATA of type MSGTYPE."""
@@ -170,6 +246,8 @@ class SqliteScanSource:
     def close(self) -> None:
         """Close the file(s) read."""
         self._db.close()
+        if self._pages is not None:
+            self._pages.close()
 
 
 # -- ROS2 folders ------------------------------------------------------------------------------
