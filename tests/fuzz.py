@@ -56,6 +56,7 @@ from csc.errors import CscError
 from csc.extract import ExtractOptions, extract_drives
 from csc.tables import INCOMPLETE, MANIFEST
 from tests.factory import write_bag, write_usyd_drive
+from tests.mcap_tools import rechunk
 from tests.test_extract import FakeFactory, drive_records
 
 STEM = "2018-03-08-14-30-00_Dataset_year"
@@ -63,7 +64,7 @@ ODO_COLUMNS = ("t", "t_receive", "speed_mps", "yaw_rate", "x", "y")
 OUTCOMES = ("recovered", "refused", "traceback", "hang", "wrong")
 CAMERA_HZ = 50.0  # above the test drives' 10 Hz cameras: every frame is kept
 SECONDS = 0.6  # of recorded drive per case: small bags keep a case well under a second
-CHUNK_BYTES = 16 << 10  # ROS1 chunks of the truncated drives: many, as `rosbag record`'s
+CHUNK_BYTES = 16 << 10  # ROS1 / MCAP chunks of the truncated drives: many, as recorders'
 
 
 # -- the cases ---------------------------------------------------------------------------------
@@ -201,7 +202,9 @@ def recovered_odometry(bag: Path) -> list[tuple[float, ...]] | str:
     """The odometry an independent recovery reads of a bag rosbags refuses, or why none.
 
     ROS1: ROS's own `rosbag reindex` (Debian's python3-rosbag); MCAP: Foxglove's stream
-    reader up to the first record it cannot read.
+    reader up to the first record it cannot read; sqlite3 (a whole file damaged inside;
+    a cut one is judged against the clean drive): sqlite's own read of the messages
+    table, row by row, up to the first row it cannot read.
     """
     import io
 
@@ -211,13 +214,13 @@ def recovered_odometry(bag: Path) -> list[tuple[float, ...]] | str:
     from tests.ros1_bags import recover_with_rosbag, rosbag_missing
 
     target = data_file(bag)
+    messages: list[tuple[str, int, Any]] = []
     if target.suffix == ".bag":
         if (why := rosbag_missing()) is not None:
             return why
         return _odometry_rows(recover_with_rosbag(target) or [], ros1=True)
     if target.suffix == ".mcap":
         topics: dict[int, str] = {}
-        messages: list[tuple[str, int, Any]] = []
         try:
             for record in StreamReader(io.BytesIO(target.read_bytes())).records:
                 if isinstance(record, Channel):
@@ -226,6 +229,21 @@ def recovered_odometry(bag: Path) -> list[tuple[float, ...]] | str:
                     messages.append((topics[record.channel_id], record.log_time, record.data))
         except Exception:
             pass  # the first record it cannot read ends what it reads
+        return _odometry_rows(messages, ros1=False)
+    if target.suffix == ".db3":  # a whole file damaged inside: sqlite's own row-by-row read
+        import sqlite3
+
+        db = sqlite3.connect(f"file:{target}?mode=ro&immutable=1", uri=True)
+        try:
+            names = dict(db.execute("SELECT id, name FROM topics"))
+            for topic_id, t_ns, data in db.execute(
+                "SELECT topic_id, timestamp, data FROM messages ORDER BY id"
+            ):
+                messages.append((str(names.get(topic_id)), t_ns, data))
+        except sqlite3.DatabaseError:
+            pass  # the first row it cannot read ends what it reads
+        finally:
+            db.close()
         return _odometry_rows(messages, ros1=False)
     return "no independent reader for this storage"
 
@@ -249,6 +267,8 @@ def topics_drive(
 ) -> Built:
     records = drive_records(SECONDS) if records is None else records
     bag = write_bag(folder / STEM, records, storage, chunk_bytes=chunk_bytes)
+    if chunk_bytes and storage == "mcap":  # rosbags' MCAP writer makes chunks of 1 MiB
+        rechunk(data_file(bag), chunk_bytes)
     return Built(bag, odometry=expected_odometry(records))
 
 
@@ -260,7 +280,8 @@ def odometry_records(records: list[Record]) -> Iterator[tuple[int, OdometryRecor
 
 @family()
 def f_truncate(folder: Path, storage: str, rng: random.Random) -> Built:
-    """Cut anywhere: what is before the cut is read (ROS1 bags in small chunks, as recorded)."""
+    """Cut anywhere: what is before the cut is read (ROS1 bags and MCAP in small chunks, as
+    recorders write them; sqlite3 by its pages)."""
     built = topics_drive(folder, storage, chunk_bytes=CHUNK_BYTES)
     target = data_file(built.bag)
     data = target.read_bytes()
@@ -482,12 +503,15 @@ def f_usyd_damaged_bag(folder: Path, storage: str, rng: random.Random) -> Built:
     n = rng.randint(3, 9)
     bag = write_usyd_drive(folder, n_frames=n, storage=storage)
     target = data_file(bag)
-    data = target.read_bytes()
     if rng.random() < 0.5:
+        if storage == "mcap":  # in small chunks, as recorders write them
+            rechunk(target, CHUNK_BYTES)
+        data = target.read_bytes()
         clean = bare_odometry(bag)
         cut = rng.randrange(len(data))
         target.write_bytes(data[:cut])
         return Built(bag, prefix_of=clean, notes=[f"cut at {cut}/{len(data)}"])
+    data = target.read_bytes()
     target.write_bytes(flip(data, rng.randrange(len(data)), rng.choice([1, 4, 32]), rng))
     return Built(bag)
 

@@ -381,3 +381,45 @@ def write_foxglove_ros1(
                 write(record.topic, record.t_s, *ros2_message(record))
         writer.finish()
     return path
+
+
+# -- re-chunking -------------------------------------------------------------------------------
+def rechunk(path: Path, chunk_size: int = 16 << 10) -> Path:
+    """PATH (an MCAP) re-written in place by Foxglove's writer in chunks of CHUNK_SIZE bytes,
+    as recorders write them (rosbags' writer makes chunks of 1 MiB): same profile, schemas,
+    channels and messages, zstd chunks with their message indexes and a summary."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        messages = [
+            (schema, channel, message) for schema, channel, message in reader.iter_messages()
+        ]
+        summary = reader.get_summary()
+    assert summary is not None
+    tmp = path.with_name(path.name + ".rechunk")
+    with tmp.open("wb") as f:
+        writer = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        writer.start(profile=header.profile, library=header.library)
+        schemas = {
+            sid: writer.register_schema(s.name, s.encoding, s.data)
+            for sid, s in sorted(summary.schemas.items())
+        }
+        channels = {
+            cid: writer.register_channel(
+                c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata
+            )
+            for cid, c in sorted(summary.channels.items())
+        }
+        for _, channel, message in messages:
+            writer.add_message(
+                channels[channel.id],
+                message.log_time,
+                message.data,
+                message.publish_time,
+                message.sequence,
+            )
+        writer.finish()
+    tmp.replace(path)
+    return path

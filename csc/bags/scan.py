@@ -76,10 +76,10 @@ class SqliteScanSource:
     can still be read.
 
     sqlite reads a whole file (as long as its header says): the messages table in row
-    order, keeping (time, row id, topic) of each; the messages are then fetched by row id
-    in log-time order. A file cut short, or one where sqlite fails ("database disk image
-    is malformed"), is read by its pages instead (csc.bags.sqlite_pages): every complete
-    row of every page in the file.
+    order, keeping (time, row id, topic) of each, up to the first row it cannot read (a
+    file damaged inside); the messages are then fetched by row id in log-time order. A
+    file cut short is read by its pages instead (csc.bags.sqlite_pages): every complete
+    row of every page in the file; sqlite would read the missing pages as zeros.
     """
 
     def __init__(self, path: Path) -> None:
@@ -90,15 +90,18 @@ class SqliteScanSource:
             f"file:{path}?mode=ro&immutable=1", uri=True, check_same_thread=False
         )
         try:
+            size = path.stat().st_size
             declared = declared_bytes(path)
-            try:
-                if declared is None or declared[1] > path.stat().st_size:
-                    # sqlite reads a page past the end as zeros: the last page of a blob's
-                    # overflow chain would be read so, unnoticed
-                    raise sqlite3.DatabaseError("the file is shorter than its header says")
-                self._read_with_sqlite()
-            except sqlite3.DatabaseError:
+            partial = size % declared[0] if declared is not None else 0
+            if declared is not None and (declared[1] > size or partial):
+                # cut short (the header, on page 1, says how long the file was): sqlite
+                # would read the missing pages as zeros (the last page of a blob's
+                # overflow chain so, unnoticed), so the pages are read instead
                 self._read_pages()
+            if self._pages is None or not (partial or self._pages.refers_past_end):
+                # whole (no page refers past its end: a wrong page count in the header)
+                self._discard_pages()
+                self._read_with_sqlite()
             self._finish()
         except BaseException:
             self.close()
@@ -112,12 +115,16 @@ class SqliteScanSource:
         times: list[int] = []
         topic_ids: list[int] = []
         # the data too: sqlite reads a row's overflow pages only where its blob is read
-        for row_id, topic_id, t_ns, _ in db.execute(
-            "SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"
-        ):
-            ids.append(row_id)
-            topic_ids.append(topic_id)
-            times.append(t_ns)
+        self._lost: int | None = None
+        try:
+            for row_id, topic_id, t_ns, _ in db.execute(
+                "SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"
+            ):
+                ids.append(row_id)
+                topic_ids.append(topic_id)
+                times.append(t_ns)
+        except sqlite3.DatabaseError:
+            self._lost = 0  # damaged inside: the first row sqlite cannot read ends the read
         order = np.lexsort((np.array(ids, np.int64), np.array(times, np.int64)))
         self._ids = np.array(ids, np.int64)[order]
         self._times = np.array(times, np.int64)[order]
@@ -128,7 +135,6 @@ class SqliteScanSource:
             ).fetchall()
         except sqlite3.OperationalError:
             self._definitions = []  # an older bag (no definitions): the store's own types
-        self._lost: int | None = None  # sqlite read every row of a whole file
 
     def _read_pages(self) -> None:
         pages = self._pages = SqlitePages(self.path)
@@ -144,6 +150,11 @@ class SqliteScanSource:
         self._topic_ids = index.topic_ids[known]
         self._where = np.stack([index.pages[known], index.offsets[known]], axis=1)
         self._lost = index.lost_bytes
+
+    def _discard_pages(self) -> None:
+        if self._pages is not None:
+            self._pages.close()
+            self._pages = None
 
     def _finish(self) -> None:
         counts = Counter(int(t) for t in self._topic_ids)

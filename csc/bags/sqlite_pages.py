@@ -149,6 +149,7 @@ class SqlitePages:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._owners: tuple[dict[int, str], list[int]] | None = None
+        self.refers_past_end = False  # a B-tree or overflow pointer to a page past the end
         self.file_bytes = path.stat().st_size
         if self.file_bytes < 100:
             raise SqlitePagesError(f"{self.file_bytes} bytes: shorter than a SQLite header")
@@ -232,6 +233,7 @@ class SqlitePages:
         for _ in range(need):
             over = self.page(number)
             if over is None or number in chain:
+                self.refers_past_end |= number > self.pages
                 return chain, False
             chain.append(number)
             (number,) = struct.unpack_from(">I", over, 0)
@@ -268,6 +270,7 @@ class SqlitePages:
             number, depth = todo.pop()
             page = self.page(number)
             if page is None or number in seen or depth > MAX_DEPTH:
+                self.refers_past_end |= number > self.pages
                 continue
             seen.add(number)
             try:
