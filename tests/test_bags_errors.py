@@ -16,6 +16,7 @@ from csc.bags import find_drives, open_drive
 from csc.bags.drive import ReadStats
 from csc.bags.image import CompressedPayload, RawPayload
 from csc.bags.records import ImageRecord, OdometryRecord, PointCloudRecord, Record, Role
+from csc.bags.recovery import Recovery
 from csc.bags.writer import BagWriter, bag_path
 from csc.config import Config, TopicsConfig
 from csc.errors import (
@@ -107,8 +108,19 @@ def test_truncated_bag_is_a_bag_error(tmp_path: Path, storage: str, cut: str | f
     else:
         size = int(len(data) * float(cut))
     target.write_bytes(data[:size])
+    if storage == "sqlite3" and size >= len(data) // 2:  # read by its pages, and said so
+        records, recovery = read_recovered(path)
+        assert recovery is not None and recovery.messages > 0
+        assert 0 < len(records) < len(read_recovered(small_bag(tmp_path / "whole", storage))[0])
+        return
     with pytest.raises(BagError, match=rf"{re.escape(str(path))}: .*{REREAD_HINT}"):
         read_all(path)
+
+
+def read_recovered(path: Path) -> tuple[list[Record], Recovery | None]:
+    """Every record of a drive, and what its reader says it recovered (None: whole)."""
+    with open_drive(path, Config()) as drive:
+        return list(drive.records()), drive.recovery
 
 
 @pytest.mark.timeout(30)
@@ -123,11 +135,13 @@ def test_truncated_anywhere_only_bag_error_escapes(tmp_path: Path, storage: str)
     for size in sizes:
         target.write_bytes(data[:size])
         try:
-            records, _ = read_all(path)
+            read_all(path)
+            records, recovery = read_recovered(path)
         except BagError as err:
             assert str(path) in str(err)
-        else:  # sqlite3 may not need its last page for this query
-            assert len(records) == expected, f"cut at {size}: records lost without an error"
+        else:  # a sqlite3 file cut short is read by its pages: what it lost is said
+            said = recovery is not None and recovery.messages < expected
+            assert len(records) == expected or said, f"cut at {size}: records lost, unsaid"
 
 
 @pytest.mark.timeout(30)

@@ -85,6 +85,7 @@ class SqliteScanSource:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._pages: SqlitePages | None = None
+        self._lost: int | None = None  # None: whole; else ≈ bytes lost at the end
         # opened here, read by the extraction's reader thread: one thread at a time uses it
         self._db = sqlite3.connect(
             f"file:{path}?mode=ro&immutable=1", uri=True, check_same_thread=False
@@ -102,6 +103,8 @@ class SqliteScanSource:
                 # whole (no page refers past its end: a wrong page count in the header)
                 self._discard_pages()
                 self._read_with_sqlite()
+                if declared is not None and declared[1] > size and self._lost is None:
+                    self._lost = 0  # shorter than its header says, but every row is there
             self._finish()
         except BaseException:
             self.close()
@@ -109,13 +112,13 @@ class SqliteScanSource:
 
     def _read_with_sqlite(self) -> None:
         db = self._db
+        self._lost = None
         topics = db.execute("SELECT id, name, type FROM topics").fetchall()
         self._topics = {int(i): (str(name), normalise_type(str(t))) for i, name, t in topics}
         ids: list[int] = []
         times: list[int] = []
         topic_ids: list[int] = []
         # the data too: sqlite reads a row's overflow pages only where its blob is read
-        self._lost: int | None = None
         try:
             for row_id, topic_id, t_ns, _ in db.execute(
                 "SELECT id, topic_id, timestamp, data FROM messages ORDER BY id"

@@ -230,13 +230,14 @@ class SqlitePages:
         need = -(-(size - local) // (self.usable - 4))
         (number,) = struct.unpack_from(">I", page, pos + local)
         chain: list[int] = []
+        seen: set[int] = set()
         for _ in range(need):
-            over = self.page(number)
-            if over is None or number in chain:
+            if not 1 <= number <= self.pages or number in seen:  # past the end, or a loop
                 self.refers_past_end |= number > self.pages
                 return chain, False
             chain.append(number)
-            (number,) = struct.unpack_from(">I", over, 0)
+            seen.add(number)
+            (number,) = struct.unpack_from(">I", self._mm, (number - 1) * self.page_size)
         return chain, True
 
     def payload(self, number: int, offset: int) -> bytes | None:
