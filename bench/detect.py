@@ -285,6 +285,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.device == "cuda" and not torch.cuda.is_available():
+        print(f"detector on cuda: skipped (torch {torch.__version__} sees no CUDA GPU)")
+        return 0
     torch.set_num_threads(THREADS)
     cv2.setNumThreads(THREADS)
     frames, runs = (8, 1) if args.quick else (args.frames, args.runs)

@@ -153,7 +153,7 @@ def fuse_true_boxes(
             elif isinstance(r, PointCloudRecord):
                 matcher.scan(r)
         matcher.finish()
-    rows = pd.concat(stage.rows, ignore_index=True) if stage.rows else _no_matches()
+    rows = stage.rows.table().to_pandas() if stage.rows.rows else _no_matches()
     return rows, pd.DataFrame(kept, columns=["t", "camera", "frame_index"])
 
 

@@ -414,7 +414,7 @@ def time_fusion(spec: RealisticSpec, extracted: Path) -> tuple[float, int]:
             busy[0] += time.perf_counter() - start
             busy[1] += 1
 
-    matcher = NearestFrames([FRONT], Timed())  # type: ignore[arg-type]
+    matcher = NearestFrames([FRONT], Timed())
     pending = iter(boxes)
     nxt = next(pending, None)
     stage.calibration(_front_camera_info(spec.bag))

@@ -448,14 +448,6 @@ def validate(folder: Path) -> dict[str, int]:
     return rows
 
 
-def pedestrians_table(frame: pd.DataFrame) -> pa.Table:
-    """`pedestrians.parquet` as its schema says, from the fusion's rows (may be empty)."""
-    schema = SCHEMAS[PEDESTRIANS]
-    if frame.empty:
-        return schema.empty_table()
-    return pa.Table.from_pandas(frame[schema.names], schema=schema, preserve_index=False)
-
-
 DOC_HEADER = """# Tables
 
 `csc extract` writes one folder per drive, `data/<drive>/`. Times are float64 seconds on

@@ -19,9 +19,10 @@ from typing import Any
 import pytest
 
 from csc.config import Config
+from csc.extract.pipeline import Placement
 from csc.extract.report import FAILED
 from csc.extract.runner import DriveTask, ExtractOptions, run_drive
-from csc.extract.threads import ThreadBudget, thread_budget
+from csc.extract.threads import ThreadBudget, placement, thread_budget
 from csc.tables import INCOMPLETE, MANIFEST, validate
 from tests.test_extract import write_topics_drive
 
@@ -44,6 +45,31 @@ def test_budget_sources_outside_a_cluster() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
     )
     assert done.stdout.strip() == f"1 thread per drive (pinned to 1 of {CORES} CPUs)"
+
+
+@pytest.mark.parametrize(
+    ("threads", "detector", "decoder"), [(1, 1, 1), (2, 1, 1), (3, 2, 1), (4, 2, 2), (8, 4, 4)]
+)
+def test_budget_splits_between_detector_and_decoder(
+    threads: int, detector: int, decoder: int
+) -> None:
+    """torch and the video decoder run at once: together they stay within the budget."""
+    budget = ThreadBudget(threads, "--threads-per-drive")
+    assert (budget.detector_threads, budget.decoder_threads) == (detector, decoder)
+    split = f": detector {detector}, decoder {decoder}" if threads > 1 else ""
+    noun = "thread" if threads == 1 else "threads"
+    assert budget.describe() == f"{threads} {noun} per drive (--threads-per-drive{split})"
+
+
+def test_one_thread_detector_gets_a_cpu_of_its_own() -> None:
+    """On 2+ CPUs a one-thread detector runs on the first, the other stages on the rest."""
+    cpus = sorted(os.sched_getaffinity(0))
+    got = placement(ThreadBudget(2, "2 cores"))
+    if len(cpus) < 2:
+        assert got is None
+        return
+    assert got == Placement(frozenset(cpus[:1]), frozenset(cpus[1:]))
+    assert placement(ThreadBudget(4, "4 cores")) is None  # torch's pool needs the CPUs
 
 
 class Cluster:

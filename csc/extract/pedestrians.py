@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-import pandas as pd
 
 from csc.atomic import atomic_path
 from csc.bags.records import CameraInfoRecord, PointCloudRecord, TransformRecord
@@ -35,10 +34,10 @@ from csc.fusion import (
     camera_from_info,
     detect_objects,
     fuse_camera,
-    pedestrian_rows,
+    pedestrian_columns,
     sensor_extrinsics,
 )
-from csc.tables import OVERLAY, PEDESTRIANS, pedestrians_table, write_table
+from csc.tables import OVERLAY, PEDESTRIANS, SCHEMAS, Columns, write_table
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +51,7 @@ class FusionStage:
         self.cameras: dict[str, CameraModel] = {}
         self.camera_frames: dict[str, str] = {}
         self.extrinsics: dict[tuple[str, str], Extrinsics | None] = {}
-        self.rows: list[pd.DataFrame] = []
+        self.rows = Columns(SCHEMAS[PEDESTRIANS])  # compact arrays, not a frame a scan
         self.counts: Counter[str] = Counter()
         self.best: tuple[int, npt.NDArray[np.uint8]] | None = None
 
@@ -129,10 +128,11 @@ class FusionStage:
             )
             self.counts["scans fused"] += 1
             if len(fused.matches):
-                rows = pedestrian_rows(fused.matches, t_s=t, camera=cam)
-                rows["frame_t"] = frame.t
-                rows["frame_index"] = frame.frame_index
-                self.rows.append(rows)
+                self.rows.extend(
+                    **pedestrian_columns(fused.matches, t_s=t, camera=cam),
+                    frame_t=frame.t,
+                    frame_index=frame.frame_index,
+                )
                 self._keep_overlay(fused, frame)
 
     def _keep_overlay(self, fused: ScanFusion, frame: FrameBoxes) -> None:
@@ -150,8 +150,7 @@ class FusionStage:
     # -- end of the drive --------------------------------------------------------------------
     def finish(self, folder: Path) -> Mapping[str, int]:
         """Write `pedestrians.parquet` (and the overlay if any matched) in FOLDER; name → rows."""
-        rows = pd.concat(self.rows, ignore_index=True) if self.rows else pd.DataFrame()
-        table = pedestrians_table(rows)
+        table = self.rows.table()
         write_table(folder / PEDESTRIANS, table)
         if self.best is not None:
             import cv2  # noqa: PLC0415

@@ -1,16 +1,21 @@
 """One drive's extraction: a single pass over `drive.records()` into the drive's tables.
 
-Three stages overlap: a reader thread runs the pass (odometry, GPS and scan rows are
-gathered there; frames are subsampled to `camera_hz`), a decoder thread decodes the
-kept frames at reduced size and batches them, and the calling thread runs the
-detector. Bounded queues between them keep memory flat whatever the drive's length.
-JPEG decoding and the detector release the GIL, so the stages run in parallel.
+Four stages overlap: a reader thread runs the pass (odometry, GPS and scan rows are
+gathered there; frames are subsampled to `camera_hz`; a USyd video is decoded there,
+every frame), a decoder thread converts the kept frames at reduced size and batches
+them, the calling thread runs the detector, and a fusion thread runs the scan stage on
+each scan with its nearest detected frames. Bounded queues between them keep memory flat
+whatever the drive's length. Video and JPEG decoding, the detector and numpy release the
+GIL, so the stages run in parallel: on 2 cores the detector keeps one busy and the rest
+share the other (csc.extract.threads gives torch and the decoder one thread each).
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -244,18 +249,83 @@ def _get(q: queue.Queue[Any], stop: threading.Event) -> Iterator[Any]:
         yield item
 
 
+STAGE_NICE = 5  # the reader, decoder and fusion threads' priority below the detector's
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where a drive's threads run: the detector's on DETECTOR_CPUS, the other stages' on
+    STAGE_CPUS (csc.extract.threads.placement chooses them)."""
+
+    detector_cpus: frozenset[int]
+    stage_cpus: frozenset[int]
+
+
+def _yield_to_detector(placement: Placement | None) -> None:
+    """Run this stage thread beside the detector, not in its way (Linux: per thread).
+
+    The detector is the longest stage. Its priority is raised over the reader, decoder
+    and fusion threads (nice), which the scheduler's fair share would otherwise let take
+    half its core at times; with a PLACEMENT they keep to their own CPUs.
+    """
+    if placement is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, placement.stage_cpus)  # 0: this thread
+    if hasattr(os, "setpriority"):
+        try:
+            tid = threading.get_native_id()
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + STAGE_NICE)
+        except OSError:
+            pass
+
+
+@contextlib.contextmanager
+def _on_cpus(cpus: frozenset[int] | None) -> Iterator[None]:
+    """This thread on CPUS for the block (None: where it was), then back where it was."""
+    if cpus is None or not hasattr(os, "sched_setaffinity"):
+        yield
+        return
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, cpus)
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+class _Queued:
+    """Where NearestFrames hands each scan and its frames: the fusion thread's queue."""
+
+    def __init__(self, q: queue.Queue[Any], stop: threading.Event) -> None:
+        self.q, self.stop = q, stop
+
+    def scan(self, scan: PointCloudRecord, frames: Mapping[str, FrameBoxes]) -> None:
+        """Queue one scan and its nearest frames, in stream order."""
+        _put(self.q, (scan, frames), self.stop)
+
+
 class _Stage(threading.Thread):
     """A pipeline thread that keeps its exception for the caller and stops the others."""
 
-    def __init__(self, name: str, target: Callable[[], None], stop: threading.Event) -> None:
+    def __init__(
+        self,
+        name: str,
+        target: Callable[[], None],
+        stop: threading.Event,
+        *,
+        beside_detector: bool,
+        placement: Placement | None,
+    ) -> None:
         super().__init__(name=name, daemon=True)
         self._work, self.stop = target, stop
+        self.beside_detector, self.placement = beside_detector, placement
         self.error: BaseException | None = None
         self.seconds = 0.0
 
     def run(self) -> None:
         start = time.perf_counter()
         try:
+            if self.beside_detector:
+                _yield_to_detector(self.placement)
             self._work()
         except BaseException as err:  # handed to the caller, which re-raises it
             self.error = err
@@ -275,8 +345,9 @@ class _Pass:
         detector: FrameDetector | None,
         scan_stage: ScanStage | None,
         progress: Callable[[float], None] | None,
+        placement: Placement | None = None,
     ) -> None:
-        self.drive, self.config = drive, config
+        self.drive, self.config, self.placement = drive, config, placement
         self.detector, self.scan_stage, self.progress = detector, scan_stage, progress
         self.stop = threading.Event()
         depth = config.extract.queue_frames
@@ -297,7 +368,12 @@ class _Pass:
         )
         self.detect_s = 0.0
         cameras = [c.camera for c in drive.plan.cameras] if detector is not None else []
-        self.matcher = NearestFrames(cameras, scan_stage) if scan_stage is not None else None
+        self.to_fuse: queue.Queue[Any] = queue.Queue(maxsize=max(4, depth // 2))
+        self.matcher = (
+            NearestFrames(cameras, _Queued(self.to_fuse, self.stop))
+            if scan_stage is not None
+            else None
+        )
 
     # -- reader thread ---------------------------------------------------------------------
     def read(self) -> None:
@@ -405,9 +481,21 @@ class _Pass:
                 elif isinstance(item, PointCloudRecord) and self.matcher is not None:
                     self.matcher.scan(item)
                 elif isinstance(item, _CALIBRATION) and self.scan_stage is not None:
-                    self.scan_stage.calibration(item)
+                    _put(self.to_fuse, item, self.stop)  # in order with the scans
         if self.matcher is not None:
             self.matcher.finish()
+        _put(self.to_fuse, _END, self.stop)
+
+    # -- fusion thread: the scan stage -------------------------------------------------------
+    def fuse(self) -> None:
+        stage = self.scan_stage
+        for item in _get(self.to_fuse, self.stop):
+            if stage is None:
+                continue
+            if isinstance(item, _CALIBRATION):
+                stage.calibration(item)
+            else:
+                stage.scan(*item)
 
     def _detected(self, frame: _Frame, found: Detections) -> None:
         height, width = frame.image.shape[:2]
@@ -436,19 +524,29 @@ class _Pass:
     # -- driving the stages -----------------------------------------------------------------
     def run(self) -> tuple[float, float]:
         """Run the three stages to the end; the reader's and decoder's busy seconds."""
-        reader = _Stage("csc-read", self.read, self.stop)
-        decoder = _Stage("csc-decode", self.decode, self.stop)
-        reader.start()
-        decoder.start()
+        beside = self.detector is not None
+        placement = self.placement if beside else None
+        reader, decoder, fusion = (
+            _Stage(name, work, self.stop, beside_detector=beside, placement=placement)
+            for name, work in (
+                ("csc-read", self.read),
+                ("csc-decode", self.decode),
+                ("csc-fuse", self.fuse),
+            )
+        )
+        stages = (reader, decoder, fusion)
+        for stage in stages:
+            stage.start()
         try:
-            self.detect()
+            with _on_cpus(placement.detector_cpus if placement else None):
+                self.detect()
         except BaseException:
             self.stop.set()
             raise
         finally:
-            for stage in (reader, decoder):
+            for stage in stages:
                 stage.join()
-        for stage in (reader, decoder):
+        for stage in stages:
             if stage.error is not None:
                 raise stage.error
         return reader.seconds, self.decoder.seconds
@@ -509,15 +607,24 @@ def extract_drive(
     detector: FrameDetector | None,
     scan_stage: ScanStage | None = None,
     progress: Callable[[float], None] | None = None,
+    placement: Placement | None = None,
 ) -> DriveOutput:
     """Read one drive in one pass and write its tables into `folder` (each atomically).
 
     `detector` None lists the kept frames without decoding them (`n_persons` empty).
+    `placement`: the CPUs of the detector's thread and of the other stages (None: any).
     Raises the CscError of csc.bags for a drive that cannot be read.
     """
     start = time.perf_counter()
     with open_drive(path, config, required=(Role.ODOMETRY,)) as drive:
-        work = _Pass(drive, config, detector=detector, scan_stage=scan_stage, progress=progress)
+        work = _Pass(
+            drive,
+            config,
+            detector=detector,
+            scan_stage=scan_stage,
+            progress=progress,
+            placement=placement,
+        )
         read_s, decode_s = work.run()
         written = time.perf_counter()
         tables = {

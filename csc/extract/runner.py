@@ -38,7 +38,13 @@ from csc.extract.pipeline import DriveOutput, FrameDetector, extract_drive
 from csc.extract.progress import View
 from csc.extract.report import DONE, FAILED, SKIPPED, DriveResult, Reporter, Sink
 from csc.extract.scans import ScanStage, ScanStageFactory
-from csc.extract.threads import ThreadBudget, apply_budget, dask_worker, thread_budget
+from csc.extract.threads import (
+    ThreadBudget,
+    apply_budget,
+    dask_worker,
+    placement,
+    thread_budget,
+)
 
 log = logging.getLogger(__name__)
 
@@ -246,6 +252,7 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
         detector=detector,
         scan_stage=scan_stage,
         progress=reporter,
+        placement=placement(budget) if detector is not None else None,
     )
     data = _manifest(task, key, out, budget)
     tables.mark_complete(task.folder)  # every table is in place; the manifest seals them

@@ -58,6 +58,13 @@ class ScanStage(Protocol):
 ScanStageFactory = Callable[[Config], ScanStage]
 
 
+class ScanSink(Protocol):
+    """What takes the paired scans: a ScanStage, or a queue to the thread running one."""
+
+    def scan(self, scan: PointCloudRecord, frames: Mapping[str, FrameBoxes]) -> None:
+        """One lidar scan, and per camera the detected frame nearest in time (if any)."""
+
+
 @dataclass
 class _Pending:
     scan: PointCloudRecord
@@ -75,7 +82,7 @@ class NearestFrames:
     """
 
     def __init__(
-        self, cameras: Collection[str], stage: ScanStage, *, max_wait_s: float = 1.0
+        self, cameras: Collection[str], stage: ScanSink, *, max_wait_s: float = 1.0
     ) -> None:
         self.cameras = set(cameras)
         self.stage = stage

@@ -23,6 +23,7 @@ from csc.fusion.scan import (
     detect_objects,
     fuse_camera,
     fuse_scan,
+    pedestrian_columns,
     pedestrian_rows,
 )
 
@@ -43,6 +44,7 @@ __all__ = [
     "detect_objects",
     "fuse_camera",
     "fuse_scan",
+    "pedestrian_columns",
     "pedestrian_rows",
     "sensor_extrinsics",
     "transform_between",

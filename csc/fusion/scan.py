@@ -228,25 +228,34 @@ def fuse_scan(
     )
 
 
+def pedestrian_columns(matches: Matches, *, t_s: float, camera: str) -> dict[str, npt.ArrayLike]:
+    """One scan's matches for one camera as `pedestrians.parquet` columns (PEDESTRIAN_COLUMNS):
+    arrays of one value a match, `t` and `camera` scalars."""
+    pos = matches.position_m
+    columns: dict[str, npt.ArrayLike] = {
+        "t": t_s,
+        "camera": camera,
+        "x": pos[:, 0],
+        "y": pos[:, 1],
+        "z": pos[:, 2],
+        "range": matches.range_m,
+        "box_height_px": matches.box_height_px,
+        "overlap": matches.overlap,
+        "mode": matches.mode,
+        "cluster_id": matches.cluster_id,
+        "box_id": matches.box_id,
+        "n_points": matches.n_points,
+        "camera_range_m": matches.camera_range_m,
+        "box_cut": matches.box_cut,
+    }
+    return {name: columns[name] for name in PEDESTRIAN_COLUMNS}
+
+
 def pedestrian_rows(matches: Matches, *, t_s: float, camera: str) -> pd.DataFrame:
     """`pedestrians.parquet` rows (PEDESTRIAN_COLUMNS) of one scan's matches for one camera."""
-    pos = matches.position_m
-    frame = pd.DataFrame(
-        {
-            "t": np.full(len(matches), t_s, dtype=np.float64),
-            "camera": pd.Series([camera] * len(matches), dtype="string"),
-            "x": pos[:, 0],
-            "y": pos[:, 1],
-            "z": pos[:, 2],
-            "range": matches.range_m,
-            "box_height_px": matches.box_height_px,
-            "overlap": matches.overlap,
-            "mode": pd.Series(matches.mode, dtype="string"),
-            "cluster_id": matches.cluster_id,
-            "box_id": matches.box_id,
-            "n_points": matches.n_points,
-            "camera_range_m": matches.camera_range_m,
-            "box_cut": matches.box_cut,
-        }
-    )
-    return frame.loc[:, list(PEDESTRIAN_COLUMNS)]
+    n = len(matches)
+    columns = pedestrian_columns(matches, t_s=t_s, camera=camera)
+    columns["t"] = np.full(n, t_s, dtype=np.float64)
+    columns["camera"] = pd.Series([camera] * n, dtype="string")
+    columns["mode"] = pd.Series(matches.mode, dtype="string")
+    return pd.DataFrame(columns).loc[:, list(PEDESTRIAN_COLUMNS)]
