@@ -19,10 +19,9 @@ from typing import Any
 import pytest
 
 from csc.config import Config
-from csc.extract.pipeline import Placement
 from csc.extract.report import FAILED
 from csc.extract.runner import DriveTask, ExtractOptions, run_drive
-from csc.extract.threads import ThreadBudget, placement, thread_budget
+from csc.extract.threads import ThreadBudget, thread_budget
 from csc.tables import INCOMPLETE, MANIFEST, validate
 from tests.test_extract import write_topics_drive
 
@@ -48,28 +47,20 @@ def test_budget_sources_outside_a_cluster() -> None:
 
 
 @pytest.mark.parametrize(
-    ("threads", "detector", "decoder"), [(1, 1, 1), (2, 1, 1), (3, 2, 1), (4, 2, 2), (8, 4, 4)]
+    ("threads", "workers", "torch", "decoder"),
+    [(1, 1, 1, 1), (2, 2, 1, 1), (3, 2, 1, 1), (4, 2, 1, 2), (8, 2, 2, 4), (16, 2, 4, 8)],
 )
 def test_budget_splits_between_detector_and_decoder(
-    threads: int, detector: int, decoder: int
+    threads: int, workers: int, torch: int, decoder: int
 ) -> None:
     """torch and the video decoder run at once: together they stay within the budget."""
     budget = ThreadBudget(threads, "--threads-per-drive")
-    assert (budget.detector_threads, budget.decoder_threads) == (detector, decoder)
-    split = f": detector {detector}, decoder {decoder}" if threads > 1 else ""
+    got = (budget.detector_workers, budget.detector_threads, budget.decoder_threads)
+    assert got == (workers, torch, decoder)
+    assert workers * torch + decoder <= threads + 1  # 2 cores: the workers share the decoder's
+    split = f": detector {workers} x {torch}, decoder {decoder}" if threads > 1 else ""
     noun = "thread" if threads == 1 else "threads"
     assert budget.describe() == f"{threads} {noun} per drive (--threads-per-drive{split})"
-
-
-def test_one_thread_detector_gets_a_cpu_of_its_own() -> None:
-    """On 2+ CPUs a one-thread detector runs on the first, the other stages on the rest."""
-    cpus = sorted(os.sched_getaffinity(0))
-    got = placement(ThreadBudget(2, "2 cores"))
-    if len(cpus) < 2:
-        assert got is None
-        return
-    assert got == Placement(frozenset(cpus[:1]), frozenset(cpus[1:]))
-    assert placement(ThreadBudget(4, "4 cores")) is None  # torch's pool needs the CPUs
 
 
 class Cluster:

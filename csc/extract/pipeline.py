@@ -6,13 +6,13 @@ every frame), a decoder thread converts the kept frames at reduced size and batc
 them, the calling thread runs the detector, and a fusion thread runs the scan stage on
 each scan with its nearest detected frames. Bounded queues between them keep memory flat
 whatever the drive's length. Video and JPEG decoding, the detector and numpy release the
-GIL, so the stages run in parallel: on 2 cores the detector keeps one busy and the rest
-share the other (csc.extract.threads gives torch and the decoder one thread each).
+GIL, so the stages run in parallel. The detector, the longest stage, runs batches in
+`detector_workers` threads at once, and the other stages run below its priority.
 """
 
 from __future__ import annotations
 
-import contextlib
+import collections
 import logging
 import math
 import os
@@ -21,6 +21,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -252,44 +253,18 @@ def _get(q: queue.Queue[Any], stop: threading.Event) -> Iterator[Any]:
 STAGE_NICE = 5  # the reader, decoder and fusion threads' priority below the detector's
 
 
-@dataclass(frozen=True)
-class Placement:
-    """Where a drive's threads run: the detector's on DETECTOR_CPUS, the other stages' on
-    STAGE_CPUS (csc.extract.threads.placement chooses them)."""
+def _yield_to_detector() -> None:
+    """Run this stage thread below the detector's priority (Linux: nice is per thread).
 
-    detector_cpus: frozenset[int]
-    stage_cpus: frozenset[int]
-
-
-def _yield_to_detector(placement: Placement | None) -> None:
-    """Run this stage thread beside the detector, not in its way (Linux: per thread).
-
-    The detector is the longest stage. Its priority is raised over the reader, decoder
-    and fusion threads (nice), which the scheduler's fair share would otherwise let take
-    half its core at times; with a PLACEMENT they keep to their own CPUs.
+    The detector is the longest stage; beside the reader, decoder and fusion threads on few
+    cores, the scheduler's fair share would give it half a core at times.
     """
-    if placement is not None and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, placement.stage_cpus)  # 0: this thread
     if hasattr(os, "setpriority"):
         try:
             tid = threading.get_native_id()
             os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + STAGE_NICE)
         except OSError:
             pass
-
-
-@contextlib.contextmanager
-def _on_cpus(cpus: frozenset[int] | None) -> Iterator[None]:
-    """This thread on CPUS for the block (None: where it was), then back where it was."""
-    if cpus is None or not hasattr(os, "sched_setaffinity"):
-        yield
-        return
-    before = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, cpus)
-    try:
-        yield
-    finally:
-        os.sched_setaffinity(0, before)
 
 
 class _Queued:
@@ -313,11 +288,10 @@ class _Stage(threading.Thread):
         stop: threading.Event,
         *,
         beside_detector: bool,
-        placement: Placement | None,
     ) -> None:
         super().__init__(name=name, daemon=True)
         self._work, self.stop = target, stop
-        self.beside_detector, self.placement = beside_detector, placement
+        self.beside_detector = beside_detector
         self.error: BaseException | None = None
         self.seconds = 0.0
 
@@ -325,7 +299,7 @@ class _Stage(threading.Thread):
         start = time.perf_counter()
         try:
             if self.beside_detector:
-                _yield_to_detector(self.placement)
+                _yield_to_detector()
             self._work()
         except BaseException as err:  # handed to the caller, which re-raises it
             self.error = err
@@ -345,9 +319,11 @@ class _Pass:
         detector: FrameDetector | None,
         scan_stage: ScanStage | None,
         progress: Callable[[float], None] | None,
-        placement: Placement | None = None,
+        detector_workers: int = 1,
     ) -> None:
-        self.drive, self.config, self.placement = drive, config, placement
+        self.drive, self.config = drive, config
+        self.detector_workers = detector_workers
+        self._lock = threading.Lock()
         self.detector, self.scan_stage, self.progress = detector, scan_stage, progress
         self.stop = threading.Event()
         depth = config.extract.queue_frames
@@ -463,28 +439,46 @@ class _Pass:
 
     # -- the calling thread: detector and scan stage ---------------------------------------
     def detect(self) -> None:
-        for batch in _get(self.to_detect, self.stop):
-            frames = [x for x in batch if isinstance(x, _Frame)]
-            found: Sequence[Detections] = []
-            if frames and self.detector is not None:
-                start = time.perf_counter()
-                found = self.detector.detect([f.image for f in frames])
-                self.detect_s += time.perf_counter() - start
-                if len(found) != len(frames):
-                    raise RuntimeError(
-                        f"detector returned {len(found)} results for {len(frames)} frames"
-                    )
-            results = iter(found)
-            for item in batch:
-                if isinstance(item, _Frame):
-                    self._detected(item, next(results))
-                elif isinstance(item, PointCloudRecord) and self.matcher is not None:
-                    self.matcher.scan(item)
-                elif isinstance(item, _CALIBRATION) and self.scan_stage is not None:
-                    _put(self.to_fuse, item, self.stop)  # in order with the scans
+        """Batches to the detector, DETECTOR_WORKERS at a time; results handled in order."""
+        workers = max(1, self.detector_workers)
+        in_flight: collections.deque[tuple[list[object], list[_Frame], Future[Any] | None]]
+        in_flight = collections.deque()
+        with ThreadPoolExecutor(workers, thread_name_prefix="csc-detect") as pool:
+            for batch in _get(self.to_detect, self.stop):
+                frames = [x for x in batch if isinstance(x, _Frame)]
+                future = None
+                if frames and self.detector is not None:
+                    future = pool.submit(self._detect_frames, self.detector, frames)
+                in_flight.append((batch, frames, future))
+                while len(in_flight) > workers:  # one more waiting than running
+                    self._deliver(*in_flight.popleft())
+            while in_flight and not self.stop.is_set():
+                self._deliver(*in_flight.popleft())
         if self.matcher is not None:
             self.matcher.finish()
         _put(self.to_fuse, _END, self.stop)
+
+    def _detect_frames(self, detector: FrameDetector, frames: list[_Frame]) -> Sequence[Any]:
+        start = time.perf_counter()
+        found = detector.detect([f.image for f in frames])
+        with self._lock:
+            self.detect_s += time.perf_counter() - start
+        if len(found) != len(frames):
+            raise RuntimeError(f"detector returned {len(found)} results for {len(frames)} frames")
+        return found
+
+    def _deliver(
+        self, batch: list[object], frames: list[_Frame], future: Future[Any] | None
+    ) -> None:
+        """A batch's frames with their detections, and its scans, on to the tables and fusion."""
+        results = iter(future.result() if future is not None else [])
+        for item in batch:
+            if isinstance(item, _Frame):
+                self._detected(item, next(results))
+            elif isinstance(item, PointCloudRecord) and self.matcher is not None:
+                self.matcher.scan(item)
+            elif isinstance(item, _CALIBRATION) and self.scan_stage is not None:
+                _put(self.to_fuse, item, self.stop)  # in order with the scans
 
     # -- fusion thread: the scan stage -------------------------------------------------------
     def fuse(self) -> None:
@@ -525,9 +519,8 @@ class _Pass:
     def run(self) -> tuple[float, float]:
         """Run the three stages to the end; the reader's and decoder's busy seconds."""
         beside = self.detector is not None
-        placement = self.placement if beside else None
         reader, decoder, fusion = (
-            _Stage(name, work, self.stop, beside_detector=beside, placement=placement)
+            _Stage(name, work, self.stop, beside_detector=beside)
             for name, work in (
                 ("csc-read", self.read),
                 ("csc-decode", self.decode),
@@ -538,8 +531,7 @@ class _Pass:
         for stage in stages:
             stage.start()
         try:
-            with _on_cpus(placement.detector_cpus if placement else None):
-                self.detect()
+            self.detect()
         except BaseException:
             self.stop.set()
             raise
@@ -607,12 +599,13 @@ def extract_drive(
     detector: FrameDetector | None,
     scan_stage: ScanStage | None = None,
     progress: Callable[[float], None] | None = None,
-    placement: Placement | None = None,
+    detector_workers: int = 1,
 ) -> DriveOutput:
     """Read one drive in one pass and write its tables into `folder` (each atomically).
 
     `detector` None lists the kept frames without decoding them (`n_persons` empty).
-    `placement`: the CPUs of the detector's thread and of the other stages (None: any).
+    `detector_workers`: batches detected at once, each in its own thread (with a
+    one-thread torch, two on two cores keep both busy where the decoder leaves room).
     Raises the CscError of csc.bags for a drive that cannot be read.
     """
     start = time.perf_counter()
@@ -623,7 +616,7 @@ def extract_drive(
             detector=detector,
             scan_stage=scan_stage,
             progress=progress,
-            placement=placement,
+            detector_workers=detector_workers,
         )
         read_s, decode_s = work.run()
         written = time.perf_counter()

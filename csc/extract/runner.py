@@ -42,7 +42,6 @@ from csc.extract.threads import (
     ThreadBudget,
     apply_budget,
     dask_worker,
-    placement,
     thread_budget,
 )
 
@@ -252,7 +251,7 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
         detector=detector,
         scan_stage=scan_stage,
         progress=reporter,
-        placement=placement(budget) if detector is not None else None,
+        detector_workers=budget.detector_workers,
     )
     data = _manifest(task, key, out, budget)
     tables.mark_complete(task.folder)  # every table is in place; the manifest seals them

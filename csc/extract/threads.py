@@ -23,8 +23,6 @@ import sys
 from dataclasses import dataclass
 from typing import Any
 
-from csc.extract.pipeline import Placement
-
 
 @dataclass(frozen=True)
 class ThreadBudget:
@@ -44,21 +42,30 @@ class ThreadBudget:
         return max(1, self.threads // 2)
 
     @property
-    def detector_threads(self) -> int:
-        """torch's share: the rest of the budget, at least one.
+    def detector_workers(self) -> int:
+        """Batches the detector runs at once, each in its own thread: two where there are two
+        threads or more (while the decoder waits on its video, the second uses its core)."""
+        return min(self.threads, 2)
 
-        The detector and the video decoder run at the same time; an OpenMP pool wider
-        than the cores left to it waits at every barrier for a thread the decoder has
-        displaced (YOLOv3-tiny took 60 instead of 30 ms a frame beside a 1920x1208 decode).
+    @property
+    def detector_threads(self) -> int:
+        """torch's threads per detector worker: the rest of the budget over the workers.
+
+        The detector and the video decoder run at the same time; an OpenMP pool wider than
+        the cores left to it waits at every barrier for a thread the decoder displaced
+        (YOLOv3-tiny took 60 instead of 30 ms a frame beside a 1920x1208 decode).
         """
-        return max(1, self.threads - self.decoder_threads)
+        return max(1, (self.threads - self.decoder_threads) // self.detector_workers)
 
     def describe(self) -> str:
         """One phrase for the summary: `1 thread (dask: 2 cores, 2 worker threads on host)`."""
         noun = "thread" if self.threads == 1 else "threads"
         split = ""
         if self.threads > 1:
-            split = f": detector {self.detector_threads}, decoder {self.decoder_threads}"
+            split = (
+                f": detector {self.detector_workers} x {self.detector_threads}, "
+                f"decoder {self.decoder_threads}"
+            )
         return f"{self.threads} {noun} per drive ({self.source}{split})"
 
 
@@ -149,19 +156,3 @@ def apply_budget(budget: ThreadBudget, *, torch: bool) -> None:
     from csc.detect import set_threads  # noqa: PLC0415  (torch only when detecting)
 
     set_threads(budget.detector_threads)
-
-
-def placement(budget: ThreadBudget) -> Placement | None:
-    """With a one-thread detector and a second CPU: the detector's thread on the first CPU
-    this process may use, the reader, decoder and fusion threads on the others.
-
-    Alone on its CPU the detector (the longest stage) is neither displaced nor migrated; in
-    the realistic benchmark's 1920x1208 drive this took 3 % off the extraction. Wider
-    budgets leave placement to the scheduler (torch's own threads need the CPUs).
-    """
-    if budget.detector_threads != 1 or not hasattr(os, "sched_getaffinity"):
-        return None
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        return None
-    return Placement(frozenset(cpus[:1]), frozenset(cpus[1:]))
