@@ -10,8 +10,9 @@ What it measures, and why:
   and in bf16. Passes are interleaved, best of `--runs`. The ratio csc / OpenCV is the
   figure of merit; the target (issue 17) is >= 2 for fp32 at both batches (bf16, on AMX,
   is shown without a target).
-* Full YOLOv3 (the paper's detector; `yolov3.cfg` with random Darknet weights, written
-  once into `.bench/`: the timing does not depend on the values) at 416 and 608, fp32,
+* Full YOLOv3 (the paper's detector; `yolov3.cfg` with random Darknet weights, heads
+  biased to "nothing here" as a trained network's are almost everywhere; written
+  once into `.bench/`: the network's timing does not depend on the values) at 416 and 608, fp32,
   batch 1: csc against OpenCV 4 DNN on the same file, target >= 1.5 at each size.
 * Agreement. The persons (score >= 0.25) each engine finds on each photo: the same count,
   and the worst IoU of a csc box with its OpenCV counterpart.
@@ -22,6 +23,7 @@ What it measures, and why:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import re
@@ -39,10 +41,10 @@ from numpy.typing import NDArray
 from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import Detections, Detector, load_detector
-from csc.detect.cfg import parse_cfg
+from csc.detect.cfg import DarknetCfg, YoloSpec, parse_cfg
 from csc.detect.decode import iou_matrix
 from csc.detect.preprocess import read_image
-from csc.detect.weights import random_weights, write_weights
+from csc.detect.weights import DarknetWeights, random_weights, write_weights
 
 TARGET_TINY_FP32 = 2.0  # YOLOv3-tiny fp32, batch 1 and 8 (bf16 is shown, untargeted)
 TARGET_YOLOV3 = 1.5  # full YOLOv3 fp32 at 416 and 608
@@ -234,11 +236,26 @@ def yolov3_files(size_px: int) -> tuple[Path, Path]:
     cfg_path = folder / f"yolov3-{size_px}.cfg"
     text = asset_path("yolov3.cfg").read_text()
     cfg_path.write_text(re.sub(r"^(width|height)=\d+", rf"\g<1>={size_px}", text, flags=re.M))
-    weights_path = folder / "yolov3-random.weights"
+    weights_path = folder / "yolov3-random-quiet.weights"
     if not weights_path.is_file():
         cfg = parse_cfg(cfg_path)
-        write_weights(weights_path, random_weights(cfg, seed=7), cfg)
+        write_weights(weights_path, quiet_heads(random_weights(cfg, seed=7), cfg), cfg)
     return cfg_path, weights_path
+
+
+def quiet_heads(weights: DarknetWeights, cfg: DarknetCfg) -> DarknetWeights:
+    """Random weights whose yolo heads say "nothing here" (objectness bias -8), as a trained
+    network does almost everywhere: a frame gives a handful of candidate boxes, so the
+    post-processing (NMS) costs what it does on real frames, not on 10,000 random boxes."""
+    layers = list(weights.layers)
+    for index, spec in enumerate(cfg.layers):
+        if isinstance(spec, YoloSpec) and (head := layers[index - 1]) is not None:
+            biases = head.biases.copy()
+            biases[4 :: 5 + spec.classes] = -8.0
+            layers[index - 1] = dataclasses.replace(
+                head, biases=biases, weights=head.weights * np.float32(0.01)
+            )
+    return dataclasses.replace(weights, layers=tuple(layers))
 
 
 def run_yolov3(n_frames: int, runs: int, device: str) -> list[Row]:
@@ -249,7 +266,8 @@ def run_yolov3(n_frames: int, runs: int, device: str) -> list[Row]:
     photos = [read_image(asset_path(name)) for name in PHOTOS]
     frames = [photos[i % len(photos)] for i in range(n_frames)]
     print(
-        f"\nfull YOLOv3 (yolov3.cfg, random Darknet weights: the timing, not the answers), "
+        f"\nfull YOLOv3 (yolov3.cfg, random Darknet weights with quiet heads: the timing, "
+        "not the answers), "
         f"fp32, batch 1, {THREADS} threads, {n_frames} frames, best of {runs}, csc on {device}"
     )
     rows: list[Row] = []
