@@ -45,8 +45,8 @@ from bench.reader import (
     machine_line,
     make_assets,
     small_specs,
+    synth_drive_in,
 )
-from csc.bags.writer import bag_path
 from csc.config import Config, ExtractConfig
 from csc.extract import ExtractOptions, extract_drive, extract_drives
 from csc.extract.pedestrians import FusionStage
@@ -166,20 +166,9 @@ def tiny_drive(assets: Assets) -> Path:
 
 
 def synth_drive(minutes: float) -> Path:
-    """A `csc synth` drive (USyd layout, ROS1: bag + H.264 + frame_info, lidar, GPS), cached."""
-    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
-
-    folder = CACHE / f"synth-{minutes:g}min"
+    """The detection drive: a `csc synth` drive of MINUTES, cached."""
     stem = "2018-05-24-10-00-00_Dataset_year"
-    bag = bag_path(folder / stem, "ros1")
-    if (folder / f"{stem}.truth.scans.parquet").is_file() and bag.exists():
-        return bag
-    if folder.exists():
-        for old in folder.iterdir():
-            old.unlink()
-    print(f"\nwriting a {minutes:g}-minute synthetic drive into {folder} (once) ...", flush=True)
-    synthesize(folder, minutes=minutes, seed=11, params=SynthParams(stem=stem))
-    return bag
+    return synth_drive_in(CACHE / f"synth-{minutes:g}min", minutes=minutes, seed=11, stem=stem)
 
 
 def detection_rtf(path: Path, duration_s: float) -> None:

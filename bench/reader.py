@@ -376,6 +376,21 @@ def ensure_bag(spec: BagSpec, assets: Assets) -> float:
     return time.perf_counter() - start
 
 
+def synth_drive_in(folder: Path, *, minutes: float, seed: int, stem: str) -> Path:
+    """A `csc synth` drive (USyd layout, ROS1: bag + H.264 + frame_info, lidar, GPS) written
+    once into FOLDER; its bag."""
+    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
+
+    bag = bag_path(folder / stem, "ros1")
+    if (folder / f"{stem}.truth.scans.parquet").is_file() and bag.is_file():
+        return bag
+    if folder.exists():
+        shutil.rmtree(folder)
+    print(f"\nwriting a {minutes:g}-minute synthetic drive into {folder} (once) ...", flush=True)
+    synthesize(folder, minutes=minutes, seed=seed, params=SynthParams(stem=stem))
+    return bag
+
+
 def bag_specs(mb: float, assets: Assets, mcap: bool, ros1_mcap: str | None = None) -> list[BagSpec]:
     """The full-length ROS1 bag, the half-length one, and optionally an MCAP twin and the
     ROS1 bag's `mcap convert` output (chunks compressed with `ros1_mcap`)."""

@@ -126,18 +126,11 @@ def ensure_drive(spec: RealisticSpec) -> dict[str, float]:
 
 def _clip() -> Path:
     """The `csc synth` clip the drive loops over (960 x 604, 10 Hz), cached."""
-    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
+    from bench.reader import synth_drive_in  # noqa: PLC0415
 
     folder = CACHE / f"realistic-clip-{CLIP_S:g}s"
     stem = "2018-05-31-09-00-00_Dataset_year"
-    bag = bag_path(folder / stem, "ros1")
-    if (folder / f"{stem}.truth.scans.parquet").is_file() and bag.is_file():
-        return bag
-    if folder.exists():
-        shutil.rmtree(folder)
-    print(f"writing the {CLIP_S:g} s synth clip into {folder} (once) ...", flush=True)
-    synthesize(folder, minutes=CLIP_S / 60, seed=17, params=SynthParams(stem=stem))
-    return bag
+    return synth_drive_in(folder, minutes=CLIP_S / 60, seed=17, stem=stem)
 
 
 class _Timeline:
