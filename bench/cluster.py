@@ -149,6 +149,7 @@ def machine_ceiling(drives: Sequence[Path]) -> float:
     pinned to its own CPU at one thread, against one of them alone (no Dask at all)."""
     out = CACHE / "ceiling"
     shutil.rmtree(out, ignore_errors=True)
+    _pinned_extract(drives[0], 0, out / "warm-up").wait()  # page cache, imports
     start = time.perf_counter()
     _pinned_extract(drives[0], 0, out / "alone").wait()
     alone = time.perf_counter() - start
