@@ -441,7 +441,7 @@ class _Pass:
     def detect(self) -> None:
         """Batches to the detector, DETECTOR_WORKERS at a time; results handled in order."""
         workers = max(1, self.detector_workers)
-        in_flight: collections.deque[tuple[list[object], list[_Frame], Future[Any] | None]]
+        in_flight: collections.deque[tuple[list[object], Future[Any] | None]]
         in_flight = collections.deque()
         with ThreadPoolExecutor(workers, thread_name_prefix="csc-detect") as pool:
             for batch in _get(self.to_detect, self.stop):
@@ -449,7 +449,7 @@ class _Pass:
                 future = None
                 if frames and self.detector is not None:
                     future = pool.submit(self._detect_frames, self.detector, frames)
-                in_flight.append((batch, frames, future))
+                in_flight.append((batch, future))
                 while len(in_flight) > workers:  # one more waiting than running
                     self._deliver(*in_flight.popleft())
             while in_flight and not self.stop.is_set():
@@ -467,9 +467,7 @@ class _Pass:
             raise RuntimeError(f"detector returned {len(found)} results for {len(frames)} frames")
         return found
 
-    def _deliver(
-        self, batch: list[object], frames: list[_Frame], future: Future[Any] | None
-    ) -> None:
+    def _deliver(self, batch: list[object], future: Future[Any] | None) -> None:
         """A batch's frames with their detections, and its scans, on to the tables and fusion."""
         results = iter(future.result() if future is not None else [])
         for item in batch:
