@@ -3,8 +3,12 @@
 A real `dask scheduler` and `dask worker --nthreads 1` processes (no nanny), extracting
 synthetic USyd drives with YOLOv3-tiny at camera_hz 5 and the fusion stage on:
 
-* one worker at one thread per drive (`--threads-per-drive 1`) on 2 and on 4 drives, and
-  at its own budget (both cores of this machine) on 2;
+* one worker on one CPU (its process pinned to CPU 0, as a SLURM job with
+  `--cpus-per-task 1` is; csc's budget follows: 1 thread) on 2 and on 4 drives: the
+  baseline of the targets;
+* one worker on both CPUs, at one thread per drive (`--threads-per-drive 1`: its reader,
+  decoder and fusion threads still use part of the second core) and at its own budget
+  (both cores), on 2 drives;
 * two workers (the budget gives each drive 1 thread, pinned to its own CPU) on 2 and 4;
 * the local `--workers 2` pool on the same 2 drives;
 * the machine's own ceiling: two plain `csc extract --threads-per-drive 1` processes, each
@@ -62,8 +66,9 @@ def bags(seconds: float, n: int) -> list[Path]:
 
 
 @contextmanager
-def cluster(workers: int) -> Iterator[str]:
-    """A `dask scheduler` and WORKERS `dask worker --nthreads 1 --no-nanny` processes."""
+def cluster(workers: int, cpus: set[int] | None = None) -> Iterator[str]:
+    """A `dask scheduler` and WORKERS `dask worker --nthreads 1 --no-nanny` processes, each
+    worker process pinned to CPUS where given (as a SLURM job's `--cpus-per-task` is)."""
     folder = CACHE / "run"
     folder.mkdir(parents=True, exist_ok=True)
     scheduler_file = folder / "scheduler.json"
@@ -86,6 +91,7 @@ def cluster(workers: int) -> Iterator[str]:
             procs.append(
                 subprocess.Popen(
                     [*worker, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+                    preexec_fn=None if cpus is None else lambda: os.sched_setaffinity(0, cpus),  # noqa: PLW1509
                     **quiet,  # type: ignore[call-overload]
                 )
             )
@@ -172,11 +178,14 @@ def run(seconds: float) -> None:
     two, four = bags(seconds, 2), bags(seconds, 4)
     print(f"  drives of {seconds:g} s, YOLOv3-tiny at 5 Hz, fusion on; {os.cpu_count()} cores")
     ceiling = machine_ceiling(two) if len(os.sched_getaffinity(0)) >= 2 else float("nan")
-    print("  dask, 1 worker, 1 thread per drive (--threads-per-drive 1):")
+    print("  dask, 1 worker on 1 CPU (its process pinned to CPU 0):")
+    with cluster(1, cpus={0}) as address:
+        one_2 = extract_seconds(two, scheduler=address)
+        one_4 = extract_seconds(four, scheduler=address)
+    print("  dask, 1 worker on both CPUs, 1 thread per drive (--threads-per-drive 1):")
     with cluster(1) as address:
-        one_2 = extract_seconds(two, scheduler=address, threads=1)
-        one_4 = extract_seconds(four, scheduler=address, threads=1)
-        print("  dask, 1 worker, its own budget:")
+        loose_2 = extract_seconds(two, scheduler=address, threads=1)
+        print("  dask, 1 worker on both CPUs, its own budget:")
         whole_2 = extract_seconds(two, scheduler=address)
     print("  dask, 2 workers:")
     with cluster(2) as address:
@@ -194,6 +203,7 @@ def run(seconds: float) -> None:
             f"within 10 % of {speedup_2:.2f}",
             abs(speedup_4 / speedup_2 - 1) <= 0.1,
         ),
+        ("2 workers / 1 worker, 1 thread, both CPUs", loose_2 / two_2, "(no target)", True),
         ("2 workers / 1 worker at its budget", whole_2 / two_2, "(no target)", True),
         ("machine ceiling (2 pinned processes)", ceiling, "(no target)", True),
         ("2 workers / 1 worker, of the ceiling", speedup_2 / ceiling, "(no target)", True),

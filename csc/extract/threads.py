@@ -117,8 +117,9 @@ def _dask_budget(worker: Any) -> ThreadBudget:
         on_host = [(worker.address, mine)]
     threads = sum(n for _, n in on_host)
     per = max(1, cores // threads)
+    cores_noun = "core" if cores == 1 else "cores"
     noun = "thread" if threads == 1 else "threads"
-    source = f"dask: {cores} cores, {threads} worker {noun} on the host"
+    source = f"dask: {cores} {cores_noun}, {threads} worker {noun} on the host"
     if threads * per > cores or threads == 1:
         return ThreadBudget(per, source)
     offset = sum(n for a, n in on_host if a < worker.address) * per
