@@ -302,9 +302,16 @@ def test_boxes_span_whole_people_with_the_trained_anchor_masks(
     assert lo <= float(np.median(ratios)) <= hi, ratios
 
 
-@pytest.mark.parametrize("shape", [(1, 16, 32, 48), (2, 8, 13, 13), (1, 4, 7, 9)])
+@pytest.mark.parametrize("shape", [(1, 16, 32, 48), (2, 8, 13, 13), (1, 4, 7, 9), (1, 3, 8, 5)])
 @pytest.mark.parametrize(
-    "spec", [MaxpoolSpec(2, 2, 0), MaxpoolSpec(2, 1, 1), MaxpoolSpec(3, 1, 2)], ids=str
+    "spec",
+    [
+        MaxpoolSpec(2, 2, 0),
+        MaxpoolSpec(2, 2, 1),  # YOLOv3-tiny's: Darknet's default padding, size - 1
+        MaxpoolSpec(2, 1, 1),
+        MaxpoolSpec(3, 1, 2),
+    ],
+    ids=str,
 )
 def test_maxpool_on_channels_last_equals_max_pool2d(
     shape: tuple[int, int, int, int], spec: MaxpoolSpec
@@ -334,3 +341,22 @@ def test_pruned_heads_are_the_full_heads_kept_rows(detector: Detector) -> None:
         rows = network.head_rows(index - 1, detector.keep_class_ids.tolist())
         assert pruned.shape[1] == 3 * (5 + 1) == len(rows)
         torch.testing.assert_close(pruned, head[:, rows], rtol=1e-5, atol=1e-5)
+
+
+def test_a_batch_runs_its_first_layers_frame_by_frame_and_gives_each_frames_heads() -> None:
+    """At batch 8 the layers on large activations run one frame at a time (YOLOv3-tiny at
+    416 px: the four up to the first output of <= 2 MB, 104 x 104 x 32 floats); the heads
+    of a batch of three equal each frame's heads alone."""
+    if not onednn_available():
+        pytest.skip("this torch has no oneDNN packed convolutions")
+    detector = load_detector(DetectorConfig(batch_size=8, input_size=416))
+    network = detector.network
+    assert network.stem == 4
+    x = torch.rand(3, 3, 416, 416, generator=torch.Generator().manual_seed(3))
+    x = x.contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode():
+        batch = network(x, kept_classes=True)
+        alone = [network(frame, kept_classes=True) for frame in x.split(1)]
+    for k, head in enumerate(batch):
+        assert head.is_contiguous(memory_format=torch.channels_last)
+        torch.testing.assert_close(head, torch.cat([a[k] for a in alone]), rtol=1e-5, atol=1e-5)

@@ -71,8 +71,8 @@ def maxpool(x: Tensor, spec: MaxpoolSpec) -> Tensor:
     out_h, out_w = maxpool_out(height, spec), maxpool_out(width, spec)
     plain = ((height - spec.size) // spec.stride + 1, (width - spec.size) // spec.stride + 1)
     if spec.size == 2 and x.is_contiguous(memory_format=torch.channels_last):
-        if spec.stride == 2 and spec.padding == 0 and height % 2 == 0 and width % 2 == 0:
-            return _max_2x2_stride_2(x)
+        if spec.stride == 2 and plain == (out_h, out_w):
+            return _max_2x2_stride_2(x, *plain)  # Darknet's default padding 1 never reached
         if spec.stride == 1 and spec.padding == 1:
             return _max_2x2_stride_1(x)
     if before == 0 and plain == (out_h, out_w):  # the padding is never reached
@@ -85,10 +85,12 @@ def maxpool(x: Tensor, spec: MaxpoolSpec) -> Tensor:
 
 # Elementwise maxima of strided views: on channels_last (NHWC) tensors they read memory
 # in order, where max_pool2d also computes the indices of the maxima. NaN propagates in both.
-def _max_2x2_stride_2(x: Tensor) -> Tensor:
+def _max_2x2_stride_2(x: Tensor, out_h: int, out_w: int) -> Tensor:
+    """Size 2, stride 2, no padding reached: the OUT_H x OUT_W maxima of 2 x 2 windows."""
     nhwc = x.permute(0, 2, 3, 1)
-    rows = torch.maximum(nhwc[:, 0::2], nhwc[:, 1::2])
-    return torch.maximum(rows[:, :, 0::2], rows[:, :, 1::2]).permute(0, 3, 1, 2)
+    rows = torch.maximum(nhwc[:, 0 : 2 * out_h : 2], nhwc[:, 1 : 2 * out_h : 2])
+    cols = torch.maximum(rows[:, :, 0 : 2 * out_w : 2], rows[:, :, 1 : 2 * out_w : 2])
+    return cols.permute(0, 3, 1, 2)
 
 
 def _max_2x2_stride_1(x: Tensor) -> Tensor:
@@ -108,6 +110,26 @@ _FUSED_ACTIVATIONS: dict[str, tuple[str, list[float]]] = {
     "relu": ("relu", []),
     "linear": ("none", []),
 }
+
+
+# A batch's first layers run frame by frame while one frame's output is larger than this:
+# eight frames of YOLOv3-tiny's first layers at 416 px (11 MB each) overflow the caches,
+# and the conv and maxpool read them back from memory (per frame 2.5x slower at batch 8).
+STEM_FRAME_BYTES = 2 * 1024 * 1024
+
+
+def stem_length(cfg: DarknetCfg, *, height: int, width: int, element_bytes: int) -> int:
+    """How many leading layers run frame by frame: those up to the first whose output (one
+    frame, ELEMENT_BYTES per value) fits STEM_FRAME_BYTES; 0 where the first layer's does.
+
+    The later layers, on small activations and large kernels, gain from the batch: each
+    kernel is read once for all its frames.
+    """
+    shapes = layer_shapes(cfg, height=height, width=width)
+    for index, shape in enumerate(shapes):
+        if shape.channels * shape.height * shape.width * element_bytes <= STEM_FRAME_BYTES:
+            return 0 if index == 0 else index + 1
+    return len(shapes)
 
 
 def onednn_available() -> bool:
@@ -187,18 +209,19 @@ class Darknet(nn.Module):
         for index, (spec, layer) in enumerate(zip(cfg.layers, weights.layers, strict=True)):
             if isinstance(spec, ConvSpec) and layer is not None:
                 self.convs[str(index)] = _conv_module(spec, layer)
-        referenced: set[int] = set()
+        self.reads: dict[int, frozenset[int]] = {}  # layer -> the earlier outputs it reads
         for index, spec in enumerate(cfg.layers):
             if isinstance(spec, RouteSpec):
-                referenced |= set(spec.layers)
+                self.reads[index] = frozenset(spec.layers)
             elif isinstance(spec, ShortcutSpec):
-                referenced.add(spec.source)
+                self.reads[index] = frozenset({spec.source})
             elif isinstance(spec, YoloSpec):
-                referenced.add(index - 1)
-        self.referenced = frozenset(referenced)
+                self.reads[index] = frozenset({index - 1})
+        self.referenced = frozenset().union(*self.reads.values())
         self.packed: dict[str, PackedConv] = {}
         self.pruned: dict[str, PackedConv] = {}  # head convs computing the kept classes only
         self.input_dtype = torch.float32
+        self.stem = 0  # leading layers run frame by frame in a batch (set by `pack`)
 
     def set_memory_format(self, memory_format: torch.memory_format) -> None:
         """Lay the kernels out as the inputs will be (channels_last: NHWC)."""
@@ -235,13 +258,20 @@ class Darknet(nn.Module):
         shapes = layer_shapes(self.cfg, height=height, width=width)
         channels = [self.cfg.net.channels, *(s.channels for s in shapes)]
         sizes = [(height, width), *((s.height, s.width) for s in shapes)]
+        element_bytes = torch.empty(0, dtype=dtype).element_size()
+        stem = (
+            stem_length(self.cfg, height=height, width=width, element_bytes=element_bytes)
+            if batch > 1
+            else 0
+        )
         try:
             packed, pruned = {}, {}
             with torch.no_grad():
                 for index, spec in enumerate(self.cfg.layers):
                     conv = self.convs[str(index)] if isinstance(spec, ConvSpec) else None
                     if isinstance(spec, ConvSpec) and isinstance(conv, nn.Conv2d):
-                        shape = (batch, channels[index], *sizes[index])
+                        frames = 1 if index < stem else batch
+                        shape = (frames, channels[index], *sizes[index])
                         packed[str(index)] = PackedConv(
                             conv, spec.activation, input_shape=shape, dtype=dtype
                         )
@@ -254,7 +284,7 @@ class Darknet(nn.Module):
                                 rows=self.head_rows(index, head_classes),
                             )
             agrees = self._agrees_with_eager(
-                packed, pruned, head_classes, height=height, width=width, dtype=dtype
+                packed, pruned, head_classes, height=height, width=width, dtype=dtype, stem=stem
             )
         except (RuntimeError, TypeError) as err:
             log.warning("oneDNN packed convolutions unavailable (%s); using eager torch", err)
@@ -262,7 +292,7 @@ class Darknet(nn.Module):
         if not agrees:
             log.warning("oneDNN packed convolutions disagree with eager torch; not used")
             return False
-        self.packed, self.pruned, self.input_dtype = packed, pruned, dtype
+        self.packed, self.pruned, self.input_dtype, self.stem = packed, pruned, dtype, stem
         return True
 
     @property
@@ -279,14 +309,16 @@ class Darknet(nn.Module):
         height: int,
         width: int,
         dtype: torch.dtype,
+        stem: int,
     ) -> bool:
+        frames = 2 if stem else 1  # two frames try the frame-by-frame stem and its joins
         x = torch.rand(
-            1, self.cfg.net.channels, height, width, generator=torch.Generator().manual_seed(0)
+            frames, self.cfg.net.channels, height, width, generator=torch.Generator().manual_seed(0)
         )
         x = x.contiguous(memory_format=torch.channels_last)
         with torch.inference_mode():
             want = self(x)
-            self.packed, self.pruned, self.input_dtype = packed, pruned, dtype
+            self.packed, self.pruned, self.input_dtype, self.stem = packed, pruned, dtype, stem
             try:
                 got = self(x)
                 if head_classes is not None:
@@ -294,7 +326,7 @@ class Darknet(nn.Module):
                     got += self(x, kept_classes=True)
                     want += [w[:, r] for w, r in zip(want, rows, strict=True)]
             finally:
-                self.packed, self.pruned, self.input_dtype = {}, {}, torch.float32
+                self.packed, self.pruned, self.input_dtype, self.stem = {}, {}, torch.float32, 0
         tol = 1e-3 if dtype == torch.float32 else 0.25
         return all(
             g.shape == w.shape
@@ -313,7 +345,46 @@ class Darknet(nn.Module):
         kept: dict[int, Tensor] = {}
         heads: list[Tensor] = []
         x = x.to(self.input_dtype)
-        for index, spec in enumerate(self.cfg.layers):
+        start = 0
+        if self.stem and x.shape[0] > 1:
+            x, kept, heads = self._stem(x, kept_classes=kept_classes)
+            start = self.stem
+        stop = len(self.cfg.layers)
+        return self._run_layers(x, start, stop, kept_classes=kept_classes, kept=kept, heads=heads)[
+            2
+        ]
+
+    def _stem(
+        self, x: Tensor, *, kept_classes: bool
+    ) -> tuple[Tensor, dict[int, Tensor], list[Tensor]]:
+        """The first `stem` layers, one frame at a time, joined back into a batch: the
+        output, the kept outputs later layers read, and any heads."""
+        runs = [
+            self._run_layers(x[k : k + 1], 0, self.stem, kept_classes=kept_classes)
+            for k in range(x.shape[0])
+        ]
+        joined = torch.cat([r[0] for r in runs])
+        read_later = {i for layer, reads in self.reads.items() if layer >= self.stem for i in reads}
+        kept = {k: torch.cat([r[1][k] for r in runs]) for k in runs[0][1] if k in read_later}
+        heads = [torch.cat(h) for h in zip(*(r[2] for r in runs), strict=True)]
+        return joined, kept, heads
+
+    def _run_layers(
+        self,
+        x: Tensor,
+        start: int,
+        stop: int,
+        *,
+        kept_classes: bool,
+        kept: dict[int, Tensor] | None = None,
+        heads: list[Tensor] | None = None,
+    ) -> tuple[Tensor, dict[int, Tensor], list[Tensor]]:
+        """Layers START to STOP on X, given the outputs KEPT so far; the last output, the
+        kept outputs and the heads."""
+        kept = {} if kept is None else kept
+        heads = [] if heads is None else heads
+        for index in range(start, stop):
+            spec = self.cfg.layers[index]
             if isinstance(spec, ConvSpec):
                 key = str(index)
                 if kept_classes and key in self.pruned:
@@ -337,7 +408,7 @@ class Darknet(nn.Module):
                 heads.append(kept[index - 1])
             if index in self.referenced:
                 kept[index] = x
-        return heads
+        return x, kept, heads
 
 
 def _conv_module(spec: ConvSpec, layer: ConvWeights) -> nn.Conv2d:
