@@ -25,6 +25,7 @@ import dataclasses
 import heapq
 import itertools
 import json
+import resource
 import shutil
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -297,6 +298,7 @@ class ExtractRun:
     peak_first_half_mb: float
     summary: str
     out: Path
+    cpu_s: float  # user + system seconds of the csc process, all its threads
 
 
 def _rss_mb(pid: int) -> float:
@@ -321,6 +323,7 @@ def run_extract(spec: RealisticSpec, out: Path, input_size: int, device: str) ->
     cli = Path(sys.executable).with_name("csc")
     cmd = [str(cli), "extract", str(spec.folder), "--out", str(out), "--config", str(config)]
     cmd += ["--force"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     samples: list[tuple[float, float]] = []
@@ -328,12 +331,33 @@ def run_extract(spec: RealisticSpec, out: Path, input_size: int, device: str) ->
         samples.append((time.perf_counter() - start, _rss_mb(proc.pid)))
         time.sleep(0.25)
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the reaped child's, added
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     text = proc.stdout.read() if proc.stdout else ""
     if proc.returncode != 0:
         raise RuntimeError(f"csc extract failed ({proc.returncode}):\n{text}")
     peak = max(m for _, m in samples)
     first = max((m for t, m in samples if t <= wall / 2), default=0.0)
-    return ExtractRun(wall, peak, first, text.strip().splitlines()[-1], out)
+    return ExtractRun(wall, peak, first, text.strip().splitlines()[-1], out, cpu)
+
+
+def time_startup(input_size: int, device: str) -> float:
+    """Seconds a fresh process takes to import csc's CLI and load YOLOv3-tiny (one thread),
+    as `csc extract` does before its first frame."""
+    import subprocess  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    code = (
+        "import torch; torch.set_num_threads(1)\n"
+        "from csc.cli import app\n"
+        "from csc.config import DetectorConfig\n"
+        "from csc.detect import load_detector\n"
+        f"load_detector(DetectorConfig(input_size={input_size}, device={device!r}))\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)  # warm: page cache, .pyc
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], check=True)
+    return time.perf_counter() - start
 
 
 def time_decode(video: Path, threads: int) -> float:
@@ -351,23 +375,27 @@ def time_decode(video: Path, threads: int) -> float:
     return time.perf_counter() - start
 
 
-def kept_frames(video: Path, every: int, n: int, input_size: int) -> list[U8]:
-    """N frames, one in EVERY, as csc hands them to the detector (reduced where exact)."""
+def kept_frames(video: Path, every: int, n: int, input_size: int) -> tuple[list[U8], float]:
+    """N frames, one in EVERY, as csc hands them to the detector (reduced where exact), and
+    the seconds per frame of their conversion to BGR (PyAV's, as csc converts kept frames)."""
     import av  # noqa: PLC0415
 
     from csc.extract.pipeline import auto_reduce  # noqa: PLC0415
 
     frames: list[U8] = []
+    convert_s = 0.0
     with av.open(str(video)) as container:
         for i, frame in enumerate(container.decode(video=0)):
             if i % every:
                 continue
             r = auto_reduce(frame.width, frame.height, input_size, letterbox=False)
+            start = time.perf_counter()
             bgr = frame.to_ndarray(format="bgr24", width=frame.width // r, height=frame.height // r)
+            convert_s += time.perf_counter() - start
             frames.append(np.asarray(bgr, dtype=np.uint8))
             if len(frames) == n:
                 break
-    return frames
+    return frames, convert_s / max(len(frames), 1)
 
 
 def time_detector(frames: list[U8], input_size: int, device: str, threads: int) -> float:
@@ -506,6 +534,10 @@ def report(
         f"(target <= {TARGET_OF_BOUND:g}: {_verdict(of_bound <= TARGET_OF_BOUND)})"
     )
     print(
+        f"    CPU: {run.cpu_s:.1f} s on all threads, {run.cpu_s / total_work:.2f}x the parts'"
+        f" one-thread sum; the cores busy {run.cpu_s / run.wall_s / cores:.0%} of the run"
+    )
+    print(
         f"  peak RSS {run.peak_mb:.0f} MB, {run.peak_first_half_mb:.0f} MB in the run's "
         f"first half ({'flat' if flat else 'GROWING'}; target <= {TARGET_PEAK_MB:.0f} MB: "
         f"{_verdict(run.peak_mb <= TARGET_PEAK_MB and flat)})"
@@ -525,14 +557,20 @@ def measure(spec: RealisticSpec, input_size: int, device: str, sample: int) -> N
         run = run_extract(spec, Path(tmp) / "out", input_size, device)
         fusion_s, scans = time_fusion(spec, run.out)
     n_kept = int(np.ceil(facts["frames"] / every))
-    frames = kept_frames(spec.video, every, sample, input_size)
-    det2 = time_detector(frames, input_size, device, cores) * n_kept
-    det1 = det2 if device == "cuda" else time_detector(frames, input_size, device, 1) * n_kept
+    frames, convert_s = kept_frames(spec.video, every, sample, input_size)
+    det2 = (time_detector(frames, input_size, device, cores) + convert_s) * n_kept
+    det1 = (
+        det2
+        if device == "cuda"
+        else (time_detector(frames, input_size, device, 1) + convert_s) * n_kept
+    )
     bag_s = time_bag_pass(spec)
+    startup_s = time_startup(input_size, device)
     parts = [
+        Part("start-up: imports, detector load", startup_s, startup_s),
         Part(f"PyAV decode, {facts['frames']:.0f} frames", time_decode(spec.video, 0),
              time_decode(spec.video, 1)),
-        Part(f"YOLOv3-tiny {input_size}, {n_kept} frames ({device})", det2, det1),
+        Part(f"BGR + YOLOv3-tiny {input_size}, {n_kept} frames ({device})", det2, det1),
         Part(f"fusion, {scans} scans", fusion_s, fusion_s),
         Part("rosbags pass over csc's topics", bag_s, bag_s),
     ]  # fmt: skip
