@@ -15,10 +15,16 @@ What it measures, and why:
   reader: its one pass is timed against csc's pass over the ROS1 bag itself, the same
   content; the target is >= 0.8 of the bag's throughput (seconds for the bag / for the
   MCAP).
-* Recovery scan. The ROS1 bag read without its index, as csc reads a bag cut short or
-  never indexed (a `.bag.active` link to it: csc scans its records linearly), is timed
-  against csc's indexed read of the same bag; the target is >= 0.8 of the indexed read's
-  throughput.
+* Recovery scans. Each storage's file is read as csc reads one cut short or never
+  indexed, and timed against csc's indexed read of the same file; the target is >= 0.8
+  of the indexed read's throughput. The ROS1 bag through a `.bag.active` link to it (csc
+  scans its records linearly); an MCAP (the ROS2 twin's, and the `mcap convert` output)
+  cut at its data-end record, as a recorder killed mid-drive leaves it (no summary or
+  footer: csc scans its records); the sqlite3 twin's `.db3` with the start of one more
+  page after it, a file whose last page is cut in the middle (csc reads every page of
+  the database itself, csc.bags.sqlite_pages, where the whole file is read by sqlite).
+  Both passes read the same messages (checked), of the USyd drive and of the 10-minute
+  odometry + GPS drive, where the scans' work per message shows.
 * Peak memory. csc's pass runs in a fresh process on a bag and on one of half its
   duration: a streaming reader's peak RSS must not grow with the bag's length. The bare
   pass's peak is printed for reference.
@@ -36,6 +42,7 @@ import json
 import os
 import platform
 import shutil
+import struct
 import subprocess
 import sys
 import time
@@ -67,6 +74,7 @@ from csc.bags.records import (
     Record,
     TransformRecord,
 )
+from csc.bags.recovery import Recovery
 from csc.bags.writer import BagWriter, bag_path
 from csc.config import Config
 
@@ -77,6 +85,12 @@ TARGET_RATIO = 0.7
 TARGET_ROS1_MCAP = 0.8  # ROS1-profile MCAP throughput / the same drive's ROS1 bag's
 TARGET_RECOVERY = 0.8  # recovery scan / indexed read, same bag
 MCAP_CHUNK_BYTES = 8 << 20  # `mcap convert`'s default chunk size
+RECOVERY_CACHE = CACHE / "recovery"  # the cut copies the recovery scans read, while timed
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offsets, crc
+MCAP_OP_FOOTER, MCAP_OP_DATA_END = 0x02, b"\x0f"
+MCAP_DATA_END_BYTES = 13  # opcode, length, crc
+PARTIAL_PAGE_BYTES = 1000  # the start of a last page cut in the middle
 MB = 1e6
 
 # -- the synthetic drive ----------------------------------------------------------------
@@ -283,6 +297,8 @@ class BagSpec:
         if self.storage == "ros1-mcap":  # `mcap convert` of the ROS1 bag of the same name
             codec = "" if self.compression == "lz4" else f"-{self.compression}"
             return CACHE / f"{self.name}{codec}.mcap"
+        if self.storage == "sqlite3":  # a ROS2 folder, as the MCAP twin's is
+            return bag_path(CACHE / f"{self.name}-sqlite3", self.storage)
         return bag_path(CACHE / self.name, self.storage)
 
     @property
@@ -391,9 +407,12 @@ def synth_drive_in(folder: Path, *, minutes: float, seed: int, stem: str) -> Pat
     return bag
 
 
-def bag_specs(mb: float, assets: Assets, mcap: bool, ros1_mcap: str | None = None) -> list[BagSpec]:
-    """The full-length ROS1 bag, the half-length one, and optionally an MCAP twin and the
-    ROS1 bag's `mcap convert` output (chunks compressed with `ros1_mcap`)."""
+def bag_specs(
+    mb: float, assets: Assets, mcap: bool, ros1_mcap: str | None = None, sqlite: bool = False
+) -> list[BagSpec]:
+    """The full-length ROS1 bag, the half-length one, and optionally an MCAP twin, the
+    ROS1 bag's `mcap convert` output (chunks compressed with `ros1_mcap`) and a sqlite3
+    twin."""
     duration = round(mb * MB / assets.bytes_per_s(), 1)
     stem = f"usyd-{mb:g}mb"
     specs = [
@@ -404,6 +423,8 @@ def bag_specs(mb: float, assets: Assets, mcap: bool, ros1_mcap: str | None = Non
         specs.append(BagSpec(stem, "mcap", duration))
     if ros1_mcap:
         specs.append(BagSpec(stem, "ros1-mcap", duration, compression=ros1_mcap))
+    if sqlite:
+        specs.append(BagSpec(stem, "sqlite3", duration))
     return specs
 
 
@@ -413,6 +434,13 @@ def small_specs() -> tuple[BagSpec, BagSpec]:
         BagSpec("odom-gps-10min", "ros1", 600.0, small=True),
         BagSpec("odom-gps-40min", "ros1", 2400.0, small=True),
     )
+
+
+def small_recovery_specs(mcap: bool, sqlite: bool) -> list[BagSpec]:
+    """The 10-minute odometry + GPS drive in each storage timed: 36,000 small messages,
+    where a recovery scan's work per message shows (the USyd drive has 80 a second)."""
+    storages = ["ros1", *(["mcap"] if mcap else []), *(["sqlite3"] if sqlite else [])]
+    return [BagSpec("odom-gps-10min", storage, 600.0, small=True) for storage in storages]
 
 
 # -- the passes -------------------------------------------------------------------------
@@ -465,31 +493,32 @@ def _seconds(fn: Callable[[], int]) -> float:
     return time.perf_counter() - start
 
 
-def time_passes(path: Path, runs: int) -> tuple[Timing, Timing]:
-    """Best of `runs` of the bare and the csc pass, interleaved, after one warm-up each."""
-    topics = csc_topics(path)
-    passes: list[Callable[[], int]] = [lambda: bare_pass(path, topics), lambda: csc_pass(path)]
-    counts = [fn() for fn in passes]  # warm-up: page cache, imports, first-use costs
-    if counts[0] != counts[1]:
-        raise RuntimeError(f"{path}: bare pass read {counts[0]} messages, csc {counts[1]}")
+def best_of(passes: Sequence[Callable[[], int]], runs: int) -> tuple[list[float], list[int]]:
+    """Each pass's message count (one untimed warm-up run each: page cache, imports,
+    first-use costs) and its best time of `runs`, the passes interleaved."""
+    counts = [fn() for fn in passes]
     best = [float("inf")] * len(passes)
     for _ in range(runs):
         for k, fn in enumerate(passes):
             best[k] = min(best[k], _seconds(fn))
+    return best, counts
+
+
+def time_passes(path: Path, runs: int) -> tuple[Timing, Timing]:
+    """Best of `runs` of the bare and the csc pass, interleaved, after one warm-up each."""
+    topics = csc_topics(path)
+    best, counts = best_of([lambda: bare_pass(path, topics), lambda: csc_pass(path)], runs)
+    if counts[0] != counts[1]:
+        raise RuntimeError(f"{path}: bare pass read {counts[0]} messages, csc {counts[1]}")
     size = disk_bytes(path)
     return Timing(best[0], counts[0], size), Timing(best[1], counts[1], size)
 
 
 def time_ros1_mcap(bag: Path, mcap: Path, runs: int) -> tuple[Timing, Timing]:
     """Best of `runs` of csc's pass over the ROS1 bag and over its ROS1-profile MCAP."""
-    passes: list[Callable[[], int]] = [lambda: csc_pass(bag), lambda: csc_pass(mcap)]
-    counts = [fn() for fn in passes]  # warm-up
+    best, counts = best_of([lambda: csc_pass(bag), lambda: csc_pass(mcap)], runs)
     if counts[0] != counts[1]:
         raise RuntimeError(f"{mcap}: csc read {counts[1]} messages, {counts[0]} from {bag}")
-    best = [float("inf")] * len(passes)
-    for _ in range(runs):
-        for k, fn in enumerate(passes):
-            best[k] = min(best[k], _seconds(fn))
     return Timing(best[0], counts[0], disk_bytes(bag)), Timing(best[1], counts[1], disk_bytes(mcap))
 
 
@@ -562,7 +591,7 @@ def _rel(path: Path) -> str:
 def bag_line(spec: BagSpec, messages: int, wrote_s: float) -> str:
     how = f"written in {wrote_s:.1f} s" if wrote_s else "reused"
     return (
-        f"  {_rel(spec.path):<28} {spec.storage:<5} {disk_bytes(spec.path) / MB:7.1f} MB"
+        f"  {_rel(spec.path):<30} {spec.storage:<9} {disk_bytes(spec.path) / MB:7.1f} MB"
         f" {spec.duration_s:6.1f} s {messages:7,d} msgs  ({how})"
     )
 
@@ -593,36 +622,120 @@ def print_bags(specs: Sequence[BagSpec], wrote: Sequence[float]) -> None:
         print(bag_line(spec, len(schedule(spec.duration_s, spec.small)) + 1, wrote_s))
 
 
+# -- the recovery scans ------------------------------------------------------------------
+def storage_file(path: Path) -> Path:
+    """A bag's one storage file: the file itself, or a ROS2 folder's `.mcap` / `.db3`."""
+    if path.is_file():
+        return path
+    files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
+    if len(files) != 1:
+        raise RuntimeError(f"{path}: {len(files)} storage files, not one")
+    return files[0]
+
+
+def mcap_data_end(path: Path) -> int:
+    """Where an MCAP file's data-end record starts: the end of its data section."""
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        f.seek(size - len(MCAP_MAGIC) - MCAP_FOOTER.size)
+        tail = f.read()
+        op, length, summary_at, _, _ = MCAP_FOOTER.unpack_from(tail)
+        data_end = (summary_at or size - len(MCAP_MAGIC) - MCAP_FOOTER.size) - MCAP_DATA_END_BYTES
+        f.seek(data_end)
+        end_op = f.read(1)
+    if op != MCAP_OP_FOOTER or length != MCAP_FOOTER.size - 9 or end_op != MCAP_OP_DATA_END:
+        raise RuntimeError(f"{path}: no footer and data-end record where MCAP puts them")
+    return data_end
+
+
+def mcap_without_summary(mcap: Path, out: Path) -> None:
+    """MCAP's records up to its data section's end, as a recorder killed mid-drive leaves
+    them: no data-end record, summary or footer (every chunk complete)."""
+    shutil.copyfile(mcap, out)
+    os.truncate(out, mcap_data_end(mcap))
+
+
+def db3_with_partial_page(db3: Path, out: Path) -> None:
+    """The whole database and PARTIAL_PAGE_BYTES more: a file whose last page is cut in
+    the middle, so csc reads it by its pages (csc.bags.sqlite_pages), every page of the
+    database wholly in it."""
+    shutil.copyfile(db3, out)
+    with out.open("ab") as f:
+        f.write(bytes(PARTIAL_PAGE_BYTES))
+
+
+def csc_recovery(path: Path) -> Recovery | None:
+    """What csc says it recovered of the bag (None: read by its indexed reader)."""
+    with open_drive(path, Config()) as drive:
+        recovery: Recovery | None = getattr(drive, "recovery", None)  # a RosbagDrive's
+        return recovery
+
+
 def time_recovery(bag: Path, runs: int) -> tuple[Timing, Timing]:
     """Best of `runs` of csc's indexed pass over BAG and of its recovery scan of BAG."""
     active = bag.with_name(bag.name + ".active")  # always scanned: a recording never closed
     active.unlink(missing_ok=True)
     active.symlink_to(bag.name)
     try:
-        passes: list[Callable[[], int]] = [lambda: csc_pass(bag), lambda: csc_pass(active)]
-        counts = [fn() for fn in passes]  # warm-up
-        if counts[0] != counts[1]:
-            raise RuntimeError(f"{bag}: the scan read {counts[1]} messages, the index {counts[0]}")
-        best = [float("inf")] * len(passes)
-        for _ in range(runs):
-            for k, fn in enumerate(passes):
-                best[k] = min(best[k], _seconds(fn))
+        return time_indexed_and_scan(bag, active, runs)
     finally:
         active.unlink(missing_ok=True)
-    size = disk_bytes(bag)
+
+
+def time_indexed_and_scan(whole: Path, cut: Path, runs: int) -> tuple[Timing, Timing]:
+    """Best of `runs` of csc's indexed read of WHOLE and its recovery read of CUT (the same
+    messages without their index); both throughputs count WHOLE's bytes."""
+    if csc_recovery(whole) is not None or csc_recovery(cut) is None:
+        raise RuntimeError(f"{cut}: not read by a recovery scan, or {whole} not by its index")
+    best, counts = best_of([lambda: csc_pass(whole), lambda: csc_pass(cut)], runs)
+    if counts[0] != counts[1]:
+        raise RuntimeError(f"{cut}: the scan read {counts[1]} messages, the index {counts[0]}")
+    size = disk_bytes(whole)
     return Timing(best[0], counts[0], size), Timing(best[1], counts[1], size)
 
 
-def recovery_lines(indexed: Timing, scan: Timing) -> list[str]:
+def time_cut_recovery(spec: BagSpec, runs: int) -> tuple[Timing, Timing]:
+    """csc's indexed read of the bag's storage file against its recovery read of a copy
+    the indexed reader refuses: an MCAP without its summary, a `.db3` cut mid-page."""
+    whole = storage_file(spec.path)
+    RECOVERY_CACHE.mkdir(parents=True, exist_ok=True)
+    cut = RECOVERY_CACHE / f"{spec.storage}-{whole.name}"
+    try:
+        if spec.storage == "sqlite3":
+            db3_with_partial_page(whole, cut)
+        else:
+            mcap_without_summary(whole, cut)
+        os.sync()  # written back now, not during the timed passes
+        return time_indexed_and_scan(whole, cut, runs)
+    finally:
+        cut.unlink(missing_ok=True)
+
+
+def time_spec_recovery(spec: BagSpec, runs: int) -> tuple[Timing, Timing]:
+    """csc's indexed read of the bag against its recovery scan of the same messages."""
+    if spec.storage == "ros1":
+        return time_recovery(spec.path, runs)
+    return time_cut_recovery(spec, runs)
+
+
+RECOVERY_NOTES = {
+    "ros1": "same bag as .bag.active",
+    "mcap": "same file without its summary",
+    "ros1-mcap": "same file without its summary",
+    "sqlite3": "same .db3, a last page cut",
+}
+
+
+def recovery_lines(storage: str, indexed: Timing, scan: Timing) -> list[str]:
     ratio = indexed.seconds / scan.seconds
     verdict = "ok" if ratio >= TARGET_RECOVERY else "BELOW TARGET"
-    rows = [("ros1 indexed csc", indexed), ("ros1 recovery scan", scan)]
+    rows = [(f"{storage} indexed csc", indexed), (f"{storage} recovery", scan)]
     lines = [
         f"  {name:<22} {t.seconds:8.3f} {t.mb_per_s:9.1f} {t.msgs_per_s:10,.0f}" for name, t in rows
     ]
     lines.append(
-        f"  {'scan / indexed':<22} {ratio:8.2f}"
-        f"   (same bag; target >= {TARGET_RECOVERY}: {verdict})"
+        f"  {storage + ' scan/indexed':<22} {ratio:8.2f}"
+        f"   ({RECOVERY_NOTES[storage]}; target >= {TARGET_RECOVERY}: {verdict})"
     )
     return lines
 
@@ -641,7 +754,7 @@ def ros1_mcap_lines(bag: Timing, mcap: Timing, compression: str) -> list[str]:
     return lines
 
 
-def print_throughput(specs: Sequence[BagSpec], runs: int) -> None:
+def print_throughput(specs: Sequence[BagSpec], runs: int, recovery: bool = True) -> None:
     print(f"\nthroughput (best of {runs}, page cache warm; MB/s = bag size / seconds)")
     print(f"  {'pass':<22} {'seconds':>8} {'MB/s':>9} {'msgs/s':>10}")
     ros1 = {spec.name: spec for spec in specs if spec.storage == "ros1"}
@@ -651,9 +764,17 @@ def print_throughput(specs: Sequence[BagSpec], runs: int) -> None:
             lines = ros1_mcap_lines(*timings, spec.compression)
         else:
             lines = timing_lines(spec.storage, *time_passes(spec.path, runs))
-            if spec.storage == "ros1":
-                lines += recovery_lines(*time_recovery(spec.path, runs))
+        if recovery:
+            lines += recovery_lines(spec.storage, *time_spec_recovery(spec, runs))
         for line in lines:
+            print(line)
+
+
+def print_small_recovery(specs: Sequence[BagSpec], runs: int) -> None:
+    print(f"\nrecovery scans, 10-min odometry + GPS drive (36,000 messages; best of {runs})")
+    print(f"  {'pass':<22} {'seconds':>8} {'MB/s':>9} {'msgs/s':>10}")
+    for spec in specs:
+        for line in recovery_lines(spec.storage, *time_spec_recovery(spec, runs)):
             print(line)
 
 
@@ -688,23 +809,35 @@ def print_memory(
 
 
 def run(
-    mb: float, runs: int, mcap: bool, ros1_mcap: str | None = "lz4", memory: bool = True
+    mb: float,
+    runs: int,
+    mcap: bool,
+    ros1_mcap: str | None = "lz4",
+    memory: bool = True,
+    *,
+    sqlite: bool = True,
+    recovery: bool = True,
 ) -> None:
     """Write (or reuse) the bags, then print the machine, the bags and both tables."""
     start = time.perf_counter()
     print('csc reader benchmark (issue "bag readers")')
     print(f"machine  {machine_line()}")
     assets = make_assets()
-    specs = bag_specs(mb, assets, mcap, ros1_mcap)
+    specs = bag_specs(mb, assets, mcap, ros1_mcap, sqlite)
     short, long = small_specs()
+    small = small_recovery_specs(mcap, sqlite) if recovery else []
+    timed = [*specs]
     if memory:
         specs += [short, long]
+    specs += [spec for spec in small if spec not in specs]
     wrote = [ensure_bag(spec, assets) for spec in specs]
     if any(wrote):
         os.sync()  # flush the new bags now, not during the timed passes
-    full, half, *others = specs[:-2] if memory else specs
+    full, half, *others = timed
     print_bags(specs, wrote)
-    print_throughput([full, *others], runs)
+    print_throughput([full, *others], runs, recovery)
+    if small:
+        print_small_recovery(small, runs)
     if memory:
         converted = next((s for s in others if s.storage == "ros1-mcap"), None)
         print_memory(full, half, short, long, converted)
@@ -736,6 +869,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         default=True,
         help="also measure peak memory (default on; the 10/40-minute drives)",
     )
+    parser.add_argument(
+        "--sqlite",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also time a ROS2 sqlite3 copy of the drive (default on)",
+    )
+    parser.add_argument(
+        "--recovery",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also time each storage's recovery scan against its indexed read (default on)",
+    )
     parser.add_argument("--child", choices=("csc", "bare"), help=argparse.SUPPRESS)
     parser.add_argument("--path", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--topics", default="", help=argparse.SUPPRESS)
@@ -748,7 +893,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         child_main(args.child, args.path, args.topics.split(","))
     else:
         ros1_mcap = None if args.ros1_mcap == "off" else args.ros1_mcap
-        run(args.mb, args.runs, args.mcap, ros1_mcap, args.memory)
+        run(
+            args.mb,
+            args.runs,
+            args.mcap,
+            ros1_mcap,
+            args.memory,
+            sqlite=args.sqlite,
+            recovery=args.recovery,
+        )
     return 0
 
 
