@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import random
 import shutil
 import sqlite3
 import struct
@@ -29,9 +30,10 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from typer.testing import CliRunner
 
-from csc.bags import find_drives, open_drive
+from csc.bags import find_drives, open_drive, sqlite_pages
 from csc.bags.repair import repair
 from csc.bags.scan import open_source
+from csc.bags.sqlite_pages import SqlitePages, SqlitePagesError
 from csc.cli import app
 from csc.config import Config, ExtractConfig
 from csc.errors import BagError
@@ -389,6 +391,58 @@ def test_sqlite_truncated_anywhere_gives_every_complete_row(
     source = open_source(path)
     assert getattr(source, "recovery", None) is None  # a whole file: sqlite's own read
     source.close()
+
+
+def page_rows(path: Path) -> tuple[list[Any], list[bytes]] | None:
+    """The messages index csc's page reader makes of PATH (all but where the blobs are)
+    and each row's blob; None where it refuses the file."""
+    try:
+        pages = SqlitePages(path)
+    except SqlitePagesError:
+        return None
+    try:
+        index = pages.messages()
+        at = zip(index.pages, index.offsets, index.blob_at, index.blob_bytes, strict=True)
+        blobs = [pages.blob(a, n) if a >= 0 else pages.data(p, o) for p, o, a, n in at]
+        columns = (index.ids, index.topic_ids, index.times, index.pages, index.offsets)
+        return [*(c.tolist() for c in columns), index.lost_bytes], blobs
+    finally:
+        pages.close()
+
+
+def damaged(data: bytes, rng: random.Random, page_size: int) -> bytes:
+    """DATA with a few pages' bytes flipped here and there, and its end cut."""
+    out = bytearray(data)
+    for _ in range(rng.randint(1, 12)):
+        page = rng.randrange(1, len(data) // page_size)
+        for _ in range(rng.randint(1, 200)):
+            out[page * page_size + rng.randrange(page_size)] ^= 1 << rng.randrange(8)
+    return bytes(out[: len(data) - rng.randrange(0, 3 * page_size)])
+
+
+@pytest.mark.timeout(180)
+def test_sqlite_rows_on_their_page_read_at_once_as_cell_by_cell(
+    db3: tuple[Path, PageReference], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The messages rows wholly on their leaf page are decoded for all cells at once; read
+    cell by cell instead (that decoding turned off), every cut and every damaged copy
+    gives the same rows, places and blobs."""
+    path, reference = db3
+    data = path.read_bytes()
+    rng = random.Random(16)
+    copies = [data[:cut] for cut in offsets(len(data), 30)]
+    copies += [damaged(data, rng, reference.page_size) for _ in range(30)]
+    for k, copy in enumerate(copies):
+        (tmp_path / f"{k}.db3").write_bytes(copy)
+    at_once = [page_rows(tmp_path / f"{k}.db3") for k in range(len(copies))]
+    assert sum(rows is not None and len(rows[1]) > 100 for rows in at_once) > 50
+
+    def none_at_once(_buf: Any, _at: Any, cells: Any, _usable: int) -> Any:
+        return np.zeros(len(cells), bool), [np.zeros(0, np.int64)] * 5
+
+    monkeypatch.setattr(sqlite_pages, "_on_page_messages", none_at_once)
+    for k, rows in enumerate(at_once):
+        assert page_rows(tmp_path / f"{k}.db3") == rows, f"copy {k}"
 
 
 @pytest.mark.skipif(recover_cli_missing() is not None, reason=str(recover_cli_missing()))

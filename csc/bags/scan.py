@@ -151,7 +151,8 @@ class SqliteScanSource:
         known = np.isin(index.topic_ids, list(self._topics))  # a row of a topic cut off
         self._ids, self._times = index.ids[known], index.times[known]
         self._topic_ids = index.topic_ids[known]
-        self._where = np.stack([index.pages[known], index.offsets[known]], axis=1)
+        where = (index.pages, index.offsets, index.blob_at, index.blob_bytes)
+        self._where = np.stack([column[known] for column in where], axis=1)
         self._lost = index.lost_bytes
 
     def _discard_pages(self) -> None:
@@ -209,10 +210,13 @@ class SqliteScanSource:
         ids, times, tids = self._ids[keep], self._times[keep], self._topic_ids[keep]
         if self._pages is not None:
             pages = self._pages
-            for row_id, t_ns, tid, (page, offset) in zip(
+            for row_id, t_ns, tid, (page, offset, blob_at, blob_bytes) in zip(
                 ids.tolist(), times.tolist(), tids.tolist(), self._where[keep].tolist(), strict=True
             ):
-                yield row_id, t_ns, tid, pages.data(page, offset)
+                if blob_at >= 0:  # the row is wholly on its leaf page
+                    yield row_id, t_ns, tid, pages.blob(blob_at, blob_bytes)
+                else:
+                    yield row_id, t_ns, tid, pages.data(page, offset)
             return
         batch = 512
         for k in range(0, len(ids), batch):

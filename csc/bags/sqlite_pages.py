@@ -17,8 +17,12 @@ follows the file format (https://www.sqlite.org/fileformat2.html) instead:
   chain is in the file: never a partial row; rows are deduplicated by row id.
 
 Index pages (0x0A, 0x02) are not needed. The messages are found in a first pass that keeps
-(time, row id, topic id, page, cell offset) per row, a few numbers each; their bytes are read
-on demand from the memory-mapped file, so memory stays flat in the file's size.
+(time, row id, topic id, page, cell offset, where its blob is) per row, a few numbers each;
+their bytes are read on demand from the memory-mapped file, so memory stays flat in the
+file's size. The first pass decodes the rows wholly on their leaf page (small messages)
+with numpy, a few thousand pages' cells at once, and reads any other cell (a row on
+overflow pages, a damaged cell) one by one; a row wholly on its page is then one slice of
+the file.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ import numpy.typing as npt
 MAGIC = b"SQLite format 3\x00"
 TABLE_LEAF, TABLE_INTERIOR = 0x0D, 0x05
 MAX_DEPTH = 32  # a B-tree deeper than this is corrupt (sqlite's own limit is 20)
+BATCH_PAGES = 4096  # leaf pages whose cells are decoded at once (memory: a few MB)
 
 Value = int | float | str | bytes | None
 
@@ -69,6 +74,8 @@ def _signed(value: int) -> int:
 
 
 _INT_SIZES = {1: 1, 2: 2, 3: 3, 4: 4, 5: 6, 6: 8}
+# the serial types (of a byte) of an integer column: 1 to 6, and 8, 9 (the constants 0, 1)
+_INT_SERIAL = tuple(1 <= s <= 6 or s in (8, 9) for s in range(256))
 
 
 def serial_size(serial: int) -> int:
@@ -336,10 +343,13 @@ class SqlitePages:
         for table in self.tables.values():
             for leaf in self._walk(table.root):
                 owner.setdefault(leaf, table.name)
-        orphans = []
-        for number in range(2, self.pages + 1):
-            if number not in owner and self._mm[(number - 1) * self.page_size] == TABLE_LEAF:
-                orphans.append(number)
+        numbers = np.arange(2, self.pages + 1, dtype=np.int64)
+        buf = np.frombuffer(self._mm, np.uint8)
+        try:
+            leaves = numbers[buf[(numbers - 1) * self.page_size] == TABLE_LEAF].tolist()
+        finally:
+            del buf  # the mmap closes only with no array on it
+        orphans = [number for number in leaves if number not in owner]
         self._owners = owner, orphans
         return self._owners
 
@@ -374,45 +384,115 @@ class SqlitePages:
     def messages(self) -> MessageIndex:
         """Where every complete row of rosbag2's messages table is, in (time, id) order."""
         owner, orphans = self._leaves()
-        leaves = [(n, False) for n, t in sorted(owner.items()) if t == "messages"]
-        ids: list[int] = []
-        cols: list[list[int]] = [[], [], [], []]  # topic id, time, page, cell offset
+        leaves = [n for n, t in sorted(owner.items()) if t == "messages"] + orphans
+        parts = [np.zeros((0, 8), np.int64)]
         dropped = 0  # pages in the file holding parts of rows cut at the end
-        for number, _ in leaves + [(n, True) for n in orphans]:
-            page = self.page(number)
-            assert page is not None
-            for rowid, offset, local in self.leaf_cells(number):
-                try:
-                    head = _message_head(local)  # ValueError: a row of another shape
-                    _, size, pos, n_local = self._leaf_cell(page, offset)
-                    chain, whole = self._overflow(page, pos, size, n_local)
-                    if head is None and whole:  # its first columns spill onto overflow pages
-                        head = _message_head(self.payload(number, offset) or b"")
-                except (ValueError, IndexError, struct.error):
-                    continue  # not a messages row, or not a readable one
-                if not whole:  # its overflow chain runs past the end of the file
-                    dropped += 1 + len(chain)
-                    continue
-                if head is None:
-                    continue
-                ids.append(rowid)
-                for col, value in zip(cols, (*head, number, offset), strict=True):
-                    col.append(value)
-        id_array = np.array(ids, np.int64)
+        cells = 0  # of the batches before
+        for k in range(0, len(leaves), BATCH_PAGES):
+            rows, lost, batch_cells = self._message_rows(
+                np.array(leaves[k : k + BATCH_PAGES], np.int64), cells
+            )
+            parts.append(rows)
+            dropped += lost
+            cells += batch_cells
+        rows = np.concatenate(parts)
+        rows = rows[np.argsort(rows[:, 7], kind="stable")]
         # the first of each row id: rows reached from the table's root come before orphans
-        _, first = np.unique(id_array, return_index=True)
-        arrays = [np.array(c, np.int64)[first] for c in cols]
-        id_array = id_array[first]
-        order = np.lexsort((id_array, arrays[1]))
+        _, first = np.unique(rows[:, 0], return_index=True)
+        rows = rows[first]
+        rows = rows[np.lexsort((rows[:, 0], rows[:, 2]))]
         partial = self.file_bytes - self.pages * self.page_size
+        ids, topic_ids, times, pages, offsets, blob_at, blob_bytes = (
+            np.ascontiguousarray(rows[:, k]) for k in range(7)
+        )
         return MessageIndex(
-            id_array[order],
-            arrays[0][order],
-            arrays[1][order],
-            arrays[2][order],
-            arrays[3][order],
+            ids,
+            topic_ids,
+            times,
+            pages,
+            offsets,
+            blob_at,
+            blob_bytes,
             partial + dropped * self.page_size,
         )
+
+    def _message_rows(
+        self, leaves: npt.NDArray[np.int64], first_cell: int
+    ) -> tuple[npt.NDArray[np.int64], int, int]:
+        """The messages rows of the table leaf pages LEAVES as (row id, topic id, time, page,
+        cell offset, blob's offset in the file or -1, blob bytes, the cell's place in
+        page and cell order, from FIRST_CELL); the pages in the file holding parts of
+        rows whose overflow chain is cut off; and how many cells the pages have. A row
+        wholly on its page is decoded for all the cells at once (`_on_page_messages`),
+        any other cell one by one (`_message_cell`)."""
+        numbers, offsets = self._cell_offsets(leaves)
+        order = np.arange(len(numbers), dtype=np.int64) + first_cell
+        buf = np.frombuffer(self._mm, np.uint8)
+        try:
+            fast, columns = _on_page_messages(
+                buf, (numbers - 1) * self.page_size, offsets, self.usable
+            )
+        finally:
+            del buf  # the mmap closes only with no array on it
+        found = [
+            np.stack(
+                [*columns[:3], numbers[fast], offsets[fast], *columns[3:], order[fast]], axis=1
+            )
+        ]
+        slow: list[tuple[int, ...]] = []
+        dropped = 0
+        page, page_number = b"", 0
+        for number, offset, k in zip(
+            numbers[~fast].tolist(), offsets[~fast].tolist(), order[~fast].tolist(), strict=True
+        ):
+            if number != page_number:
+                page, page_number = self.page(number) or b"", number
+            head, lost = self._message_cell(page, number, offset)
+            dropped += lost
+            if head is not None:
+                slow.append((*head, number, offset, -1, 0, k))
+        found.append(np.array(slow, np.int64).reshape(-1, 8))
+        return np.concatenate(found), dropped, len(numbers)
+
+    def _cell_offsets(
+        self, leaves: npt.NDArray[np.int64]
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """(page number, cell offset) of every cell of the table leaf pages LEAVES, in page
+        and cell order; a page that is no table leaf, or whose cell pointer array runs
+        past its usable bytes, has none (as `_cells` says)."""
+        buf = np.frombuffer(self._mm, np.uint8)
+        try:
+            header = (leaves - 1) * self.page_size + np.where(leaves == 1, 100, 0)
+            kind = buf[header]
+            ncells = buf[header + 3].astype(np.int64) << 8 | buf[header + 4]
+            first = np.where(leaves == 1, 100, 0) + 8
+            keep = (kind == TABLE_LEAF) & (first + 2 * ncells <= self.usable)
+            leaves, header, ncells = leaves[keep], header[keep], ncells[keep]
+            numbers = np.repeat(leaves, ncells)
+            pointer = np.repeat(header + 8 - 2 * _cumulative(ncells), ncells)
+            pointer += 2 * np.arange(len(numbers), dtype=np.int64)
+            offsets = buf[pointer].astype(np.int64) << 8 | buf[pointer + 1]
+        finally:
+            del buf
+        return numbers, offsets
+
+    def _message_cell(
+        self, page: bytes, number: int, offset: int
+    ) -> tuple[tuple[int, int, int] | None, int]:
+        """(row id, topic id, time) of the messages row at OFFSET of leaf NUMBER, or None
+        (not a messages row, or not a readable one), and the pages in the file of its
+        parts where its overflow chain is cut off (else 0)."""
+        try:
+            rowid, size, pos, n_local = self._leaf_cell(page, offset)
+            head = _message_head(page[pos : pos + n_local])  # ValueError: another shape
+            chain, whole = self._overflow(page, pos, size, n_local)
+            if head is None and whole:  # its first columns spill onto overflow pages
+                head = _message_head(self.payload(number, offset) or b"")
+        except (ValueError, IndexError, struct.error):
+            return None, 0
+        if not whole:  # its overflow chain runs past the end of the file
+            return None, 1 + len(chain)
+        return (None if head is None else (rowid, *head)), 0
 
     def data(self, number: int, offset: int) -> bytes:
         """The `data` blob of the messages row at OFFSET of page NUMBER (found by `messages`)."""
@@ -423,16 +503,27 @@ class SqlitePages:
         pos += sum(serial_size(s) for s in types[:3])
         return payload[pos : pos + serial_size(types[3])]
 
+    def blob(self, at: int, size: int) -> bytes:
+        """SIZE bytes at byte AT of the file: a `data` blob `messages` found on its leaf page."""
+        return self._mm[at : at + size]
+
 
 @dataclass(frozen=True)
 class MessageIndex:
-    """The complete rows of a messages table, in (time, id) order, and where they are."""
+    """The complete rows of a messages table, in (time, id) order, and where they are.
+
+    A row wholly on its leaf page has its `data` blob at byte `blob_at` of the file,
+    `blob_bytes` long (read by `SqlitePages.blob`); one on overflow pages has `blob_at` -1
+    (read by `SqlitePages.data` from its page and cell offset).
+    """
 
     ids: npt.NDArray[np.int64]
     topic_ids: npt.NDArray[np.int64]
     times: npt.NDArray[np.int64]
     pages: npt.NDArray[np.int64]
     offsets: npt.NDArray[np.int64]
+    blob_at: npt.NDArray[np.int64]
+    blob_bytes: npt.NDArray[np.int64]
     lost_bytes: int  # ≈ of the file: a last page cut in the middle, pages of rows cut off
 
 
@@ -452,6 +543,85 @@ def _topic_shaped(values: list[Value]) -> bool:
     return (
         len(values) in (5, 6) and values[0] is None and all(isinstance(v, str) for v in values[1:])
     )
+
+
+def _cumulative(counts: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Each count's sum of the counts before it."""
+    return np.cumsum(counts) - counts
+
+
+def _varints(
+    buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64], most: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """The SQLite varints at AT of BUF and their lengths in bytes; length 0 where one is
+    longer than MOST bytes (at most 8), for the caller to read otherwise."""
+    last = len(buf) - 1
+    value = np.zeros(len(at), np.int64)
+    length = np.zeros(len(at), np.int64)
+    for i in range(most):
+        byte = buf[np.minimum(at + i, last)].astype(np.int64)
+        going = length == 0
+        value = np.where(going, value << 7 | byte & 0x7F, value)
+        length[going & (byte < 0x80)] = i + 1
+    return value, length
+
+
+def _big_endian(
+    buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64], nbytes: npt.NDArray[np.int64]
+) -> npt.NDArray[np.int64]:
+    """The big-endian signed integers of NBYTES (0 to 8) bytes at AT of BUF."""
+    slot = np.arange(8)
+    lead = 8 - nbytes[:, None]  # the integer fills the last NBYTES of 8 bytes
+    inside = slot >= lead
+    index = np.clip(at[:, None] + slot - lead, 0, len(buf) - 1)
+    negative = (nbytes > 0) & (buf[np.minimum(at, len(buf) - 1)] >= 0x80)
+    fill = np.where(negative, 0xFF, 0).astype(np.uint8)[:, None]
+    raw = np.where(inside, buf[index], fill).astype(np.uint8)
+    return np.ascontiguousarray(raw).view(">i8")[:, 0].astype(np.int64)
+
+
+_INT_SERIALS = np.array(_INT_SERIAL, bool)
+_INT_BYTES = np.array([_INT_SIZES.get(s, 0) for s in range(256)], np.int64)
+
+
+def _on_page_messages(
+    buf: npt.NDArray[np.uint8],
+    page_at: npt.NDArray[np.int64],
+    offsets: npt.NDArray[np.int64],
+    usable: int,
+) -> tuple[npt.NDArray[np.bool_], list[npt.NDArray[np.int64]]]:
+    """Which of the table leaf cells at OFFSETS of the pages at PAGE_AT (file offsets) are
+    `messages` rows wholly on their page, with short varints and a one-byte record header
+    size, and for those (row id, topic id, time, blob's offset in the file, blob bytes).
+    Every other cell is for `_message_cell` to read or reject, so a cell taken here is
+    one it would read alike."""
+    last = len(buf) - 1
+    cell = page_at + offsets
+    size, size_len = _varints(buf, cell, 2)  # at most usable - 35 bytes: two bytes
+    rowid, rowid_len = _varints(buf, cell + size_len, 4)
+    pos = cell + size_len + rowid_len
+    end = pos + size
+    header = buf[np.minimum(pos, last)].astype(np.int64)
+    body = pos + header
+    topic_serial = buf[np.minimum(pos + 2, last)]
+    time_serial = buf[np.minimum(pos + 3, last)]
+    blob_serial, blob_len = _varints(buf, pos + 4, 3)
+    topic_bytes, time_bytes = _INT_BYTES[topic_serial], _INT_BYTES[time_serial]
+    blob = body + topic_bytes + time_bytes
+    ok = (offsets > 0) & (offsets < usable) & (size_len > 0) & (rowid_len > 0)
+    ok &= (size <= usable - 35) & (end <= page_at + usable)
+    ok &= (header < 0x80) & (header <= size) & (buf[np.minimum(pos + 1, last)] == 0)
+    ok &= _INT_SERIALS[topic_serial] & _INT_SERIALS[time_serial]
+    ok &= (blob_len > 0) & (pos + 4 + blob_len == body)
+    ok &= (blob_serial >= 12) & (blob_serial % 2 == 0) & (blob <= end)
+    topic_serial, time_serial = topic_serial[ok].astype(np.int64), time_serial[ok].astype(np.int64)
+    body, topic_bytes = body[ok], topic_bytes[ok]
+    topic_id = np.where(topic_serial >= 8, topic_serial - 8, _big_endian(buf, body, topic_bytes))
+    t_ns = np.where(
+        time_serial >= 8, time_serial - 8, _big_endian(buf, body + topic_bytes, time_bytes[ok])
+    )
+    blob_bytes = np.minimum((blob_serial[ok] - 12) // 2, end[ok] - blob[ok])
+    return ok, [rowid[ok], topic_id, t_ns, blob[ok], blob_bytes]
 
 
 def _message_head(local: bytes) -> tuple[int, int] | None:
