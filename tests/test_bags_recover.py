@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import random
+import re
 import shutil
 import sqlite3
 import struct
@@ -292,6 +293,26 @@ def stream_reference(data: bytes) -> list[Key]:
     except (McapError, EOFError, struct.error, ValueError):
         pass
     return out
+
+
+@pytest.mark.parametrize("cut", [False, True])
+def test_mcap_of_an_unknown_profile_is_one_clear_line(tmp_path: Path, cut: bool) -> None:
+    """A header naming a profile other than ros1 / ros2 (a flipped byte: fuzz case 361) is
+    refused, naming the file and the profile, as rosbags' reader refuses it; so is such a
+    file cut short (read by the scan). (Foxglove's stream reader does not look at the
+    profile: it reads the records.)"""
+    mcap = small_chunk_mcap(tmp_path, CompressionType.NONE)
+    data = bytearray(mcap.read_bytes())
+    assert data[21:25] == b"ros2"  # magic, opcode, record length, the profile's length
+    data[23] ^= 0x1F  # "ros2" -> "rol2"
+    mcap.write_bytes(data[: len(data) * 2 // 3] if cut else data)
+    if not cut:
+        with pytest.raises(Exception, match="ros2"), AnyReader([mcap]):
+            pass
+    pattern = rf"{re.escape(str(mcap))}: cannot open bag \(its header names the profile 'rol2'"
+    with pytest.raises(BagError, match=pattern) as info:
+        open_drive(mcap, Config(), required=())
+    assert "\n" not in str(info.value)
 
 
 @pytest.mark.timeout(120)

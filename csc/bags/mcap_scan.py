@@ -37,6 +37,7 @@ _CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompres
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
+PROFILES = ("ros1", "ros2")  # `mcap convert` of a ROS1 bag; rosbag2 (and rosbags)
 SEGMENT_BYTES = 4 << 20  # bare messages are read in runs of at most this many bytes
 
 
@@ -147,6 +148,11 @@ class McapScanSource(FileSource):
         if len(body) != head[1]:
             raise McapFormatError("the header record is cut short")
         self.profile, _ = _string(body, 0)
+        if self.profile not in PROFILES:  # as rosbags and Foxglove's readers refuse it
+            raise McapFormatError(
+                f"its header names the profile {self.profile!r}; csc reads MCAP of the "
+                f"profiles {' and '.join(PROFILES)}"
+            )
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.segments: list[Segment] = []
