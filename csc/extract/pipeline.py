@@ -250,19 +250,24 @@ def _get(q: queue.Queue[Any], stop: threading.Event) -> Iterator[Any]:
         yield item
 
 
-STAGE_NICE = 5  # the reader, decoder and fusion threads' priority below the detector's
+DETECTOR_NICE = 5  # the detector threads' priority below the reader's, decoder's, fusion's
 
 
-def _yield_to_detector() -> None:
-    """Run this stage thread below the detector's priority (Linux: nice is per thread).
+def _yield_to_stages() -> None:
+    """Run this detector thread below the stages' priority (Linux: nice is per thread).
 
-    The detector is the longest stage; beside the reader, decoder and fusion threads on few
-    cores, the scheduler's fair share would give it half a core at times.
+    The reader decodes every frame of the video, one after the other: that chain cannot
+    be shared out, while the detector's batches run two at a time. Where both want a core,
+    the reader goes first; when its queue is full it waits and the detector has the cores
+    (the 5-minute drive of `python -m bench realistic`: 89 s, against 95 s at equal
+    priority and 112 s with the stages below the detector).
     """
     if hasattr(os, "setpriority"):
         try:
             tid = threading.get_native_id()
-            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + STAGE_NICE)
+            os.setpriority(
+                os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + DETECTOR_NICE
+            )
         except OSError:
             pass
 
@@ -286,20 +291,15 @@ class _Stage(threading.Thread):
         name: str,
         target: Callable[[], None],
         stop: threading.Event,
-        *,
-        beside_detector: bool,
     ) -> None:
         super().__init__(name=name, daemon=True)
         self._work, self.stop = target, stop
-        self.beside_detector = beside_detector
         self.error: BaseException | None = None
         self.seconds = 0.0
 
     def run(self) -> None:
         start = time.perf_counter()
         try:
-            if self.beside_detector:
-                _yield_to_detector()
             self._work()
         except BaseException as err:  # handed to the caller, which re-raises it
             self.error = err
@@ -443,7 +443,9 @@ class _Pass:
         workers = max(1, self.detector_workers)
         in_flight: collections.deque[tuple[list[object], Future[Any] | None]]
         in_flight = collections.deque()
-        with ThreadPoolExecutor(workers, thread_name_prefix="csc-detect") as pool:
+        with ThreadPoolExecutor(
+            workers, thread_name_prefix="csc-detect", initializer=_yield_to_stages
+        ) as pool:
             for batch in _get(self.to_detect, self.stop):
                 frames = [x for x in batch if isinstance(x, _Frame)]
                 future = None
@@ -516,9 +518,8 @@ class _Pass:
     # -- driving the stages -----------------------------------------------------------------
     def run(self) -> tuple[float, float]:
         """Run the three stages to the end; the reader's and decoder's busy seconds."""
-        beside = self.detector is not None
         reader, decoder, fusion = (
-            _Stage(name, work, self.stop, beside_detector=beside)
+            _Stage(name, work, self.stop)
             for name, work in (
                 ("csc-read", self.read),
                 ("csc-decode", self.decode),
