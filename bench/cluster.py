@@ -16,8 +16,10 @@ synthetic USyd drives with YOLOv3-tiny at camera_hz 5 and the fusion stage on:
   2-vCPU machine it is well under 2 (the vCPUs share a physical core's resources).
 
 Times count from the first task's start (the cluster is up and its workers connected; each
-worker loads the detector in its first task, as a local pool worker does). Targets: two
-workers >= 1.6x one worker and >= 0.95x the local pool; on 4 drives the speed-up within
+worker loads the detector in its first task, as a local pool worker does). Every
+configuration runs `--rounds` times (default 2), each time on a fresh cluster, and the
+ratios use each one's best: the shared machine's speed drifts between runs minutes apart.
+Targets: two workers >= 1.6x one worker and >= 0.95x the local pool; on 4 drives the speed-up within
 10 % of the 2-drive one. The drives (`--seconds` long, default 20) are written once into
 `.bench/cluster/`.
 """
@@ -173,52 +175,71 @@ def machine_ceiling(drives: Sequence[Path]) -> float:
     return ceiling
 
 
-def run(seconds: float) -> None:
-    """Every configuration, then the ratios against the targets."""
-    two, four = bags(seconds, 2), bags(seconds, 4)
-    print(f"  drives of {seconds:g} s, YOLOv3-tiny at 5 Hz, fusion on; {os.cpu_count()} cores")
-    ceiling = machine_ceiling(two) if len(os.sched_getaffinity(0)) >= 2 else float("nan")
+def one_round(two: Sequence[Path], four: Sequence[Path]) -> dict[str, float]:
+    """Every configuration once, each on a fresh cluster: seconds by configuration."""
+    t: dict[str, float] = {}
     print("  dask, 1 worker on 1 CPU (its process pinned to CPU 0):")
     with cluster(1, cpus={0}) as address:
-        one_2 = extract_seconds(two, scheduler=address)
-        one_4 = extract_seconds(four, scheduler=address)
+        t["one_2"] = extract_seconds(two, scheduler=address)
+        t["one_4"] = extract_seconds(four, scheduler=address)
     print("  dask, 1 worker on both CPUs, 1 thread per drive (--threads-per-drive 1):")
     with cluster(1) as address:
-        loose_2 = extract_seconds(two, scheduler=address, threads=1)
+        t["loose_2"] = extract_seconds(two, scheduler=address, threads=1)
         print("  dask, 1 worker on both CPUs, its own budget:")
-        whole_2 = extract_seconds(two, scheduler=address)
+        t["whole_2"] = extract_seconds(two, scheduler=address)
     print("  dask, 2 workers:")
     with cluster(2) as address:
-        two_2 = extract_seconds(two, scheduler=address)
-        two_4 = extract_seconds(four, scheduler=address)
+        t["two_2"] = extract_seconds(two, scheduler=address)
+        t["two_4"] = extract_seconds(four, scheduler=address)
     print("  local pool, --workers 2:")
-    local_2 = extract_seconds(two, workers=2)
-    speedup_2, speedup_4 = one_2 / two_2, one_4 / two_4
+    t["local_2"] = extract_seconds(two, workers=2)
+    return t
+
+
+def run(seconds: float, rounds: int) -> None:
+    """Every configuration ROUNDS times (the shared machine's speed drifts between runs
+    minutes apart: each configuration's best), then the ratios against the targets."""
+    two, four = bags(seconds, 2), bags(seconds, 4)
+    print(
+        f"  drives of {seconds:g} s, YOLOv3-tiny at 5 Hz, fusion on; {os.cpu_count()} cores;"
+        f" {rounds} rounds, each configuration's best"
+    )
+    ceiling = machine_ceiling(two) if len(os.sched_getaffinity(0)) >= 2 else float("nan")
+    best: dict[str, float] = {}
+    for k in range(rounds):
+        print(f"  round {k + 1}:")
+        for name, seconds_ in one_round(two, four).items():
+            best[name] = min(best.get(name, float("inf")), seconds_)
+    two_2 = best["two_2"]
+    speedup_2, speedup_4 = best["one_2"] / two_2, best["one_4"] / best["two_4"]
+    local = best["local_2"] / two_2
     rows = (
         ("2 workers / 1 worker, 2 drives", speedup_2, ">= 1.6", speedup_2 >= 1.6),
-        ("2 workers / local --workers 2", local_2 / two_2, ">= 0.95", local_2 / two_2 >= 0.95),
+        ("2 workers / local --workers 2", local, ">= 0.95", local >= 0.95),
         (
             "2 workers / 1 worker, 4 drives",
             speedup_4,
             f"within 10 % of {speedup_2:.2f}",
             abs(speedup_4 / speedup_2 - 1) <= 0.1,
         ),
-        ("2 workers / 1 worker, 1 thread, both CPUs", loose_2 / two_2, "(no target)", True),
-        ("2 workers / 1 worker at its budget", whole_2 / two_2, "(no target)", True),
+        ("2 workers / 1 worker, 1 thread, both CPUs", best["loose_2"] / two_2, "(no target)", True),
+        ("2 workers / 1 worker at its budget", best["whole_2"] / two_2, "(no target)", True),
         ("machine ceiling (2 pinned processes)", ceiling, "(no target)", True),
         ("2 workers / 1 worker, of the ceiling", speedup_2 / ceiling, "(no target)", True),
     )
-    print(f"  {'ratio':<36} {'value':>6}  target")
+    print(f"  best of {rounds}: " + ", ".join(f"{k} {v:.1f} s" for k, v in best.items()))
+    print(f"  {'ratio':<42} {'value':>6}  target")
     for name, value, target, ok in rows:
-        print(f"  {name:<36} {value:>6.2f}  {target} {'ok' if ok else 'MISSED'}")
+        print(f"  {name:<42} {value:>6.2f}  {target} {'ok' if ok else 'MISSED'}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m bench cluster [--seconds S]`."""
+    """`python -m bench cluster [--seconds S] [--rounds N]`."""
     parser = argparse.ArgumentParser(prog="python -m bench cluster", description=__doc__)
     parser.add_argument("--seconds", type=float, default=20.0, help="length of each drive")
+    parser.add_argument("--rounds", type=int, default=2, help="times each configuration runs")
     args = parser.parse_args(argv)
-    run(args.seconds)
+    run(args.seconds, args.rounds)
     return 0
 
 
