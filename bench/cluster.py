@@ -1,6 +1,7 @@
 """Benchmark of `csc extract --scheduler` on a real Dask cluster of this machine.
 
-A real `dask scheduler` and `dask worker --nthreads 1` processes (no nanny), extracting
+A real `dask scheduler` and `dask worker --nthreads 1 --preload csc.dask_preload` processes
+(no nanny; the preload imports torch and csc's extraction as the worker starts), extracting
 synthetic USyd drives with YOLOv3-tiny at camera_hz 5 and the fusion stage on:
 
 * one worker on one CPU (its process pinned to CPU 0, as a SLURM job with
@@ -13,15 +14,16 @@ synthetic USyd drives with YOLOv3-tiny at camera_hz 5 and the fusion stage on:
 * the local `--workers 2` pool on the same 2 drives;
 * the machine's own ceiling: two plain `csc extract --threads-per-drive 1` processes, each
   pinned to its own CPU, against one alone. No scheduler can beat it; on this project's
-  2-vCPU machine it is well under 2 (the vCPUs share a physical core's resources).
+  shared 2-vCPU machine it measured 1.83 to 2.05 (and once 2.38, the host's speed moving).
 
 Times count from the first task's start (the cluster is up and its workers connected; each
-worker loads the detector in its first task, as a local pool worker does). Every
-configuration runs `--rounds` times (default 2), each time on a fresh cluster, and the
-ratios use each one's best: the shared machine's speed drifts between runs minutes apart.
-Targets: two workers >= 1.6x one worker and >= 0.95x the local pool; on 4 drives the speed-up within
-10 % of the 2-drive one. The drives (`--seconds` long, default 20) are written once into
-`.bench/cluster/`.
+worker loads the detector in its first task, as a local pool worker does; the local pool's
+times include its workers' start and imports). The
+compared configurations run `--rounds` times (default 3), each on a fresh cluster, one
+worker and two side by side in time; each ratio is the median of the rounds' ratios (the
+shared machine's speed drifts by 20-30 % over minutes). Targets: two workers >= 1.6x one
+worker and >= 0.95x the local pool; on 4 drives the speed-up within 10 % of the 2-drive one.
+The drives (`--seconds` long, default 20) are written once into `.bench/cluster/`.
 """
 
 from __future__ import annotations
@@ -39,11 +41,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from csc.config import Config
 from csc.extract import ExtractOptions, extract_drives
 from csc.synth import SynthParams, synthesize
 
 ROOT = Path(__file__).resolve().parents[1]
+PRELOAD = ("--preload", "csc.dask_preload")  # as docs/cluster.md's recipes start workers
 CACHE = ROOT / ".bench" / "cluster"
 
 
@@ -92,7 +97,7 @@ def cluster(workers: int, cpus: set[int] | None = None) -> Iterator[str]:
         for _ in range(workers):
             procs.append(
                 subprocess.Popen(
-                    [*worker, "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+                    [*worker, "--nthreads", "1", "--no-nanny", "--no-dashboard", *PRELOAD],
                     preexec_fn=None if cpus is None else lambda: os.sched_setaffinity(0, cpus),  # noqa: PLW1509
                     **quiet,  # type: ignore[call-overload]
                 )
@@ -175,69 +180,86 @@ def machine_ceiling(drives: Sequence[Path]) -> float:
     return ceiling
 
 
+def _dask_seconds(drives: Sequence[Path], workers: int, cpus: set[int] | None = None) -> float:
+    with cluster(workers, cpus=cpus) as address:
+        return extract_seconds(drives, scheduler=address)
+
+
 def one_round(two: Sequence[Path], four: Sequence[Path]) -> dict[str, float]:
-    """Every configuration once, each on a fresh cluster: seconds by configuration."""
+    """The compared configurations once, each on a fresh cluster, side by side in time
+    (1 worker then 2 on the same drives): seconds by configuration."""
     t: dict[str, float] = {}
-    print("  dask, 1 worker on 1 CPU (its process pinned to CPU 0):")
-    with cluster(1, cpus={0}) as address:
-        t["one_2"] = extract_seconds(two, scheduler=address)
-        t["one_4"] = extract_seconds(four, scheduler=address)
-    print("  dask, 1 worker on both CPUs, 1 thread per drive (--threads-per-drive 1):")
+    print("  dask, 1 worker on 1 CPU (its process pinned to CPU 0), then 2 workers; the local pool")
+    t["one_2"] = _dask_seconds(two, 1, {0})
+    t["two_2"] = _dask_seconds(two, 2)
+    t["local_2"] = extract_seconds(two, workers=2)
+    t["one_4"] = _dask_seconds(four, 1, {0})
+    t["two_4"] = _dask_seconds(four, 2)
+    return t
+
+
+def unpinned_worker(two: Sequence[Path]) -> dict[str, float]:
+    """One worker on both CPUs: at one thread per drive, and at its own budget."""
+    t: dict[str, float] = {}
+    print("  dask, 1 worker on both CPUs: 1 thread per drive (--threads-per-drive 1), its budget")
     with cluster(1) as address:
         t["loose_2"] = extract_seconds(two, scheduler=address, threads=1)
-        print("  dask, 1 worker on both CPUs, its own budget:")
         t["whole_2"] = extract_seconds(two, scheduler=address)
-    print("  dask, 2 workers:")
-    with cluster(2) as address:
-        t["two_2"] = extract_seconds(two, scheduler=address)
-        t["two_4"] = extract_seconds(four, scheduler=address)
-    print("  local pool, --workers 2:")
-    t["local_2"] = extract_seconds(two, workers=2)
     return t
 
 
 def run(seconds: float, rounds: int) -> None:
-    """Every configuration ROUNDS times (the shared machine's speed drifts between runs
-    minutes apart: each configuration's best), then the ratios against the targets."""
+    """The compared configurations ROUNDS times, then the ratios of each round (the shared
+    machine's speed drifts by 20-30 % over minutes: each ratio is of two runs side by side)
+    and their median against the targets."""
     two, four = bags(seconds, 2), bags(seconds, 4)
     print(
         f"  drives of {seconds:g} s, YOLOv3-tiny at 5 Hz, fusion on; {os.cpu_count()} cores;"
-        f" {rounds} rounds, each configuration's best"
+        f" {rounds} rounds"
     )
     ceiling = machine_ceiling(two) if len(os.sched_getaffinity(0)) >= 2 else float("nan")
-    best: dict[str, float] = {}
+    runs = []
     for k in range(rounds):
         print(f"  round {k + 1}:")
-        for name, seconds_ in one_round(two, four).items():
-            best[name] = min(best.get(name, float("inf")), seconds_)
-    two_2 = best["two_2"]
-    speedup_2, speedup_4 = best["one_2"] / two_2, best["one_4"] / best["two_4"]
-    local = best["local_2"] / two_2
-    rows = (
-        ("2 workers / 1 worker, 2 drives", speedup_2, ">= 1.6", speedup_2 >= 1.6),
-        ("2 workers / local --workers 2", local, ">= 0.95", local >= 0.95),
+        runs.append(one_round(two, four))
+    extra = unpinned_worker(two)
+    s2 = [r["one_2"] / r["two_2"] for r in runs]
+    s4 = [r["one_4"] / r["two_4"] for r in runs]
+    local = [r["local_2"] / r["two_2"] for r in runs]
+    m2, m4, ml = (float(np.median(v)) for v in (s2, s4, local))
+    two_2 = float(np.median([r["two_2"] for r in runs]))
+    rows: tuple[tuple[str, list[float], float, str, bool], ...] = (
+        ("2 workers / 1 worker, 2 drives", s2, m2, ">= 1.6", m2 >= 1.6),
+        ("2 workers / local --workers 2", local, ml, ">= 0.95", ml >= 0.95),
         (
             "2 workers / 1 worker, 4 drives",
-            speedup_4,
-            f"within 10 % of {speedup_2:.2f}",
-            abs(speedup_4 / speedup_2 - 1) <= 0.1,
+            s4,
+            m4,
+            f"within 10 % of {m2:.2f}",
+            abs(m4 / m2 - 1) <= 0.1,
         ),
-        ("2 workers / 1 worker, 1 thread, both CPUs", best["loose_2"] / two_2, "(no target)", True),
-        ("2 workers / 1 worker at its budget", best["whole_2"] / two_2, "(no target)", True),
-        ("machine ceiling (2 pinned processes)", ceiling, "(no target)", True),
-        ("2 workers / 1 worker, of the ceiling", speedup_2 / ceiling, "(no target)", True),
+        (
+            "2 workers / 1 worker, 1 thread, both CPUs",
+            [],
+            extra["loose_2"] / two_2,
+            "(no target)",
+            True,
+        ),
+        ("2 workers / 1 worker at its budget", [], extra["whole_2"] / two_2, "(no target)", True),
+        ("machine ceiling (2 pinned processes)", [], ceiling, "(no target)", True),
+        ("2 workers / 1 worker, of the ceiling", [], m2 / ceiling, "(no target)", True),
     )
-    print(f"  best of {rounds}: " + ", ".join(f"{k} {v:.1f} s" for k, v in best.items()))
-    print(f"  {'ratio':<42} {'value':>6}  target")
-    for name, value, target, ok in rows:
-        print(f"  {name:<42} {value:>6.2f}  {target} {'ok' if ok else 'MISSED'}")
+    print(f"  {'ratio (median of the rounds; each round)':<42} {'value':>6}  target")
+    for name, each, value, target, ok in rows:
+        rounds_ = f"  ({', '.join(f'{v:.2f}' for v in each)})" if each else ""
+        print(f"  {name:<42} {value:>6.2f}  {target} {'ok' if ok else 'MISSED'}{rounds_}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """`python -m bench cluster [--seconds S] [--rounds N]`."""
     parser = argparse.ArgumentParser(prog="python -m bench cluster", description=__doc__)
     parser.add_argument("--seconds", type=float, default=20.0, help="length of each drive")
-    parser.add_argument("--rounds", type=int, default=2, help="times each configuration runs")
+    parser.add_argument("--rounds", type=int, default=3, help="times each configuration runs")
     args = parser.parse_args(argv)
     run(args.seconds, args.rounds)
     return 0

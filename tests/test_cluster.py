@@ -19,6 +19,7 @@ from typing import Any
 import pytest
 
 from csc.config import Config
+from csc.dask_preload import MODULES, imported
 from csc.extract.report import FAILED
 from csc.extract.runner import DriveTask, ExtractOptions, run_drive
 from csc.extract.threads import ThreadBudget, thread_budget
@@ -66,7 +67,7 @@ def test_budget_splits_between_detector_and_decoder(
 class Cluster:
     """A scheduler and worker processes (`--nthreads 1`, no nanny) started from ROOT."""
 
-    def __init__(self, folder: Path, workers: int) -> None:
+    def __init__(self, folder: Path, workers: int, *, preload: bool = False) -> None:
         self.file = folder / "scheduler.json"
         self.procs: list[subprocess.Popen[bytes]] = []
         self.workers: list[subprocess.Popen[bytes]] = []
@@ -79,6 +80,8 @@ class Cluster:
             self.address: str = client.scheduler.address
             for _ in range(workers):
                 worker = (self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard")
+                if preload:
+                    worker += ("--preload", "csc.dask_preload")
                 self.workers.append(self._start("distributed.cli.dask_worker", *worker))
             client.wait_for_workers(workers, timeout=60)
 
@@ -118,6 +121,23 @@ def csc_extract(*args: str) -> subprocess.CompletedProcess[str]:
         [sys.executable, "-m", "csc", "extract", *args],
         capture_output=True, text=True, cwd=ROOT, timeout=600, check=False,
     )  # fmt: skip
+
+
+def test_a_preloaded_worker_has_the_extraction_imported_before_its_first_task(
+    tmp_path: Path,
+) -> None:
+    """`dask worker --preload csc.dask_preload`: torch and csc's pipeline are in the
+    worker's process before any drive (a plain worker imports them in its first task)."""
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    preloaded, plain = Cluster(tmp_path / "a", 1, preload=True), Cluster(tmp_path / "b", 1)
+    try:
+        for c, want in ((preloaded, list(MODULES)), (plain, [])):
+            with distributed.Client(c.address, timeout="30s") as client:
+                assert list(client.run(imported).values()) == [want]
+    finally:
+        preloaded.close()
+        plain.close()
 
 
 def test_each_drive_sizes_its_threads_from_the_workers_on_its_host(
