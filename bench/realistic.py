@@ -503,8 +503,9 @@ def _verdict(ok: bool) -> str:
 
 def report(
     spec: RealisticSpec, facts: dict[str, float], parts: list[Part], run: ExtractRun, cores: int
-) -> None:
-    """The table: each part alone, their sum, the critical path, and csc extract."""
+) -> tuple[float, float]:
+    """The table: each part alone, their sum, the critical path, and csc extract; csc's
+    real-time factor and its time over the critical path."""
     print(
         f"\nrealistic drive: {spec.minutes:g} min, A0 {spec.width}x{spec.height} H.264 at "
         f"{spec.video_hz:g} Hz ({facts['video_mbps']:.1f} Mbit/s, {facts['frames']:.0f} "
@@ -543,15 +544,45 @@ def report(
         f"{_verdict(run.peak_mb <= TARGET_PEAK_MB and flat)})"
     )
     print(f"  csc extract said: {run.summary}")
+    return rtf, of_bound
 
 
-def measure(spec: RealisticSpec, input_size: int, device: str, sample: int) -> None:
-    """Build (once) and time the drive, then each part alone; print the table."""
+def measure(spec: RealisticSpec, input_size: int, device: str, sample: int, rounds: int) -> None:
+    """Build the drive (once), then ROUNDS times csc extract and each part alone, a table
+    each round; then the rounds' medians against the targets (the shared host's speed
+    swings by a quarter within minutes: a fixed loop took 0.70 s and 1.1 s a minute apart)."""
     import os  # noqa: PLC0415
-    import tempfile  # noqa: PLC0415
 
     cores = len(os.sched_getaffinity(0))
     facts = ensure_drive(spec)
+    results = [
+        one_round(spec, facts, input_size=input_size, device=device, sample=sample, cores=cores)
+        for _ in range(max(1, rounds))
+    ]
+    if len(results) > 1:
+        rtf = float(np.median([r[0] for r in results]))
+        of_bound = float(np.median([r[1] for r in results]))
+        each = "; ".join(f"{a:.2f}x real time, {b:.2f}x the critical path" for a, b in results)
+        print(f"\n  {len(results)} rounds: {each}")
+        print(
+            f"  median: {rtf:.2f}x real time (target >= {TARGET_RTF:g}: "
+            f"{_verdict(rtf >= TARGET_RTF)}), {of_bound:.2f}x the critical path "
+            f"(target <= {TARGET_OF_BOUND:g}: {_verdict(of_bound <= TARGET_OF_BOUND)})"
+        )
+
+
+def one_round(
+    spec: RealisticSpec,
+    facts: dict[str, float],
+    *,
+    input_size: int,
+    device: str,
+    sample: int,
+    cores: int,
+) -> tuple[float, float]:
+    """csc extract, then each part alone; the table, and csc's two ratios."""
+    import tempfile  # noqa: PLC0415
+
     every = round(spec.video_hz / CAMERA_HZ)
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
         run = run_extract(spec, Path(tmp) / "out", input_size, device)
@@ -574,7 +605,7 @@ def measure(spec: RealisticSpec, input_size: int, device: str, sample: int) -> N
         Part(f"fusion, {scans} scans", fusion_s, fusion_s),
         Part("rosbags pass over csc's topics", bag_s, bag_s),
     ]  # fmt: skip
-    report(spec, facts, parts, run, cores)
+    return report(spec, facts, parts, run, cores)
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -595,6 +626,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--sample", type=int, default=64, help="kept frames the detector is timed on (64)"
     )
+    parser.add_argument(
+        "--rounds", type=int, default=2, help="times csc and the parts are timed (2; median)"
+    )
     return parser.parse_args(argv)
 
 
@@ -610,7 +644,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     spec = RealisticSpec(args.minutes, args.width, args.height, args.video_hz, args.video_mbps)
     start = time.perf_counter()
     print("csc extract at the car's data rates (issue 17)")
-    measure(spec, args.input_size, args.device, args.sample)
+    measure(spec, args.input_size, args.device, args.sample, args.rounds)
     print(f"\nbenchmark wall time {time.perf_counter() - start:.1f} s")
     return 0
 
