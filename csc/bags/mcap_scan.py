@@ -148,7 +148,7 @@ class McapScanSource(FileSource):
         if len(body) != head[1]:
             raise McapFormatError("the header record is cut short")
         self.profile, _ = _string(body, 0)
-        if self.profile not in PROFILES:  # as rosbags and Foxglove's readers refuse it
+        if self.profile not in PROFILES:  # as rosbags' reader refuses it
             raise McapFormatError(
                 f"its header names the profile {self.profile!r}; csc reads MCAP of the "
                 f"profiles {' and '.join(PROFILES)}"

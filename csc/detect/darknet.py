@@ -349,10 +349,10 @@ class Darknet(nn.Module):
         if self.stem and x.shape[0] > 1:
             x, kept, heads = self._stem(x, kept_classes=kept_classes)
             start = self.stem
-        stop = len(self.cfg.layers)
-        return self._run_layers(x, start, stop, kept_classes=kept_classes, kept=kept, heads=heads)[
-            2
-        ]
+        _, _, heads = self._run_layers(
+            x, start, len(self.cfg.layers), kept_classes=kept_classes, kept=kept, heads=heads
+        )
+        return heads
 
     def _stem(
         self, x: Tensor, *, kept_classes: bool

@@ -6,8 +6,9 @@ every frame), a decoder thread converts the kept frames at reduced size and batc
 them, the calling thread runs the detector, and a fusion thread runs the scan stage on
 each scan with its nearest detected frames. Bounded queues between them keep memory flat
 whatever the drive's length. Video and JPEG decoding, the detector and numpy release the
-GIL, so the stages run in parallel. The detector, the longest stage, runs batches in
-`detector_workers` threads at once, and the other stages run below its priority.
+GIL, so the stages run in parallel. The detector runs batches in `detector_workers`
+threads at once, below the other stages' priority: the reader's decode of every frame is
+the one chain a second core cannot shorten.
 """
 
 from __future__ import annotations
