@@ -7,6 +7,8 @@ matches become `pedestrians.parquet` rows (one per fused 3D match; `t` is the sc
 `frame_t` and `frame_index` the frame's). Extrinsics come from the bag's own `/tf_static`
 (lidar → base_link → camera), intrinsics from each camera's CameraInfo. Scans that cannot
 be fused (no CameraInfo, no tf chain, no frame near in time) are counted, not guessed.
+A scan whose cameras' frames hold no person box is fused without finding its clusters:
+with no box, no cluster can match (about half the scans of the synthetic campus drive).
 
 It also keeps the frame with the most matches and draws the overlay picture of the paper
 (the matched clusters' projected points over their boxes) into `overlay.jpg`.
@@ -109,15 +111,18 @@ class FusionStage:
         if not usable:
             self.counts["scans without a camera frame near in time"] += 1
             return
-        xyz = scan.xyz()
-        xyz = xyz[np.isfinite(xyz).all(axis=1)]
         objects = None
         for cam, frame in usable.items():
             ex = self._extrinsics(scan.frame_id, cam)
             if ex is None:
                 self.counts[f"scans without a tf chain {scan.frame_id} -> {cam}"] += 1
                 continue
+            self.counts["scans fused"] += 1
+            if not len(frame.boxes_xyxy):  # no box: no match, whatever the clusters
+                continue
             if objects is None:
+                xyz = scan.xyz()
+                xyz = xyz[np.isfinite(xyz).all(axis=1)]
                 objects = detect_objects(xyz, lidar_to_base=ex.lidar_to_base, config=self.config)
             fused = fuse_camera(
                 objects,
@@ -126,7 +131,6 @@ class FusionStage:
                 base_to_camera=ex.base_to_camera,
                 config=self.config,
             )
-            self.counts["scans fused"] += 1
             if len(fused.matches):
                 self.rows.extend(
                     **pedestrian_columns(fused.matches, t_s=t, camera=cam),
