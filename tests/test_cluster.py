@@ -48,18 +48,27 @@ def test_budget_sources_outside_a_cluster() -> None:
 
 
 @pytest.mark.parametrize(
-    ("threads", "workers", "torch", "decoder"),
-    [(1, 1, 1, 1), (2, 2, 1, 1), (3, 2, 1, 1), (4, 2, 1, 2), (8, 2, 2, 4), (16, 2, 4, 8)],
+    ("threads", "workers", "torch", "decoder", "video"),
+    [
+        (1, 1, 1, 1, 1),
+        (2, 2, 1, 1, 2),
+        (3, 2, 1, 1, 2),
+        (4, 2, 1, 2, 2),
+        (8, 2, 2, 4, 4),
+        (16, 2, 4, 8, 8),
+    ],
 )
 def test_budget_splits_between_detector_and_decoder(
-    threads: int, workers: int, torch: int, decoder: int
+    threads: int, workers: int, torch: int, decoder: int, video: int
 ) -> None:
-    """torch and the video decoder run at once: together they stay within the budget."""
+    """torch and the video decoder run at once: torch within its share, the video's frame
+    threads (above the detector's priority) at least two from two threads on."""
     budget = ThreadBudget(threads, "--threads-per-drive")
     got = (budget.detector_workers, budget.detector_threads, budget.decoder_threads)
     assert got == (workers, torch, decoder)
-    assert workers * torch + decoder <= threads + 1  # 2 cores: the workers share the decoder's
-    split = f": detector {workers} x {torch}, decoder {decoder}" if threads > 1 else ""
+    assert budget.video_threads == video <= threads
+    assert workers * torch + decoder <= threads + 1  # 2 cores: the workers share a core
+    split = f": detector {workers} x {torch}, decoder {video}" if threads > 1 else ""
     noun = "thread" if threads == 1 else "threads"
     assert budget.describe() == f"{threads} {noun} per drive (--threads-per-drive{split})"
 

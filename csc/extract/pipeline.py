@@ -7,8 +7,9 @@ them, the calling thread runs the detector, and a fusion thread runs the scan st
 each scan with its nearest detected frames. Bounded queues between them keep memory flat
 whatever the drive's length. Video and JPEG decoding, the detector and numpy release the
 GIL, so the stages run in parallel. The detector runs batches in `detector_workers`
-threads at once, below the other stages' priority: the reader's decode of every frame is
-the one chain a second core cannot shorten.
+threads at once, below the other stages' priority (and FFmpeg's frame threads, which the
+reader starts): every frame of the video must be decoded, in order, while the detector's
+batches can wait in their queue.
 """
 
 from __future__ import annotations
@@ -257,10 +258,10 @@ DETECTOR_NICE = 5  # the detector threads' priority below the reader's, decoder'
 def _yield_to_stages() -> None:
     """Run this detector thread below the stages' priority (Linux: nice is per thread).
 
-    The reader decodes every frame of the video, one after the other: that chain cannot
-    be shared out, while the detector's batches run two at a time. Where both want a core,
-    the reader goes first; when its queue is full it waits and the detector has the cores
-    (the 5-minute drive of `python -m bench realistic`: 89 s, against 95 s at equal
+    The reader (with FFmpeg's frame threads, which inherit its priority) decodes every
+    frame of the video, in order, while the detector's batches can wait. Where both want
+    a core, the reader goes first; when its queue is full it waits and the detector has
+    the cores (the 5-minute drive of `python -m bench realistic`: 89 s, against 95 s at equal
     priority and 112 s with the stages below the detector).
     """
     if hasattr(os, "setpriority"):

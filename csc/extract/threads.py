@@ -38,8 +38,19 @@ class ThreadBudget:
 
     @property
     def decoder_threads(self) -> int:
-        """The video decoder's (and OpenCV's) share: half the budget, at least one."""
+        """OpenCV's share, and the decoder's when sizing torch: half the budget, at least one."""
         return max(1, self.threads // 2)
+
+    @property
+    def video_threads(self) -> int:
+        """FFmpeg's frame threads for the video: half the budget, but two from two threads on.
+
+        They run at the reader's priority, above the detector's, so on two cores they take
+        the detector's core only while the decode is behind; one thread would leave the
+        whole decode of every frame as one chain (the 5-minute drive of `python -m bench
+        realistic`: 2-7 % faster with two, in 4 pairs of runs).
+        """
+        return min(self.threads, max(2, self.threads // 2))
 
     @property
     def detector_workers(self) -> int:
@@ -64,7 +75,7 @@ class ThreadBudget:
         if self.threads > 1:
             split = (
                 f": detector {self.detector_workers} x {self.detector_threads}, "
-                f"decoder {self.decoder_threads}"
+                f"decoder {self.video_threads}"
             )
         return f"{self.threads} {noun} per drive ({self.source}{split})"
 
@@ -153,7 +164,7 @@ def apply_budget(budget: ThreadBudget, *, torch: bool) -> None:
         set_decoder_threads(budget.threads)
         return
     cv2.setNumThreads(budget.decoder_threads)
-    set_decoder_threads(budget.decoder_threads)
+    set_decoder_threads(budget.video_threads)
     from csc.detect import set_threads  # noqa: PLC0415  (torch only when detecting)
 
     set_threads(budget.detector_threads)
