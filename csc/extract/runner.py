@@ -21,6 +21,7 @@ import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import wait as futures_wait
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -41,6 +42,7 @@ from csc.extract.scans import ScanStage, ScanStageFactory
 from csc.extract.threads import (
     ThreadBudget,
     apply_budget,
+    apply_torch_budget,
     dask_worker,
     thread_budget,
 )
@@ -126,6 +128,49 @@ def _detector(options: ExtractOptions, config: DetectorConfig) -> FrameDetector:
         if key not in _DETECTORS:
             _DETECTORS[key] = factory(config)
         return _DETECTORS[key]
+
+
+class LoadingDetector:
+    """The worker's detector, loaded in a thread of its own while the drive's pass starts.
+
+    Importing torch and loading the weights take about 1.5 s on one core, during which the
+    reader has already begun decoding. `detect` waits for the load; `ready` gives the
+    detector or raises the load's error (a drive without frames still reports it).
+    """
+
+    def __init__(self, load: Callable[[], FrameDetector]) -> None:
+        self._loaded: Future[FrameDetector] = Future()
+        threading.Thread(
+            target=self._load, args=(load,), name="csc-load-detector", daemon=True
+        ).start()
+
+    def _load(self, load: Callable[[], FrameDetector]) -> None:
+        try:
+            self._loaded.set_result(load())
+        except BaseException as err:  # handed to whoever waits for the detector
+            self._loaded.set_exception(err)
+
+    def wait(self) -> None:
+        """Wait until the load has ended, loaded or not."""
+        futures_wait([self._loaded])
+
+    def ready(self) -> FrameDetector:
+        """The loaded detector (waits for it); raises what the load raised."""
+        return self._loaded.result()
+
+    def detect(self, frames: Sequence[Any]) -> Sequence[Any]:
+        """Persons in FRAMES, once the detector is loaded."""
+        return self.ready().detect(frames)
+
+
+def _loading_detector(
+    options: ExtractOptions, config: DetectorConfig, budget: ThreadBudget
+) -> LoadingDetector:
+    def load() -> FrameDetector:
+        apply_torch_budget(budget)
+        return _detector(options, config)
+
+    return LoadingDetector(load)
 
 
 def _scan_stage(options: ExtractOptions, config: Config) -> ScanStage | None:
@@ -241,18 +286,24 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
         return _result_from(task, current, SKIPPED)
     reporter(0.0)
     budget = thread_budget(options.threads_per_drive)
-    apply_budget(budget, torch=config.extract.detect)
-    detector = _detector(options, config.detector) if config.extract.detect else None
+    apply_budget(budget, detecting=config.extract.detect)
+    loading = _loading_detector(options, config.detector, budget) if config.extract.detect else None
     scan_stage = _scan_stage(options, config)
-    out = extract_drive(
-        task.path,
-        folder=task.folder,
-        config=config,
-        detector=detector,
-        scan_stage=scan_stage,
-        progress=reporter,
-        detector_workers=budget.detector_workers,
-    )
+    try:
+        out = extract_drive(
+            task.path,
+            folder=task.folder,
+            config=config,
+            detector=loading,
+            scan_stage=scan_stage,
+            progress=reporter,
+            detector_workers=budget.detector_workers,
+        )
+    finally:  # never leave the load running (a drive that cannot be read fails at once)
+        if loading is not None:
+            loading.wait()
+    if loading is not None:
+        loading.ready()  # a drive without frames still fails on a detector that cannot load
     data = _manifest(task, key, out, budget)
     tables.mark_complete(task.folder)  # every table is in place; the manifest seals them
     manifest.write(task.folder, data)

@@ -12,7 +12,7 @@ fight for them. A drive task sizes the three pools from the resources it was giv
 * in a single-process run, the cores the process may run on.
 
 The pools are per process, so the budget is applied per task, before its drive runs
-(`apply_budget`); the summary and the manifest report it.
+(`apply_budget`, `apply_torch_budget`); the summary and the manifest report it.
 """
 
 from __future__ import annotations
@@ -151,20 +151,25 @@ def thread_budget(threads_per_drive: int | None = None) -> ThreadBudget:
     return ThreadBudget(cores, f"{cores} cores")
 
 
-def apply_budget(budget: ThreadBudget, *, torch: bool) -> None:
-    """Size OpenCV's, the video decoder's and (with TORCH, when detecting) torch's pools."""
+def apply_budget(budget: ThreadBudget, *, detecting: bool) -> None:
+    """Size OpenCV's and the video decoder's pools (DETECTING: leaving the detector its share;
+    torch's own pool is sized by `apply_torch_budget`, where the detector is loaded)."""
     import cv2  # noqa: PLC0415  (OpenCV only when extracting)
 
     from csc.bags.video import set_decoder_threads  # noqa: PLC0415
 
     if budget.cpus and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, budget.cpus)  # this thread, and the drive's threads it starts
-    if not torch:  # no detector: the decoder and OpenCV have the whole budget
+    if not detecting:  # no detector: the decoder and OpenCV have the whole budget
         cv2.setNumThreads(budget.threads)
         set_decoder_threads(budget.threads)
         return
     cv2.setNumThreads(budget.decoder_threads)
     set_decoder_threads(budget.video_threads)
+
+
+def apply_torch_budget(budget: ThreadBudget) -> None:
+    """Size torch's pool to the detector's share (imports torch)."""
     from csc.detect import set_threads  # noqa: PLC0415  (torch only when detecting)
 
     set_threads(budget.detector_threads)
