@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from io import StringIO
 from pathlib import Path
 
@@ -16,15 +17,22 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from csc.bags.records import OdometryRecord, Record
+from csc.bags.records import CameraInfoRecord, ImageRecord, OdometryRecord, Record
 from csc.cli import app
-from csc.config import Config, ExtractConfig
-from csc.extract import ExtractOptions, extract_drives
+from csc.config import Config, DetectorConfig, ExtractConfig
+from csc.errors import CscError
+from csc.extract import ExtractOptions, extract_drives, pipeline
 from csc.extract.manifest import content_hash
 from csc.extract.progress import PlainView, print_summary
 from csc.tables import MANIFEST, TABLES
 from tests.factory import write_bag
-from tests.test_extract import FakeFactory, assert_same_table, drive_records, write_topics_drive
+from tests.test_extract import (
+    FakeDetector,
+    FakeFactory,
+    assert_same_table,
+    drive_records,
+    write_topics_drive,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 FAKE = ExtractOptions(detector=FakeFactory())
@@ -111,6 +119,61 @@ def test_a_failing_drive_does_not_stop_the_others(tmp_path: Path) -> None:
     text = summary.getvalue()
     assert "3 drives (2 failed)" in text
     assert "failed: 2018-04-02-10-00-00_no_odometry: " in text
+
+
+@dataclass(frozen=True)
+class SlowFactory:
+    """Loads the fake detector after a pause, noting when the pass read its first record."""
+
+    pause_s: float = 0.5
+
+    def __call__(self, config: DetectorConfig) -> FakeDetector:
+        time.sleep(self.pause_s)
+        LOADS.append(time.perf_counter())
+        return FakeDetector()
+
+
+@dataclass(frozen=True)
+class BrokenFactory:
+    def __call__(self, config: DetectorConfig) -> FakeDetector:
+        raise CscError("model.weights: cannot load; run make assets")
+
+
+LOADS: list[float] = []
+
+
+def test_the_pass_starts_while_the_detector_loads_and_gives_the_same_tables(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    bag = drives(tmp_path / "bags", 1, seconds=2.0)[0]
+    read_at: list[float] = []
+    read = pipeline._Pass.read
+
+    def noted(self: pipeline._Pass) -> None:
+        read_at.append(time.perf_counter())
+        read(self)
+
+    monkeypatch.setattr(pipeline._Pass, "read", noted)
+    slow = ExtractOptions(detector=SlowFactory())
+    [result] = extract_drives([bag], out=tmp_path / "slow", config=Config(), options=slow)
+    [fast] = extract_drives([bag], out=tmp_path / "fast", config=Config(), options=FAKE)
+    assert result.status == fast.status == "done"
+    assert read_at[0] < LOADS[-1]  # the reader began before the detector was loaded
+    assert_same_outputs(tmp_path / "slow", tmp_path / "fast")
+
+
+def test_a_detector_that_cannot_load_fails_the_drive_with_its_error(tmp_path: Path) -> None:
+    bag = drives(tmp_path / "bags", 1)[0]
+    no_camera = write_bag(
+        tmp_path / "bags" / "2018-04-03-10-00-00_no_camera",
+        [r for r in drive_records(1.0) if not isinstance(r, ImageRecord | CameraInfoRecord)],
+    )
+    broken = ExtractOptions(detector=BrokenFactory())
+    results = extract_drives(
+        [bag, no_camera], out=tmp_path / "data", config=Config(), options=broken
+    )
+    assert [r.status for r in results] == ["failed", "failed"]  # frames or none
+    assert all(r.error == "model.weights: cannot load; run make assets" for r in results)
 
 
 def test_cli_exit_status_summary_and_plain_progress(tmp_path: Path) -> None:
