@@ -627,7 +627,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--sample", type=int, default=64, help="kept frames the detector is timed on (64)"
     )
     parser.add_argument(
-        "--rounds", type=int, default=2, help="times csc and the parts are timed (2; median)"
+        "--rounds", type=int, default=3, help="times csc and the parts are timed (3; median)"
     )
     return parser.parse_args(argv)
 
