@@ -133,7 +133,7 @@ def _detector(options: ExtractOptions, config: DetectorConfig) -> FrameDetector:
 class LoadingDetector:
     """The worker's detector, loaded in a thread of its own while the drive's pass starts.
 
-    Importing torch and loading the weights take about 1.5 s on one core, during which the
+    Importing torch and loading the weights take about 2 s on one core, during which the
     reader has already begun decoding. `detect` waits for the load; `ready` gives the
     detector or raises the load's error (a drive without frames still reports it).
     """
