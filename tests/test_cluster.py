@@ -48,7 +48,7 @@ def test_budget_sources_outside_a_cluster() -> None:
 
 
 @pytest.mark.parametrize(
-    ("threads", "workers", "torch", "decoder", "video"),
+    ("threads", "workers", "torch", "opencv", "video"),
     [
         (1, 1, 1, 1, 1),
         (2, 2, 1, 1, 2),
@@ -59,15 +59,15 @@ def test_budget_sources_outside_a_cluster() -> None:
     ],
 )
 def test_budget_splits_between_detector_and_decoder(
-    threads: int, workers: int, torch: int, decoder: int, video: int
+    threads: int, workers: int, torch: int, opencv: int, video: int
 ) -> None:
     """torch and the video decoder run at once: torch within its share, the video's frame
     threads (above the detector's priority) at least two from two threads on."""
     budget = ThreadBudget(threads, "--threads-per-drive")
-    got = (budget.detector_workers, budget.detector_threads, budget.decoder_threads)
-    assert got == (workers, torch, decoder)
+    got = (budget.detector_workers, budget.detector_threads, budget.opencv_threads)
+    assert got == (workers, torch, opencv)
     assert budget.video_threads == video <= threads
-    assert workers * torch + decoder <= threads + 1  # 2 cores: the workers share a core
+    assert workers * torch + opencv <= threads + 1  # 2 cores: the workers share a core
     split = f": detector {workers} x {torch}, decoder {video}" if threads > 1 else ""
     noun = "thread" if threads == 1 else "threads"
     assert budget.describe() == f"{threads} {noun} per drive (--threads-per-drive{split})"

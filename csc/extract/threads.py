@@ -37,8 +37,9 @@ class ThreadBudget:
     cpus: tuple[int, ...] = ()
 
     @property
-    def decoder_threads(self) -> int:
-        """OpenCV's share, and the decoder's when sizing torch: half the budget, at least one."""
+    def opencv_threads(self) -> int:
+        """OpenCV's pool: half the budget, at least one; torch is sized to the other half,
+        the decoding's share (the video's frame threads: `video_threads`)."""
         return max(1, self.threads // 2)
 
     @property
@@ -66,7 +67,7 @@ class ThreadBudget:
         the cores left to it waits at every barrier for a thread the decoder displaced
         (YOLOv3-tiny took 60 instead of 30 ms a frame beside a 1920x1208 decode).
         """
-        return max(1, (self.threads - self.decoder_threads) // self.detector_workers)
+        return max(1, (self.threads - self.opencv_threads) // self.detector_workers)
 
     def describe(self) -> str:
         """One phrase for the summary: `1 thread (dask: 2 cores, 2 worker threads on host)`."""
@@ -164,7 +165,7 @@ def apply_budget(budget: ThreadBudget, *, detecting: bool) -> None:
         cv2.setNumThreads(budget.threads)
         set_decoder_threads(budget.threads)
         return
-    cv2.setNumThreads(budget.decoder_threads)
+    cv2.setNumThreads(budget.opencv_threads)
     set_decoder_threads(budget.video_threads)
 
 
