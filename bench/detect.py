@@ -169,7 +169,7 @@ def build_engines(
     batch: int, device: str, *, eager: bool
 ) -> tuple[dict[str, Engine], dict[str, Detector]]:
     base = DetectorConfig(batch_size=batch, device=device, input_size=INPUT_PX)
-    bf16 = DetectorConfig(batch_size=batch, device=device, bf16=True, input_size=INPUT_PX)
+    bf16 = DetectorConfig(batch_size=batch, device=device, bf16="force", input_size=INPUT_PX)
     ours = {"csc fp32": load_detector(base), "csc bf16": load_detector(bf16)}
     if eager:  # plain torch convs, without oneDNN's packed, fused kernels
         ours["csc fp32 eager"] = load_detector(base, pack=False)

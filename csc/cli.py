@@ -218,7 +218,9 @@ def models_list() -> None:
 @app.command()
 @user_errors
 def detect(
-    images: Annotated[list[Path], typer.Argument(help="Image files (JPEG, PNG, ...).")],
+    images: Annotated[
+        list[Path] | None, typer.Argument(help="Image files (JPEG, PNG, ...).")
+    ] = None,
     config: ConfigOption = None,
     model: Annotated[
         str | None,
@@ -239,10 +241,15 @@ def detect(
         bool | None,
         typer.Option("--letterbox/--no-letterbox", help="Keep the aspect ratio."),
     ] = None,
+    info: Annotated[
+        bool,
+        typer.Option("--info", help="Print the CPU and how the network runs on it, first."),
+    ] = False,
 ) -> None:
     """Detect persons in images; print their boxes (pixels) and scores.
 
     One line per image (path, count), then one per box: class, score, x1 y1 x2 y2.
+    With --info, first the CPU, the libraries and the path the network runs on here.
     """
     import dataclasses
 
@@ -256,8 +263,19 @@ def detect(
         {"detector": {**dataclasses.asdict(cfg_all.detector), **section}},
         source="command line",
     ).detector
+    if not images and not info:
+        raise typer.BadParameter("give at least one image (or --info)", param_hint="IMAGES")
+    images = images or []
     frames = [read_image(path) for path in images]  # every image readable before the model
     detector = load_detector(detector_cfg, weights=weights, cfg=cfg)
+    if info:
+        from csc.detect.capability import describe_runtime
+
+        typer.echo(describe_runtime())
+        typer.echo(
+            f"detector: {detector_cfg.model} at {detector.input_size} px, batch "
+            f"{detector_cfg.batch_size}: {detector.path}"
+        )
     for path, found in zip(images, detector.detect(frames), strict=True):
         typer.echo(f"{path}  {len(found)} detection{'s' if len(found) != 1 else ''}")
         for box, score, class_id in zip(

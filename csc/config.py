@@ -13,6 +13,7 @@ import json
 import math
 import os
 import tomllib
+import types
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -54,6 +55,10 @@ def _one_of(*choices: str) -> Check:
         return None if value in choices else f"must be one of {', '.join(choices)}"
 
     return check
+
+
+def _bf16_choice(value: bool | str) -> str | None:
+    return None if isinstance(value, bool) or value == "force" else 'must be true, false or "force"'
 
 
 def _multiple_of_32(value: int) -> str | None:
@@ -142,7 +147,13 @@ class DetectorConfig:
         False,
         "keep the aspect ratio (pad to a square) instead of OpenCV's plain resize",
     )
-    bf16: bool = _key(False, "run the network under bfloat16 autocast (fast on AMX/GPU)")
+    bf16: bool | str = _key(
+        False,
+        "bfloat16 inference: true where it pays (a GPU, or a CPU with native bf16: AMX, "
+        'AVX512_BF16, AVX-NE-CONVERT; elsewhere csc says so and runs fp32), "force" even '
+        "where it is emulated (about 10x slower than fp32 on an AVX2-only CPU)",
+        _bf16_choice,
+    )
     channels_last: bool = _key(True, "NHWC memory layout (faster convolutions on CPU)")
 
 
@@ -407,6 +418,15 @@ def _section_types() -> dict[str, type[Any]]:
 def _coerce(where: str, value: Any, hint: Any) -> Any:
     """Check `value` against a field's type; int is accepted for float."""
     origin = typing.get_origin(hint)
+    if origin is types.UnionType:  # the first arm that takes the value
+        arms = typing.get_args(hint)
+        for arm in arms:
+            try:
+                return _coerce(where, value, arm)
+            except ConfigError:
+                continue
+        names = " or ".join("true or false" if a is bool else f"a {a.__name__}" for a in arms)
+        raise ConfigError(f"{where}: expected {names}, got {value!r}")
     if origin is list:
         (item,) = typing.get_args(hint)
         if not isinstance(value, list):

@@ -66,6 +66,8 @@ def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
         ("[topics]\nodometry = 'zio/odom'\n", r"odometry = \"zio/odom\" must be a topic name"),
         ("topics = 3\n", r"\[topics\] must be a table"),
         ("[topics\n", r"not valid TOML"),
+        ("[detector]\nbf16 = 'yes'\n", r'bf16 = "yes" must be true, false or "force"'),
+        ("[detector]\nbf16 = 1\n", r"bf16: expected true or false or a str, got 1"),
     ],
 )
 def test_bad_values_name_the_file_and_key(tmp_path: Path, text: str, match: str) -> None:
@@ -75,6 +77,13 @@ def test_bad_values_name_the_file_and_key(tmp_path: Path, text: str, match: str)
         cfg.load(path)
     assert str(path) in str(info.value)
     assert "\n" not in str(info.value)
+
+
+def test_bf16_takes_true_false_or_force(tmp_path: Path) -> None:
+    path = tmp_path / "csc.toml"
+    for text, want in (("true", True), ("false", False), ('"force"', "force")):
+        path.write_text(f"[detector]\nbf16 = {text}\n")
+        assert cfg.load(path).detector.bf16 == want
 
 
 def test_missing_file_says_how_to_make_one(tmp_path: Path) -> None:

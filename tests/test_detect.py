@@ -19,10 +19,20 @@ from numpy.typing import NDArray
 
 from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
-from csc.detect import Detections, Detector, load_detector
+from csc.detect import Detections, Detector, darknet, load_detector
+from csc.detect import detector as detector_mod
+from csc.detect.capability import (
+    CpuInfo,
+    cpu_info,
+    native_bf16,
+    onednn_ops,
+    packed_conv_problem,
+    parse_cpuinfo,
+)
 from csc.detect.cfg import MaxpoolSpec
 from csc.detect.darknet import maxpool, onednn_available
 from csc.detect.decode import iou_matrix, nms
+from csc.detect.detector import bf16_choice
 from csc.detect.preprocess import read_image
 from csc.errors import DetectorError
 
@@ -166,12 +176,118 @@ def test_eager_torch_gives_the_packed_answer(
 def test_bf16_keeps_count_and_boxes(
     detector: Detector, photos: dict[str, NDArray[np.uint8]], pack: bool
 ) -> None:
-    bf16 = load_detector(DetectorConfig(input_size=416, bf16=True), pack=pack)
-    assert bf16.packed == (pack and onednn_available())
+    """bf16 (forced, so it runs on any CPU) finds fp32's persons on each path this CPU has."""
+    if pack and not onednn_available(torch.bfloat16):
+        pytest.skip(f"oneDNN packed bf16 does not run here: {packed_conv_problem(torch.bfloat16)}")
+    bf16 = load_detector(DetectorConfig(input_size=416, bf16="force"), pack=pack)
+    assert bf16.bf16
+    assert bf16.packed == (pack and onednn_available(torch.bfloat16))  # the probe's choice
     for image in photos.values():
         (want,) = detector.detect([image])
         (got,) = bf16.detect([image])
         assert_matches(got, want.boxes_xyxy, want.scores, min_iou=0.9, score_tol=0.05)
+
+
+def test_packed_path_follows_the_probe_and_falls_back_to_eager_torch(
+    detector: Detector, photos: dict[str, NDArray[np.uint8]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where the probe says oneDNN's packed convolutions cannot run (forced here, so the
+    fallback runs on every CPU), the detector runs eager torch, says why in its path, and
+    finds the same persons."""
+    assert detector.packed == onednn_available()
+    monkeypatch.setattr(darknet, "packed_conv_problem", lambda _dtype: "no oneDNN on this CPU")
+    eager = load_detector(DetectorConfig(input_size=416))
+    assert not eager.packed
+    assert eager.path == "eager torch (oneDNN packed: no oneDNN on this CPU), fp32"
+    for image in photos.values():
+        (want,) = detector.detect([image])
+        (got,) = eager.detect([image])
+        np.testing.assert_allclose(got.boxes_xyxy, want.boxes_xyxy, atol=0.05)
+        np.testing.assert_allclose(got.scores, want.scores, atol=1e-4)
+
+
+AMD_AVX2 = CpuInfo("AMD EPYC", frozenset({"sse4_2", "avx", "avx2", "fma"}))
+XEON_AMX = CpuInfo(
+    "Intel(R) Xeon(R) Platinum 8480+", frozenset({"avx2", "avx512f", "avx512_bf16", "amx_bf16"})
+)
+
+
+@pytest.mark.parametrize(
+    ("setting", "cpu", "device", "want_bf16", "note"),
+    [
+        (False, XEON_AMX, "cpu", False, False),
+        (True, XEON_AMX, "cpu", True, False),
+        (True, AMD_AVX2, "cpu", False, True),
+        ("force", AMD_AVX2, "cpu", True, False),
+        (True, AMD_AVX2, "cuda", True, False),
+    ],
+    ids=["off", "amx", "avx2-declines", "avx2-forced", "cuda"],
+)
+def test_bf16_only_where_it_pays(
+    monkeypatch: pytest.MonkeyPatch,
+    *,
+    setting: bool | str,
+    cpu: CpuInfo,
+    device: str,
+    want_bf16: bool,
+    note: bool,
+) -> None:
+    monkeypatch.setattr(detector_mod, "cpu_info", lambda: cpu)
+    bf16, said = bf16_choice(setting, torch.device(device))
+    assert bf16 == want_bf16
+    assert (said is not None) == note
+    if said is not None:
+        assert "AMD EPYC" in said and "running fp32" in said and '"force"' in said
+
+
+def test_a_cpu_without_native_bf16_runs_fp32_when_bf16_is_asked(
+    photos: dict[str, NDArray[np.uint8]],
+    monkeypatch: pytest.MonkeyPatch,
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    monkeypatch.setattr(detector_mod, "cpu_info", lambda: AMD_AVX2)
+    detector_mod._say_once.cache_clear()  # said once a process: maybe by an earlier test
+    with caplog.at_level("WARNING", logger="csc.detect.detector"):
+        declined = load_detector(DetectorConfig(input_size=416, bf16=True))
+    assert not declined.bf16
+    assert declined.path.endswith("fp32; " + str(declined.bf16_note))
+    assert declined.network.input_dtype == torch.float32
+    assert [r.message for r in caplog.records] == [declined.bf16_note]  # one line
+
+
+@pytest.mark.parametrize(
+    ("text", "model", "native"),
+    [
+        (
+            "processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu avx avx2 fma\n",
+            "AMD EPYC",
+            False,
+        ),
+        (
+            "model name\t: Intel Xeon\nflags\t: avx512f avx512bw amx_bf16 amx_tile\n",
+            "Intel Xeon",
+            True,
+        ),
+        ("processor\t: 0\nFeatures\t: fp asimd bf16 i8mm\nCPU part\t: 0xd40\n", None, True),
+    ],
+    ids=["amd-avx2", "xeon-amx", "arm-neoverse"],
+)
+def test_cpu_flags_from_proc_cpuinfo(text: str, model: str | None, native: bool) -> None:
+    info = parse_cpuinfo(text)
+    if model is not None:
+        assert info.model == model
+    assert native_bf16(info) == native
+
+
+def test_the_probe_matches_what_this_cpu_runs() -> None:
+    """fp32 packed convolutions run wherever torch has oneDNN; bf16 ones only where the CPU
+    can (avx512bw/vl/dq or avx_ne_convert): on an AVX2-only CPU the probe says no."""
+    cpu = cpu_info()
+    if onednn_ops():
+        assert packed_conv_problem(torch.float32) is None
+    runs_bf16 = "avx_ne_convert" in cpu.flags or {"avx512bw", "avx512vl", "avx512dq"} <= cpu.flags
+    if cpu.flags and {"avx2"} <= cpu.flags and not runs_bf16:
+        assert packed_conv_problem(torch.bfloat16) is not None
 
 
 def test_letterbox_maps_boxes_back_to_the_image(

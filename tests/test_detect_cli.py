@@ -100,3 +100,21 @@ def test_cli_help_stays_torch_free() -> None:
     code = "import sys, csc, csc.cli, csc.detect; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_detect_info_names_the_cpu_and_the_path_the_network_takes() -> None:
+    from csc.detect.capability import cpu_info
+
+    result = runner.invoke(app, ["detect", "--info"])
+    assert result.exit_code == 0, result.output
+    cpu, libs, path = result.stdout.splitlines()
+    assert cpu.startswith(f"cpu: {cpu_info().model} (")
+    assert libs.startswith("torch ") and "OpenCV" in libs
+    assert path.startswith("detector: yolov3-tiny at 608 px, batch 8: ")
+    assert path.endswith(("fp32", "bf16"))
+
+
+def test_detect_without_images_or_info_is_bad_usage() -> None:
+    result = runner.invoke(app, ["detect"])
+    assert result.exit_code == 2
+    assert "--info" in result.output

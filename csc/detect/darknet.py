@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from csc.detect.capability import packed_conv_problem
 from csc.detect.cfg import (
     ConvSpec,
     DarknetCfg,
@@ -132,14 +133,9 @@ def stem_length(cfg: DarknetCfg, *, height: int, width: int, element_bytes: int)
     return len(shapes)
 
 
-def onednn_available() -> bool:
-    """Whether this torch has oneDNN's packed, fused convolution ops."""
-    ops = torch.ops.mkldnn
-    return (
-        bool(torch.backends.mkldnn.is_available())  # type: ignore[no-untyped-call]
-        and hasattr(ops, "_convolution_pointwise")
-        and hasattr(ops, "_reorder_convolution_weight")
-    )
+def onednn_available(dtype: torch.dtype = torch.float32) -> bool:
+    """Whether oneDNN's packed, fused convolutions run in DTYPE on this CPU (a probe)."""
+    return packed_conv_problem(dtype) is None
 
 
 class PackedConv(nn.Module):
@@ -222,6 +218,7 @@ class Darknet(nn.Module):
         self.pruned: dict[str, PackedConv] = {}  # head convs computing the kept classes only
         self.input_dtype = torch.float32
         self.stem = 0  # leading layers run frame by frame in a batch (set by `pack`)
+        self.pack_problem: str | None = None  # why `pack` left eager torch on, if it did
 
     def set_memory_format(self, memory_format: torch.memory_format) -> None:
         """Lay the kernels out as the inputs will be (channels_last: NHWC)."""
@@ -253,7 +250,10 @@ class Darknet(nn.Module):
         random input must agree with the eager network (float32), else nothing changes;
         returns whether the packed path is on.
         """
-        if not onednn_available():
+        problem = packed_conv_problem(dtype)
+        if problem is not None:  # this CPU (or torch) cannot: eager torch, said once
+            log.debug("oneDNN packed convolutions unavailable (%s); using eager torch", problem)
+            self.pack_problem = problem
             return False
         shapes = layer_shapes(self.cfg, height=height, width=width)
         channels = [self.cfg.net.channels, *(s.channels for s in shapes)]
@@ -287,9 +287,11 @@ class Darknet(nn.Module):
                 packed, pruned, head_classes, height=height, width=width, dtype=dtype, stem=stem
             )
         except (RuntimeError, TypeError) as err:
+            self.pack_problem = str(err).strip().splitlines()[0]
             log.warning("oneDNN packed convolutions unavailable (%s); using eager torch", err)
             return False
         if not agrees:
+            self.pack_problem = "the packed network disagrees with eager torch"
             log.warning("oneDNN packed convolutions disagree with eager torch; not used")
             return False
         self.packed, self.pruned, self.input_dtype, self.stem = packed, pruned, dtype, stem

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import logging
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -19,6 +20,7 @@ from numpy.typing import NDArray
 
 from csc.assets import asset_path
 from csc.config import DetectorConfig
+from csc.detect.capability import BF16_FLAGS, cpu_info, native_bf16
 from csc.detect.cfg import DarknetCfg, YoloSpec, layer_shapes, parse_cfg
 from csc.detect.darknet import Darknet
 from csc.detect.decode import decode_head, nms
@@ -91,6 +93,9 @@ class Detector:
         )
         self.network = network.eval().to(self.device)
         self.network.set_memory_format(self.memory_format)
+        self.bf16, self.bf16_note = bf16_choice(config.bf16, self.device)
+        if self.bf16_note is not None:
+            _say_once(self.bf16_note)
         self.packed = (
             pack
             and self.device.type == "cpu"
@@ -99,12 +104,30 @@ class Detector:
                 batch=config.batch_size,
                 height=self.input_size,
                 width=self.input_size,
-                dtype=torch.bfloat16 if config.bf16 else torch.float32,
+                dtype=torch.bfloat16 if self.bf16 else torch.float32,
                 head_classes=self.keep_class_ids.tolist(),
             )
         )
         # the packed heads compute only the kept classes: box, objectness, then class k
         self.kept_heads = [dataclasses.replace(h, classes=len(config.classes)) for h in self.heads]
+
+    @property
+    def path(self) -> str:
+        """How the network runs, in one line: device, kernels, precision, and why not faster."""
+        precision = "bf16" if self.bf16 else "fp32"
+        if self.device.type != "cpu":
+            kernels = f"torch on {self.device.type}"
+        elif self.packed:
+            kernels = "oneDNN packed, fused convolutions"
+        elif not self.config.channels_last:
+            kernels = "eager torch (channels_last off, so no oneDNN packing)"
+        elif self.network.pack_problem is not None:
+            kernels = f"eager torch (oneDNN packed: {self.network.pack_problem})"
+        else:
+            kernels = "eager torch"
+        stem = f", first {self.network.stem} layers frame by frame" if self.network.stem else ""
+        note = f"; {self.bf16_note}" if self.bf16_note else ""
+        return f"{kernels}{stem}, {precision}{note}"
 
     def detect(self, frames: Sequence[NDArray[np.uint8]]) -> list[Detections]:
         """Persons (or the configured classes) in each BGR frame, in batches."""
@@ -138,7 +161,7 @@ class Detector:
         return tensor.contiguous(memory_format=self.memory_format), [p[1] for p in prepared]
 
     def _autocast(self) -> contextlib.AbstractContextManager[object]:
-        if not self.config.bf16 or self.packed:  # packed convs already run in bf16
+        if not self.bf16 or self.packed:  # packed convs already run in bf16
             return contextlib.nullcontext()
         return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
 
@@ -190,6 +213,27 @@ class Detector:
             scores=cand_scores[keep].astype(np.float32),
             class_ids=self.keep_class_ids[class_idx[keep]].astype(np.int64),
         )
+
+
+def bf16_choice(setting: bool | str, device: torch.device) -> tuple[bool, str | None]:
+    """Whether to run in bf16 for `[detector] bf16 = SETTING` on DEVICE, and a note where
+    csc overrules the setting: `true` on a CPU without native bf16 runs fp32 (emulated bf16
+    is about 10x slower there); `"force"` runs bf16 anyway."""
+    if setting == "force" or setting is False or device.type != "cpu":
+        return setting is not False, None
+    cpu = cpu_info()
+    if native_bf16(cpu):
+        return True, None
+    return False, (
+        f"bf16 = true, but this CPU ({cpu.model}) has no native bf16 "
+        f"({', '.join(sorted(BF16_FLAGS))}), where bf16 is slower than fp32: running fp32 "
+        '(bf16 = "force" insists)'
+    )
+
+
+@functools.cache
+def _say_once(note: str) -> None:
+    log.warning("%s", note)
 
 
 def _chunks(
