@@ -189,6 +189,12 @@ class ControllerConfig:
     scale: float = _key(
         3.0, "lateral scaling factor k in r = s + k*d: csc replay's --scale default", _positive
     )
+    proximity: str = _key(
+        "paper",
+        "the proximity layer of final_kph: paper (r = s + k*d on the current arc) or path "
+        "(tracked people in conflict with the drive's own route, [path]); both are computed",
+        _one_of("paper", "path"),
+    )
     method: str = _key(
         "braking",
         "proximity speed: braking (allowable braking distance) or ttc (time to collision)",
@@ -398,6 +404,124 @@ class FusionConfig:
 
 
 @dataclass(frozen=True)
+class TrackingConfig:
+    """Pedestrian tracks over scans in the odometry frame (the path-aware proximity layer)."""
+
+    measurement_std_m: float = _key(
+        0.25,
+        "std of a 3D pedestrian's position (a lidar cluster's centroid jitters by a body's "
+        "radius, about 0.2-0.3 m)",
+        _positive,
+    )
+    accel_std_mps2: float = _key(
+        1.0,
+        "process noise: std of a pedestrian's acceleration, white (a walker starts or stops "
+        "in about 1 s: 1-1.5 m/s^2)",
+        _positive,
+    )
+    initial_speed_std_mps: float = _key(
+        1.5, "std of a new track's velocity (each axis): a walking speed", _positive
+    )
+    gate_m: float = _key(
+        1.5,
+        "a detection farther than this from a track's predicted position is not that track's "
+        "(beyond a walker's 0.15 m a scan; below the gap between two people)",
+        _positive,
+    )
+    merge_m: float = _key(
+        0.4,
+        "3D matches of one scan closer than this are one person (one cluster validates "
+        "several boxes)",
+        _non_negative,
+    )
+    confirm_hits: int = _key(3, "hits before a track is confirmed (SORT, AB3DMOT: 3)", _positive)
+    max_misses: int = _key(
+        5,
+        "scans without a detection before a track ends (0.5 s at 10 Hz; AB3DMOT: 2, raised "
+        "for the fusion's misses of a person behind another)",
+        _positive,
+    )
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """The path-aware proximity layer (`[controller] proximity = "path"`): docs/controller.md."""
+
+    lookahead_m: float = _key(
+        40.0,
+        "the planned path is the next this many metres of the drive's own route (covers the "
+        "longest braking distance: 25 kph at 1.5 m/s^2 with 0.3 s delay, 3.5 m front offset "
+        "and 2 m margin is 23 m)",
+        _positive,
+    )
+    sample_m: float = _key(0.5, "spacing of the path's samples", _positive)
+    horizon_s: float = _key(
+        5.0,
+        "how far ahead in time a conflict is looked for (Autoware's dynamic_obstacle_stop "
+        "time_horizon: 5 s)",
+        _positive,
+    )
+    time_margin_s: float = _key(
+        1.0,
+        "the car and a person in the same place less than this apart in time conflict",
+        _non_negative,
+    )
+    person_radius_m: float = _key(
+        0.5,
+        "a person's half-width plus a buffer, added to the car's half-width for the corridor "
+        "and to its length along the path (Autoware's dynamic_obstacle_stop extra_object_width: "
+        "1.0 m across)",
+        _non_negative,
+    )
+    rear_offset_m: float = _key(
+        0.8,
+        "base_link (the rear axle) to the rear bumper: the car's length behind it",
+        _non_negative,
+    )
+    speed_band_sigma: float = _key(
+        1.96,
+        "a person's velocity band is its estimate +- this many standard deviations (Autoware's "
+        "run_out std_dev_multiplier: 1.96)",
+        _non_negative,
+    )
+    min_track_age_s: float = _key(
+        0.5,
+        "a track younger than this, or not confirmed, has no velocity yet: it is taken to walk "
+        "straight at the path (Autoware's run_out ObjectWithoutPath)",
+        _non_negative,
+    )
+    unknown_speed_mps: float = _key(
+        1.4,
+        "the walking speed of a person without a velocity (Autoware's run_out: 5 km/h)",
+        _non_negative,
+    )
+    min_ego_speed_mps: float = _key(
+        1.0,
+        "the car's speed for its times along the path is at least this (Autoware's run_out "
+        "min_vel_ego_kmph: 3.6)",
+        _positive,
+    )
+    hold_s: float = _key(
+        1.0,
+        "hysteresis: a conflict holds this long after its last detection (Autoware's run_out "
+        "keep_approach_duration: 1 s)",
+        _non_negative,
+    )
+    lateral_margin_m: float = _key(
+        1.0,
+        "a person beside the corridor by less than this, not in conflict, slows the car "
+        "(as Autoware's obstacle_slow_down does)",
+        _non_negative,
+    )
+    slow_min_kph: float = _key(
+        8.0, "the lateral slow-down's speed for a person at the corridor's edge", _positive
+    )
+    slow_max_kph: float = _key(
+        15.0, "the lateral slow-down's speed for a person lateral_margin_m beside it", _positive
+    )
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole config: one section per TOML table."""
 
@@ -408,6 +532,8 @@ class Config:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     extract: ExtractConfig = field(default_factory=ExtractConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    path: PathConfig = field(default_factory=PathConfig)
 
 
 def _section_types() -> dict[str, type[Any]]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ import pandas as pd
 
 from csc.atomic import write_csv, write_parquet, write_text
 from csc.config import Config
+from csc.controller.compare import layer_comparison
 from csc.controller.context import ContextTable, context_from_profiles, paper_context
 from csc.controller.metrics import SKIP_ROADS, replay_metrics
 from csc.controller.timeline import DriveInputs, timeline, track_of
@@ -34,6 +35,7 @@ from csc.tables import (
     FRAMES,
     ODOMETRY,
     PEDESTRIANS,
+    SCANS,
     extracted_drives,
     has_table,
     read_output_table,
@@ -42,6 +44,7 @@ from csc.tables import (
 
 PED_COLUMNS = ("t", "x", "y")
 TIMELINE = "timeline.parquet"
+TRACKS = "tracks.parquet"
 
 
 class ReplayError(CscError):
@@ -80,6 +83,10 @@ class ReplayResult:
     metrics: pd.DataFrame
     context_sources: Mapping[str, str]
     notes: tuple[str, ...]
+    # per drive, the tracked pedestrians (csc.track); the layers side by side
+    # (csc.controller.compare: one row per drive, road type, layer and scale)
+    tracks: Mapping[str, pd.DataFrame] = field(default_factory=dict)
+    layers: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
     def drives(self) -> tuple[str, ...]:
@@ -101,6 +108,7 @@ class ReplayFiles:
     histogram_png: Path
     context_json: Path
     timelines: tuple[Path, ...]
+    layers_csv: Path | None = None
 
 
 def check_scales(scales: Sequence[float]) -> tuple[float, ...]:
@@ -126,16 +134,22 @@ def built_profiles(profiles_dir: Path) -> dict[str, pd.DataFrame]:
 def load_drive(folder: Path) -> tuple[DriveInputs, list[str]]:
     """One extracted drive's tables, and a note if it has no pedestrians table."""
     notes = []
-    odometry = read_table(folder / ODOMETRY, ("t", "speed_kph", "yaw_rate"), ("lat", "lon"))
+    odometry = read_table(
+        folder / ODOMETRY, ("t", "speed_kph", "yaw_rate"), ("lat", "lon", "x", "y", "yaw")
+    )
     if len(odometry) < 2:
         raise ReplayError(f"{folder / ODOMETRY}: the drive has no odometry to replay")
     frames = read_table(folder / FRAMES, ("t", "n_persons"), ("camera",))
+    scan_times = None
     if has_table(folder, PEDESTRIANS):
         peds = read_table(folder / PEDESTRIANS, PED_COLUMNS, None)
+        if has_table(folder, SCANS):
+            scan_times = read_table(folder / SCANS, ("t",))["t"].to_numpy(np.float64)
     else:
         peds = pd.DataFrame({c: pd.Series(dtype=float) for c in PED_COLUMNS})
         notes.append(f"{folder.name}: no {PEDESTRIANS}: proximity layer undefined")
-    return DriveInputs(folder.name, odometry, frames, peds.reset_index(drop=True)), notes
+    drive = DriveInputs(folder.name, odometry, frames, peds.reset_index(drop=True), scan_times)
+    return drive, notes
 
 
 def load_inputs(
@@ -198,18 +212,22 @@ def replay(
     tracks = [track_of(drive, inputs.segments, config, camera) for drive in inputs.drives]
     visited = set().union(*(set(np.unique(tr.road_type)) for tr in tracks)) - set(SKIP_ROADS)
     context = context_table(inputs.profiles, visited, config)
-    timelines, metrics = {}, []
+    timelines, metrics, layers = {}, [], []
+    step_s = config.controller.step_s
     for drive, track in zip(inputs.drives, tracks, strict=True):
         progress(drive.name)
         tl = timeline(track, context.lookup_kph(track.road_type, track.n_2d), ks, config)
         timelines[drive.name] = tl
-        metrics.append(replay_metrics(tl, drive.name, config.controller.step_s))
+        metrics.append(replay_metrics(tl, drive.name, step_s))
+        layers.append(layer_comparison(tl, drive.name, step_s))
     return ReplayResult(
         scales=ks,
         timelines=timelines,
         metrics=pd.concat(metrics, ignore_index=True),
         context_sources=dict(context.source),
         notes=inputs.notes,
+        tracks={d.name: tr.tracks for d, tr in zip(inputs.drives, tracks, strict=True)},
+        layers=pd.concat(layers, ignore_index=True),
     )
 
 
@@ -221,10 +239,13 @@ def write_replay(result: ReplayResult, out_dir: Path) -> ReplayFiles:
     paths = []
     for name, tl in result.timelines.items():
         paths.append(write_parquet(out_dir / name / TIMELINE, tl))
+        if name in result.tracks:
+            write_parquet(out_dir / name / TRACKS, result.tracks[name])
         save(timeline_figure(tl, name), out_dir / name / "timeline.png")
     metrics_csv = write_csv(out_dir / "metrics.csv", result.metrics)
+    layers_csv = write_csv(out_dir / "layers.csv", result.layers)
     all_tl = pd.concat(list(result.timelines.values()), ignore_index=True)
     hist = save(histogram_figure(all_tl, result.scales), out_dir / "histogram.png")
     sources = json.dumps(dict(result.context_sources), indent=2) + "\n"
     context_json = write_text(out_dir / "context.json", sources)
-    return ReplayFiles(metrics_csv, hist, context_json, tuple(paths))
+    return ReplayFiles(metrics_csv, hist, context_json, tuple(paths), layers_csv)

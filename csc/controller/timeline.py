@@ -27,6 +27,7 @@ import numpy.typing as npt
 import pandas as pd
 
 from csc.config import Config
+from csc.controller.conflict import Car, People, judge, path_proximity_kph
 from csc.controller.final import (
     BINDING_NAMES,
     binding_codes,
@@ -36,9 +37,11 @@ from csc.controller.final import (
 from csc.controller.legal import legal_kph
 from csc.controller.path import along_path, curvature_from_yaw_rate
 from csc.controller.proximity import SpeedLaw, proximity_kph
+from csc.controller.route import DriveRoute, Paths, future_paths
 from csc.profile.samples import MAX_GAP_S
 from csc.segments import Segments, label_rows
 from csc.timejoin import join_by_time
+from csc.track import empty_tracks, track_pedestrians
 from csc.units import MPS_TO_KPH
 
 F64 = npt.NDArray[np.float64]
@@ -56,6 +59,10 @@ TIMELINE_COLUMNS = (
     "n_3d",
     "binding",
     "curvature",
+    "paper_proximity_kph",
+    "paper_final_kph",
+    "path_proximity_kph",
+    "path_final_kph",
 )
 
 
@@ -67,6 +74,10 @@ class DriveInputs:
     odometry: pd.DataFrame  # t, speed_kph, yaw_rate; lat, lon where GPS exists
     frames: pd.DataFrame  # t, camera, n_persons
     pedestrians: pd.DataFrame  # t, x, y (vehicle frame), sanity-checked; may be empty
+    # the lidar scans' times (scans with and without a match), None: unknown
+    scan_times: F64 | None = None
+    # the 3D pedestrians tracked over scans (csc.track), None: tracked from `pedestrians`
+    tracks: pd.DataFrame | None = None
 
 
 @dataclass(frozen=True)
@@ -89,6 +100,9 @@ class Track:
     ped_step: npt.NDArray[np.intp]
     ped_s_m: F64
     ped_d_m: F64
+    tracks: pd.DataFrame  # csc.track's table: the 3D pedestrians tracked over scans
+    paths: Paths  # each step's planned path (the drive's own route, else the arc)
+    arc_m: F64  # the car's distance along its route at each step
 
 
 def step_grid(odometry: pd.DataFrame, step_s: float) -> F64:
@@ -165,6 +179,8 @@ def track_of(drive: DriveInputs, segments: Segments | None, config: Config, came
     x = peds["x"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
     y = peds["y"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
     s, d = along_path(x, y, curvature[step], cfg.half_width_m)
+    tracks = drive.tracks if drive.tracks is not None else tracks_of(drive, odo, config)
+    paths, arc = planned_paths(odo, t, curvature, config)
     return Track(
         t=t,
         driver_kph=driver,
@@ -176,7 +192,77 @@ def track_of(drive: DriveInputs, segments: Segments | None, config: Config, came
         ped_step=step,
         ped_s_m=s,
         ped_d_m=d,
+        tracks=tracks,
+        paths=paths,
+        arc_m=arc,
     )
+
+
+POSE_COLUMNS = ("x", "y", "yaw")
+
+
+def tracks_of(drive: DriveInputs, odometry: pd.DataFrame, config: Config) -> pd.DataFrame:
+    """DRIVE's 3D pedestrians tracked in the odometry frame (none without a pose: odometry
+    from a TwistStamped topic has no x, y, yaw)."""
+    posed = all(c in odometry for c in POSE_COLUMNS) and bool(
+        np.isfinite(odometry["yaw"].to_numpy(np.float64)).any()
+    )
+    if not posed or drive.pedestrians.empty:
+        return empty_tracks()
+    return track_pedestrians(
+        drive.pedestrians, odometry, config.tracking, scan_times_s=drive.scan_times
+    )
+
+
+def planned_paths(
+    odometry: pd.DataFrame, t: F64, curvature: F64, config: Config
+) -> tuple[Paths, F64]:
+    """Each step's planned path on the drive's route, and the car's arc position on it."""
+    t_o = odometry["t"].to_numpy(np.float64)
+    nan = np.full(t_o.shape, np.nan)
+    x_o, y_o, yaw_o = (
+        odometry[c].to_numpy(np.float64) if c in odometry else nan for c in POSE_COLUMNS
+    )
+    route = DriveRoute.of(t_o, x_o, y_o, max_gap_s=MAX_GAP_S)
+    ok = np.isfinite(yaw_o)
+    yaw_u = yaw_o.copy()
+    yaw_u[ok] = np.unwrap(yaw_o[ok])
+    x, y, yaw = (join_by_time(t, t_o, v, max_gap_s=MAX_GAP_S) for v in (x_o, y_o, yaw_u))
+    posed = np.isfinite(x) & np.isfinite(y) & np.isfinite(yaw)
+    x, y, yaw = np.where(posed, x, 0.0), np.where(posed, y, 0.0), np.where(posed, yaw, 0.0)
+    paths = future_paths(
+        route,
+        np.where(posed, t, np.nan),
+        pose_x=x,
+        pose_y=y,
+        pose_yaw=yaw,
+        curvature=curvature,
+        lookahead_m=config.path.lookahead_m,
+        step_m=config.path.sample_m,
+    )
+    arc = np.interp(t, route.t, route.arc_m) if route.has_poses else np.zeros(t.shape)
+    return paths, arc
+
+
+def path_layer_kph(track: Track, judged_kph: F64, config: Config) -> F64:
+    """The path-aware proximity speed at every step (NaN: nobody slows the car), with the
+    car's times along the path from JUDGED_KPH (the speed the other layers allow)."""
+    cfg = config.controller
+    people = People.at_steps(
+        track.tracks, track.t, hold_s=SCAN_HOLD_S, min_age_s=config.path.min_track_age_s
+    )
+    car = Car(
+        step_s=cfg.step_s,
+        speed_mps=np.nan_to_num(judged_kph, nan=cfg.default_limit_kph) / MPS_TO_KPH,
+        arc_m=track.arc_m,
+        half_width_m=cfg.half_width_m,
+        front_offset_m=cfg.front_offset_m,
+        rear_offset_m=config.path.rear_offset_m,
+    )
+    judged = judge(
+        people, track.paths, car, SpeedLaw.of(cfg), config.path, max_range_m=cfg.max_range_m
+    )
+    return path_proximity_kph(judged, track.t.size)
 
 
 def drop_short_runs(values: F64, min_steps: int) -> F64:
@@ -203,9 +289,16 @@ def timeline(
     cfg = config.controller
     law = SpeedLaw.of(cfg)
     n, m = track.t.size, len(scales)
-    prox = np.empty((m, n))
-    final = np.empty((m, n))
-    binding = np.empty((m, n), dtype=np.int8)
+    judged_kph = minimum_of_layers(track.legal_kph, context_kph)
+    path_prox = drop_short_runs(path_layer_kph(track, judged_kph, config), cfg.min_detection_steps)
+    path_final = limit_decrease(
+        minimum_of_layers(track.legal_kph, context_kph, path_prox),
+        cfg.step_s,
+        cfg.max_decel_mps2,
+        cfg.max_jerk_mps3,
+    )
+    paper_prox = np.empty((m, n))
+    paper_final = np.empty((m, n))
     for i, scale in enumerate(scales):  # one iteration per scale: arrays over all steps
         p = proximity_kph(
             track.ped_step,
@@ -216,10 +309,14 @@ def timeline(
             law=law,
             max_range_m=cfg.max_range_m,
         )
-        prox[i] = drop_short_runs(p, cfg.min_detection_steps)
-        f = minimum_of_layers(track.legal_kph, context_kph, prox[i])
-        final[i] = limit_decrease(f, cfg.step_s, cfg.max_decel_mps2, cfg.max_jerk_mps3)
-        binding[i] = binding_codes(track.legal_kph, context_kph, prox[i])
+        paper_prox[i] = drop_short_runs(p, cfg.min_detection_steps)
+        f = minimum_of_layers(track.legal_kph, context_kph, paper_prox[i])
+        paper_final[i] = limit_decrease(f, cfg.step_s, cfg.max_decel_mps2, cfg.max_jerk_mps3)
+    if cfg.proximity == "path":
+        prox, final = np.tile(path_prox, (m, 1)), np.tile(path_final, (m, 1))
+    else:
+        prox, final = paper_prox, paper_final
+    binding = np.vstack([binding_codes(track.legal_kph, context_kph, p) for p in prox])
     road = pd.Categorical(track.road_type)
     return pd.DataFrame(
         {
@@ -235,6 +332,10 @@ def timeline(
             "n_3d": np.tile(track.n_3d, m),
             "binding": pd.Categorical.from_codes(binding.ravel(), pd.Index(BINDING_NAMES)),
             "curvature": np.tile(track.curvature, m),
+            "paper_proximity_kph": paper_prox.ravel(),
+            "paper_final_kph": paper_final.ravel(),
+            "path_proximity_kph": np.tile(path_prox, m),
+            "path_final_kph": np.tile(path_final, m),
         },
         columns=list(TIMELINE_COLUMNS),
     )

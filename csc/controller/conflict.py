@@ -1,0 +1,258 @@
+"""The path-aware proximity layer: slow for the people in the car's way, not for the others.
+
+The paper's layer slows for anyone near the current arc, weighted by k (r = s + k·d). Its
+conclusion names the remedy: know the planned path and drop the people not in the
+vehicle's dynamic path. This layer does what mature planners do (Autoware's `run_out` and
+`obstacle_slow_down`, Apollo's crosswalk rule), on tracked pedestrians (csc.track) and the
+drive's own future route (csc.controller.route):
+
+1. **Prediction.** Each live track at a step is carried to the step's time and placed on
+   the step's path: `s` along it, `l` beside it (signed), its velocity split into `v_s`
+   along the path and `v_l` across it. Its lateral speed is a band, `v_l ± z·σ_v`
+   (σ_v the track's velocity uncertainty, z `speed_band_sigma`). A track too young to
+   have a velocity (unconfirmed, or younger than `min_track_age_s`) walks straight at the
+   path at `unknown_speed_mps` (Autoware's ObjectWithoutPath).
+2. **Conflict in space and time.** Over the horizon τ ∈ [0, H] the person is in the
+   corridor (|l + v·τ| ≤ half width + person radius, for some v in the band) during one
+   interval of τ. The car, driving the path at the speed being judged (the lower of the
+   legal and context speeds, at least `min_ego_speed_mps`; never the recorded speed, which
+   holds the driver's reaction), covers the person's place along the path during another
+   (its body from `rear_offset_m` behind base_link to `front_offset_m` ahead, plus the
+   person radius). They conflict when the two intervals, the second widened by
+   `time_margin_s`, overlap. A conflict holds for `hold_s` after it was last seen
+   (hysteresis), at the place along the route where it began.
+3. **Speed.** In conflict: the braking law of the paper's layer (csc.controller.proximity)
+   to the point along the path where the conflict starts. Not in conflict but beside the
+   corridor by less than `lateral_margin_m`, ahead within `max_range_m`: a lateral
+   slow-down from `slow_min_kph` at the corridor's edge to `slow_max_kph` at the margin,
+   as `obstacle_slow_down` interpolates. Otherwise the person does not slow the car.
+
+Everything is vectorised over (step, track) pairs; the one loop is over the intervals'
+bounds, not over people or steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from csc.config import PathConfig
+from csc.controller.proximity import SpeedLaw
+from csc.controller.route import OnPath, Paths, project
+from csc.units import MPS_TO_KPH
+
+F64 = npt.NDArray[np.float64]
+Bool = npt.NDArray[np.bool_]
+Idx = npt.NDArray[np.intp]
+
+
+@dataclass(frozen=True)
+class Car:
+    """The car at each step (`step_s` apart): the speed its times along the path come from
+    (m/s), its place along its route (m, for held conflicts), its half-width and its length
+    about base_link."""
+
+    step_s: float
+    speed_mps: F64
+    arc_m: F64
+    half_width_m: float
+    front_offset_m: float
+    rear_offset_m: float
+
+
+@dataclass(frozen=True)
+class People:
+    """Tracked people at the steps they are seen, carried to the step's time (odometry
+    frame): `step`, `track_id`, position, velocity and its std, and whether the track has a
+    velocity yet (`known`)."""
+
+    step: Idx
+    track_id: npt.NDArray[np.int64]
+    x: F64
+    y: F64
+    vx_mps: F64
+    vy_mps: F64
+    vel_std_mps: F64
+    known: Bool
+
+    @classmethod
+    def at_steps(
+        cls, tracks: pd.DataFrame, t_steps: F64, *, hold_s: float, min_age_s: float
+    ) -> People:
+        """Each step's live tracks: those of the latest track scan within HOLD_S before it."""
+        if tracks.empty or t_steps.size == 0:
+            e = np.empty(0)
+            return cls(
+                np.empty(0, np.intp), np.empty(0, np.int64), e, e, e, e, e, np.empty(0, bool)
+            )
+        t_rows = tracks["t"].to_numpy(np.float64)
+        order = np.argsort(t_rows, kind="stable")
+        scan_t, first, count = np.unique(t_rows[order], return_index=True, return_counts=True)
+        j = np.searchsorted(scan_t, t_steps, side="right") - 1
+        ok = (j >= 0) & (t_steps - scan_t[np.clip(j, 0, None)] <= hold_s)
+        steps = np.flatnonzero(ok)
+        n = count[j[steps]]
+        step_of_row = np.repeat(steps, n)
+        offsets = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+        rows = order[np.repeat(first[j[steps]], n) + offsets]
+        col = {c: tracks[c].to_numpy()[rows] for c in tracks.columns}
+        dt = t_steps[step_of_row] - col["t"].astype(np.float64)
+        vx, vy = col["vx_mps"].astype(np.float64), col["vy_mps"].astype(np.float64)
+        known = col["confirmed"].astype(bool) & (col["age_s"].astype(np.float64) >= min_age_s)
+        return cls(
+            step_of_row.astype(np.intp),
+            col["track_id"].astype(np.int64),
+            col["x"].astype(np.float64) + vx * dt,
+            col["y"].astype(np.float64) + vy * dt,
+            vx,
+            vy,
+            col["vel_std_mps"].astype(np.float64),
+            known,
+        )
+
+
+@dataclass(frozen=True)
+class Judged:
+    """Per (step, person) pair: place on the path, velocity along and across it, whether it
+    is in conflict now and held, the stop point's distance along the path (m from base_link)
+    and the speed the pair allows (kph; NaN: none)."""
+
+    step: Idx
+    track_id: npt.NDArray[np.int64]
+    s_m: F64
+    l_m: F64
+    v_s_mps: F64
+    v_l_mps: F64
+    conflict_now: Bool
+    conflict: Bool
+    stop_s_m: F64
+    speed_kph: F64
+
+
+def interval_where_linear_in(
+    a: F64, b: F64, lo: F64 | float, hi: F64 | float, *, t0: float, t1: float
+) -> tuple[F64, F64]:
+    """The τ in [T0, T1] where LO <= a + b·τ <= HI: (start, end), start > end when none."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    lo_b, hi_b = np.broadcast_to(lo, a.shape), np.broadcast_to(hi, a.shape)
+    start = np.broadcast_to(np.asarray(t0, np.float64), a.shape).copy()
+    end = np.broadcast_to(np.asarray(t1, np.float64), a.shape).copy()
+    moving = np.abs(b) > 1e-9
+    b_safe = np.where(moving, b, 1.0)
+    r_lo, r_hi = (lo_b - a) / b_safe, (hi_b - a) / b_safe
+    first, second = np.minimum(r_lo, r_hi), np.maximum(r_lo, r_hi)
+    start = np.where(moving, np.maximum(start, first), start)
+    end = np.where(moving, np.minimum(end, second), end)
+    still_out = ~moving & ((a < lo_b) | (a > hi_b))
+    end = np.where(still_out, -np.inf, end)
+    return start, end
+
+
+def lateral_interval(
+    l_m: F64, v_l_mps: F64, band_mps: F64, half_m: float, horizon_s: float
+) -> tuple[F64, F64]:
+    """When a person at offset L_M, moving across at V_L ± BAND, can be within HALF_M of the
+    path: the τ in [0, horizon] where the band's nearest edge reaches the corridor."""
+    v_lo, v_hi = v_l_mps - band_mps, v_l_mps + band_mps
+    # lowest reach l + v_lo·τ <= half, highest reach l + v_hi·τ >= -half: two half-lines
+    s1, e1 = interval_where_linear_in(l_m, v_lo, -np.inf, half_m, t0=0.0, t1=horizon_s)
+    s2, e2 = interval_where_linear_in(l_m, v_hi, -half_m, np.inf, t0=0.0, t1=horizon_s)
+    return np.maximum(s1, s2), np.minimum(e1, e2)
+
+
+def judge(
+    people: People, paths: Paths, car: Car, law: SpeedLaw, cfg: PathConfig, *, max_range_m: float
+) -> Judged:
+    """Every (step, person) pair against the step's path and the car's speed there."""
+    on: OnPath = project(paths, people.step, people.x, people.y)
+    v_s = people.vx_mps * on.tx + people.vy_mps * on.ty
+    v_l = on.tx * people.vy_mps - on.ty * people.vx_mps
+    band = cfg.speed_band_sigma * people.vel_std_mps
+    toward = -np.sign(on.l_m) * cfg.unknown_speed_mps
+    v_s = np.where(people.known, v_s, 0.0)
+    v_l = np.where(people.known, v_l, toward)
+    band = np.where(people.known, band, 0.0)
+    half = car.half_width_m + cfg.person_radius_m
+    lat_start, lat_end = lateral_interval(on.l_m, v_l, band, half, cfg.horizon_s)
+    v_car = np.maximum(car.speed_mps[people.step], cfg.min_ego_speed_mps)
+    # the car's body covers the person's place along the path: s + (v_s - v_car)·τ between
+    # the rear bumper and the front bumper, each widened by the person's radius
+    lon_start, lon_end = interval_where_linear_in(
+        on.s_m,
+        v_s - v_car,
+        -car.rear_offset_m - cfg.person_radius_m,
+        car.front_offset_m + cfg.person_radius_m,
+        t0=-np.inf,
+        t1=np.inf,
+    )
+    lon_start, lon_end = lon_start - cfg.time_margin_s, lon_end + cfg.time_margin_s
+    start = np.maximum(lat_start, np.maximum(lon_start, 0.0))
+    end = np.minimum(lat_end, lon_end)
+    ahead = on.within & (on.s_m > 0.0)
+    now = ahead & (start <= end) & (start <= cfg.horizon_s)
+    stop_now = on.s_m + v_s * np.where(now, start, 0.0)
+    stop_arc = car.arc_m[people.step] + stop_now
+    conflict, held_arc = _hold(people, now, stop_arc, car, cfg)
+    stop_s = held_arc - car.arc_m[people.step]
+    speed = np.full(people.step.shape, np.nan)
+    speed[conflict] = law.speed_mps(stop_s[conflict]) * MPS_TO_KPH
+    beside = np.abs(on.l_m) - car.half_width_m
+    near = (
+        ~conflict
+        & ahead
+        & (on.s_m <= max_range_m)
+        & (beside > 0.0)
+        & (beside <= cfg.lateral_margin_m)
+    )
+    if cfg.lateral_margin_m > 0:
+        frac = np.clip(beside / cfg.lateral_margin_m, 0.0, 1.0)
+        slow = cfg.slow_min_kph + frac * (cfg.slow_max_kph - cfg.slow_min_kph)
+        speed = np.where(near, slow, speed)
+    return Judged(
+        people.step,
+        people.track_id,
+        on.s_m,
+        on.l_m,
+        v_s,
+        v_l,
+        now,
+        conflict,
+        stop_s,
+        speed,
+    )
+
+
+def _hold(people: People, now: Bool, stop_arc: F64, car: Car, cfg: PathConfig) -> tuple[Bool, F64]:
+    """Hysteresis: a pair is in conflict while its track's last conflict is at most `hold_s`
+    before it, at the stop point (along the route) of that last conflict."""
+    n = people.step.size
+    if n == 0:
+        return now.copy(), stop_arc.copy()
+    order = np.lexsort((people.step, people.track_id))
+    tid, st = people.track_id[order], people.step[order]
+    idx = np.where(now[order], np.arange(n), -1)
+    last = np.maximum.accumulate(idx)
+    same_track = (last >= 0) & (tid[np.clip(last, 0, None)] == tid)
+    recent = same_track & ((st - st[np.clip(last, 0, None)]) * car.step_s <= cfg.hold_s + 1e-9)
+    held = np.zeros(n, dtype=bool)
+    held[order] = recent
+    arc = stop_arc.copy()
+    arc[order] = np.where(recent, stop_arc[order][np.clip(last, 0, None)], stop_arc[order])
+    return held, arc
+
+
+def path_proximity_kph(judged: Judged, n_steps: int) -> F64:
+    """Per step, the lowest speed its pairs allow (NaN: no person slows the car)."""
+    out = np.full(n_steps, np.nan)
+    ok = np.isfinite(judged.speed_kph)
+    if not ok.any():
+        return out
+    st, v = judged.step[ok], judged.speed_kph[ok]
+    order = np.argsort(st, kind="stable")
+    st, v = st[order], v[order]
+    first = np.flatnonzero(np.concatenate(([True], st[1:] != st[:-1])))
+    out[st[first]] = np.minimum.reduceat(v, first)
+    return out
