@@ -471,6 +471,8 @@ class Built:
     profile_shared: pd.DataFrame
     timelines: pd.DataFrame  # every drive, every scale, with `drive`
     profiles: Path
+    data: Path  # the extracted drives
+    segments: Path  # the segments file the replay labelled them with
 
 
 def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) -> Built:
@@ -514,7 +516,7 @@ def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) 
         print(f"  note: {note}")
     timelines = result.all_timelines()
     empty = pd.DataFrame({"density_bin": [], "n_samples": [], "mean_kph": []})
-    return Built(tables.get("shared", empty), timelines, profiles)
+    return Built(tables.get("shared", empty), timelines, profiles, data, data / "segments.geojson")
 
 
 @dataclass(frozen=True)
@@ -774,6 +776,170 @@ def item_events(drives: Sequence[DriveTables], built: Built) -> tuple[pd.DataFra
     ]
 
 
+# -- 7. tracking and 8. the layers side by side (issue 30) -----------------------------------
+@dataclass(frozen=True)
+class Replayed:
+    """The replay's inputs again, with each drive's Track (paths, tracks) and context."""
+
+    drives: dict[str, Any]  # stem -> DriveInputs
+    tracks: dict[str, Any]  # stem -> Track
+    context: Any  # the ContextTable
+    segments: Any
+
+
+def replayed(built: Built, config: Config) -> Replayed:
+    from csc.controller.replay import context_table, load_inputs  # noqa: PLC0415
+    from csc.controller.timeline import track_of  # noqa: PLC0415
+    from csc.segments import load_segments  # noqa: PLC0415
+
+    segments = load_segments(built.segments)
+    inputs = load_inputs(built.data, built.profiles, segments, config)
+    tracks = {d.name: track_of(d, segments, config, inputs.camera) for d in inputs.drives}
+    roads = set().union(*(set(np.unique(t.road_type)) for t in tracks.values()))
+    context = context_table(inputs.profiles, roads - {"", "exclude"}, config)
+    return Replayed({d.name: d for d in inputs.drives}, tracks, context, segments)
+
+
+def item_tracking(
+    drives: Sequence[DriveTables], rep: Replayed
+) -> tuple[pd.DataFrame, list[Target]]:
+    from bench.pathlayer import tracking_scores, truth_in_odometry  # noqa: PLC0415
+
+    rows, errors = [], []
+    for d in drives:
+        drive = rep.drives[d.stem]
+        truth = truth_in_odometry(d.truth.scans, drive.odometry)
+        scan_s = float(np.median(np.diff(np.unique(d.truth.scans["t"])))) if len(truth) else 0.1
+        sc = tracking_scores(rep.tracks[d.stem].tracks, truth, scan_s)
+        errors.append(sc["speed_errors"])
+        rows.append(
+            {
+                "drive": d.stem,
+                "tracks": int(rep.tracks[d.stem].tracks["track_id"].nunique()),
+                "median_speed_error_mps": float(np.median(sc["speed_errors"]))
+                if sc["speed_errors"].size
+                else math.nan,
+                "people_seen_2s": sc["people_seen_2s"],
+                "people_covered_80pct": sc["people_covered"],
+                "id_switches": sc["switches"],
+                "track_s": sc["track_s"],
+            }
+        )
+    table = pd.DataFrame(rows)
+    err = np.concatenate(errors) if errors else np.empty(0)
+    med = float(np.median(err)) if err.size else math.nan
+    seen = int(table["people_seen_2s"].sum())
+    cover = float(table["people_covered_80pct"].sum() / seen) if seen else math.nan
+    per100 = 100.0 * table["id_switches"].sum() / max(table["track_s"].sum(), 1e-9)
+    print(
+        f"\n7. tracking vs truth within 15 m: median speed error {med:.3f} m/s (tracks > 1 s), "
+        f"{cover:.3f} of {seen} people seen >= 2 s covered by one track >= 80 %, "
+        f"{per100:.2f} identity switches per 100 track-seconds"
+    )
+    show(table, "  per drive")
+    return table, [
+        Target.of(
+            "7 tracking: median speed error <= 0.3 m/s",
+            None if math.isnan(med) else med <= 0.3,
+            f"{med:.3f}",
+        ),
+        Target.of(
+            "7 tracking: people seen >= 2 s covered >= 80 % by one track >= 90%",
+            None if math.isnan(cover) else cover >= 0.9,
+            f"{cover:.3f} of {seen}",
+        ),
+    ]
+
+
+def layer_runs(
+    drives: Sequence[DriveTables],
+    rep: Replayed,
+    config: Config,
+    timings: Timings,
+    *,
+    true_boxes: bool,
+) -> list[Any]:
+    from bench.pathlayer import LayerRun, truth_in_odometry  # noqa: PLC0415
+    from csc.controller.timeline import timeline, track_of  # noqa: PLC0415
+
+    runs = []
+    for d in drives:
+        drive = rep.drives[d.stem]
+        if true_boxes:
+            matches, _ = true_box_run(d, config, timings)
+            drive = dataclasses.replace(
+                drive, pedestrians=matches[["t", "x", "y"]].reset_index(drop=True), tracks=None
+            )
+        track = (
+            track_of(drive, rep.segments, config, config.topics.front_camera)
+            if true_boxes
+            else rep.tracks[d.stem]
+        )
+        tl = timeline(track, rep.context.lookup_kph(track.road_type, track.n_2d), SCALES, config)
+        truth = truth_in_odometry(d.truth.scans, drive.odometry)
+        runs.append(LayerRun(d.stem, track, tl, truth))
+    return runs
+
+
+def item_layers(
+    drives: Sequence[DriveTables], rep: Replayed, config: Config, timings: Timings
+) -> tuple[pd.DataFrame, list[Target]]:
+    from bench.pathlayer import interpolate_paper_at, layer_rows  # noqa: PLC0415
+
+    events = {d.stem: braking_events(d.truth.frames) for d in drives}
+    tables, targets = [], []
+    for perception, true_boxes in (("detector", False), ("true boxes", True)):
+        runs = layer_runs(drives, rep, config, timings, true_boxes=true_boxes)
+        table = layer_rows(runs, config, responds, events).assign(perception=perception)
+        tables.append(table)
+        show(
+            table.drop(columns=["road_type", "perception"]),
+            f"\n8. the layers on shared + semi-shared road, {perception}",
+        )
+        paper1 = table[(table["layer"] == "paper") & (table["scale"] == 1.0)].iloc[0]
+        path = table[table["layer"] == "path"].iloc[0]
+        tag = f"({perception})"
+        if not true_boxes:
+            targets += [
+                Target.of(
+                    "8 path layer slower than the driver by > 2 kph <= half the paper's at k = 1",
+                    bool(path["share_slower_2kph"] <= 0.5 * paper1["share_slower_2kph"]),
+                    f"{path['share_slower_2kph']:.3f} vs {paper1['share_slower_2kph']:.3f}",
+                ),
+                Target.of(
+                    "8 path layer progress ratio >= 0.95",
+                    bool(path["progress_ratio"] >= 0.95),
+                    f"{path['progress_ratio']:.3f} (paper k = 1: {paper1['progress_ratio']:.3f})",
+                ),
+            ]
+        drac_ref = interpolate_paper_at(table, float(path["progress_ratio"]), "max_drac_mps2")
+        ttc_ref = interpolate_paper_at(table, float(path["progress_ratio"]), "min_ttc_s")
+        targets += [
+            Target.of(
+                f"8 no step above 3.35 m/s2 DRAC, path layer {tag}",
+                bool(path["steps_drac_serious"] == 0),
+                f"{int(path['steps_drac_serious'])} steps; max {path['max_drac_mps2']:.2f}",
+            ),
+            Target.of(
+                f"8 path max DRAC <= paper's at equal progress {tag}",
+                bool(path["max_drac_mps2"] <= drac_ref + 1e-9),
+                f"{path['max_drac_mps2']:.2f} vs {drac_ref:.2f}",
+            ),
+            Target.of(
+                f"8 path least TTC >= paper's at equal progress {tag}",
+                bool(path["min_ttc_s"] >= ttc_ref - 1e-9),
+                f"{path['min_ttc_s']:.2f} vs {ttc_ref:.2f} s",
+            ),
+            Target.of(
+                f"8 braking events: path answers every one paper k = 1 answers {tag}",
+                bool(path["events_answered"] >= paper1["events_answered"]),
+                f"{int(path['events_answered'])} vs {int(paper1['events_answered'])} of "
+                f"{int(path['events'])}",
+            ),
+        ]
+    return pd.concat(tables, ignore_index=True), targets
+
+
 # -- output ----------------------------------------------------------------------------------
 def plain(value: Any) -> Any:
     """VALUE made JSON-safe: numpy scalars to Python, NaN and inf to None."""
@@ -827,6 +993,7 @@ def run(args: argparse.Namespace) -> int:
     built = profile_and_replay(data, next(iter(bags.values())), config, timings)
     start = time.perf_counter()
     drives = [read_drive(s, b, data, built.profiles, config) for s, b in sorted(bags.items())]
+    rep = replayed(built, config)
     timings.add("read truth + tables", time.perf_counter() - start)
     tables, targets = {}, []
     steps: list[tuple[str, Callable[[], tuple[pd.DataFrame, list[Target]]]]] = [
@@ -835,6 +1002,8 @@ def run(args: argparse.Namespace) -> int:
         ("detect2d", lambda: item_2d(drives)),
         ("pedestrians3d", lambda: item_3d(drives, config, timings)),
         ("events", lambda: item_events(drives, built)),
+        ("tracking", lambda: item_tracking(drives, rep)),
+        ("layers", lambda: item_layers(drives, rep, config, timings)),
     ]
     for name, step in steps:
         start, nested = time.perf_counter(), sum(timings.seconds.values())

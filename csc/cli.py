@@ -11,7 +11,7 @@ import functools
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, ParamSpec, TypeVar
+from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
@@ -588,9 +588,31 @@ def replay(
     typer.echo(
         f"replayed {len(result.drives)} drive(s) at k = {', '.join(f'{k:g}' for k in scales)}"
     )
+    for line in layer_lines(result.layers):
+        typer.echo(line)
     typer.echo(
-        f"wrote {files.metrics_csv}, {files.histogram_png} and {len(files.timelines)} timelines"
+        f"wrote {files.metrics_csv}, {files.layers_csv}, {files.histogram_png} and "
+        f"{len(files.timelines)} timelines (with tracks.parquet)"
     )
+
+
+def layer_lines(layers: Any) -> list[str]:
+    """One line per proximity layer over all labelled road: how conservative it is."""
+    from csc.controller.compare import pooled
+
+    if layers is None or not len(layers):
+        return []
+    table = pooled(layers[layers["road_type"] == "all"])
+    lines = []
+    for rec in table.to_dict(orient="records"):
+        layer, scale = str(rec["layer"]), float(rec["scale"])
+        binds, slower = 100 * float(rec["share_proximity"]), 100 * float(rec["share_slower_2kph"])
+        name = f"paper k = {scale:g}" if layer == "paper" else "path-aware"
+        lines.append(
+            f"  proximity {name:<12} binds {binds:5.1f} %, slower than the driver by > 2 kph "
+            f"{slower:5.1f} %, progress {float(rec['progress_ratio']):.3f}"
+        )
+    return lines
 
 
 @app.command()

@@ -484,6 +484,12 @@ class PathConfig:
         "run_out std_dev_multiplier: 1.96)",
         _non_negative,
     )
+    static_speed_mps: float = _key(
+        0.5,
+        "a track slower than this stands still: its heading is the filter's noise (Autoware's "
+        "dynamic_obstacle_stop minimum_object_velocity: 0.5 m/s)",
+        _non_negative,
+    )
     min_track_age_s: float = _key(
         0.5,
         "a track younger than this, or not confirmed, has no velocity yet: it is taken to walk "
@@ -514,7 +520,10 @@ class PathConfig:
         _non_negative,
     )
     slow_min_kph: float = _key(
-        8.0, "the lateral slow-down's speed for a person at the corridor's edge", _positive
+        10.0,
+        "the lateral slow-down's speed for a person at the car's side (from 10 kph the car "
+        "stops in 3.4 m, about its front offset, should they step in)",
+        _positive,
     )
     slow_max_kph: float = _key(
         15.0, "the lateral slow-down's speed for a person lateral_margin_m beside it", _positive

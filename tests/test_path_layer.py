@@ -12,13 +12,17 @@ import dataclasses
 
 import numpy as np
 import numpy.typing as npt
+import pandas as pd
 import pytest
 
-from csc.config import ControllerConfig, PathConfig
+from csc.config import Config, ControllerConfig, PathConfig
 from csc.controller.conflict import Car, Judged, People, judge, path_proximity_kph
 from csc.controller.path import along_path
 from csc.controller.proximity import SpeedLaw
 from csc.controller.route import DriveRoute, Paths, future_paths, project
+from csc.controller.safety import safety_of
+from csc.controller.timeline import Track
+from csc.track import empty_tracks
 from csc.units import MPS_TO_KPH
 
 F64 = npt.NDArray[np.float64]
@@ -310,3 +314,116 @@ def test_a_person_just_beside_the_corridor_gets_the_lateral_slow_down() -> None:
     assert got.conflict.tolist() == [False]
     want = cfg.slow_min_kph + 0.5 / cfg.lateral_margin_m * (cfg.slow_max_kph - cfg.slow_min_kph)
     np.testing.assert_allclose(got.speed_kph, [want])
+
+
+def _track_for(paths: Paths, arc: F64, n: int) -> Track:
+    """A Track carrying only what safety_of reads: the steps' times, paths and arc."""
+    empty = np.empty(0)
+    return Track(
+        t=np.arange(n) * STEP_S,
+        driver_kph=np.zeros(n),
+        curvature=np.zeros(n),
+        road_type=np.full(n, "shared"),
+        legal_kph=np.full(n, 25.0),
+        n_2d=np.zeros(n),
+        n_3d=np.zeros(n, dtype=np.int64),
+        ped_step=np.empty(0, dtype=np.intp),
+        ped_s_m=empty,
+        ped_d_m=empty,
+        tracks=empty_tracks(),
+        paths=paths,
+        arc_m=arc,
+    )
+
+
+def _truth(t: F64, x: F64, y: F64, person: int = 7) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "t": t,
+            "track_id": person,
+            "x": x,
+            "y": y,
+            "vx_mps": np.gradient(x, t),
+            "vy_mps": np.gradient(y, t),
+            "speed_mps": 0.0,
+            "pos_std_m": 0.0,
+            "vel_std_mps": 0.0,
+            "age_s": np.inf,
+            "hits": 1,
+            "misses": 0,
+            "confirmed": True,
+            "measured": True,
+        }
+    )
+
+
+def test_drac_and_ttc_of_a_person_standing_in_the_path() -> None:
+    """At 5 m/s with a person standing 13.5 m ahead of base_link (10 m from the bumper):
+    DRAC = 5² / (2·10) = 1.25 m/s², TTC = 10 / 5 = 2 s."""
+    paths, arc = straight_paths(1, 5.0)
+    truth = _truth(np.array([0.0, 0.1]), np.array([13.5, 13.5]), np.zeros(2))
+    got = safety_of(np.array([5.0 * MPS_TO_KPH]), _track_for(paths, arc, 1), truth, Config())
+    np.testing.assert_allclose(got.drac_mps2, [1.25])
+    np.testing.assert_allclose(got.ttc_s, [2.0])
+    assert got.summary()["steps_drac_serious"] == 0
+
+
+def test_a_person_walking_ahead_at_the_cars_speed_is_not_in_its_path() -> None:
+    paths, arc = straight_paths(1, 4.0)
+    t = np.array([0.0, 0.1])
+    ahead = _truth(t, 10.0 + 4.0 * t, np.zeros(2))
+    got = safety_of(np.array([4.0 * MPS_TO_KPH]), _track_for(paths, arc, 1), ahead, Config())
+    assert got.drac_mps2.tolist() == [0.0] and got.ttc_s.tolist() == [np.inf]
+    # half the car's speed: it closes at 2 m/s on a 6.5 m gap: DRAC 2² / 13 = 0.31 m/s²
+    slow = _truth(t, 10.0 + 2.0 * t, np.zeros(2))
+    got = safety_of(np.array([4.0 * MPS_TO_KPH]), _track_for(paths, arc, 1), slow, Config())
+    np.testing.assert_allclose(got.drac_mps2, [4.0 / 13.0])
+
+
+def test_a_person_standing_beside_the_path_with_a_noisy_velocity_stands_still() -> None:
+    """0.07 m/s of filter noise toward the path, σ 0.3 m/s: below static_speed_mps, so the
+    speed band along that noise's heading does not carry them into the corridor."""
+    paths, arc = straight_paths(1, 3.0)
+    got = judge(
+        people(0, 10.0, -2.4, 0.0, 0.07, vel_std=0.3),
+        paths,
+        car(1, 3.0, arc),
+        LAW,
+        CFG,
+        max_range_m=30.0,
+    )
+    assert got.conflict.tolist() == [False]
+    moving = judge(
+        people(0, 10.0, -2.4, 0.0, 0.7, vel_std=0.3),
+        paths,
+        car(1, 3.0, arc),
+        LAW,
+        CFG,
+        max_range_m=30.0,
+    )
+    assert moving.conflict.tolist() == [True]  # the same place, walking in: a conflict
+
+
+def test_someone_who_would_step_into_the_cars_side_is_not_braked_for() -> None:
+    """Level with the car's doors (2 m ahead of base_link, behind the 3.5 m front offset),
+    walking in from 2 m: braking cannot avoid them, so no conflict; 8 m ahead it is one."""
+    paths, arc = straight_paths(1, 3.0)
+    c = car(1, 3.0, arc)
+    side = judge(people(0, 2.0, -2.0, 0.0, 1.4), paths, c, LAW, CFG, max_range_m=30.0)
+    ahead = judge(people(0, 8.0, -2.0, 0.0, 1.4), paths, c, LAW, CFG, max_range_m=30.0)
+    assert side.conflict.tolist() == [False] and ahead.conflict.tolist() == [True]
+
+
+def test_a_conflict_allows_the_speed_that_arrives_after_the_person_has_crossed() -> None:
+    """Car at 5 m/s; a person 10 m ahead, 0.8 m to the left, leaving to the left at 1.4 m/s:
+    in the 1.4 m half-corridor until τ = 0.6/1.4 s, while the car's body reaches them from
+    τ = 1.2 s (0.2 s with the margin): a conflict. Arriving at their place (10 m less the
+    3.5 m front offset and 0.5 m radius) 1 s after they left allows 6 m / 1.43 s, above
+    the braking law's speed to 10 m (3.25 m/s)."""
+    paths, arc = straight_paths(1, 5.0)
+    got = judge(people(0, 10.0, 0.8, 0.0, 1.4), paths, car(1, 5.0, arc), LAW, CFG, max_range_m=30.0)
+    assert got.conflict.tolist() == [True]
+    clear_s = (1.4 - 0.8) / 1.4 + CFG.time_margin_s
+    yield_kph = (10.0 - CTRL.front_offset_m - CFG.person_radius_m) / clear_s * MPS_TO_KPH
+    assert yield_kph > LAW.speed_mps(10.0) * MPS_TO_KPH
+    np.testing.assert_allclose(got.speed_kph, [yield_kph], rtol=1e-9)

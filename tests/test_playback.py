@@ -176,6 +176,157 @@ def test_render_of_a_span_has_the_span_s_frames(drive: Drive, tmp_path: Path) ->
     assert len(_decode(out)) == int(((rel >= 2) & (rel <= 3.5)).sum()) > 0
 
 
+def test_render_draws_the_tracks_where_they_are(
+    drive: Drive, rendered: tuple[Path, list[np.ndarray]]
+) -> None:
+    """The replay's confirmed tracks are drawn: a white disc at each one's ground point."""
+    from csc.playback.draw import TRACK_BGR
+    from csc.playback.render import plan_frames
+    from csc.playback.scene import track_views
+    from csc.playback.span import Rig, read_calibration
+
+    view = _view(drive)
+    assert view.tracks["confirmed"].sum() > 20  # the replay tracked the synthetic walkers
+    rig = read_calibration(view.bag, view.config, Rig(view.camera), until_s=None)
+    ex = rig.extrinsics()
+    assert ex is not None
+    _, video = rendered
+    with av.open(str(drive.video)) as container:
+        originals = [f.to_ndarray(format="bgr24") for f in container.decode(video=0)]
+    drawn = bare = checked = 0
+    for k, frame in enumerate(plan_frames(view, view.frames)):
+        views = track_views(
+            view.tracks.iloc[frame.tracks], frame.t, frame.pose, camera=rig.model,
+            base_to_camera=ex.base_to_camera, min_depth_m=view.config.fusion.min_depth_m,
+        )  # fmt: skip
+        for tr in views:
+            u, v = np.round(tr.uv).astype(int)  # 960 px wide: the original pixels
+            checked += 1
+            white = np.array(TRACK_BGR)
+            drawn += np.abs(video[k][v, u].astype(int) - white).mean() < 60
+            bare += np.abs(originals[frame.frame_index][v, u].astype(int) - white).mean() < 60
+    assert checked >= 20
+    assert drawn >= 0.8 * checked
+    assert bare <= 0.2 * checked
+
+
+# -- tracks: the scene, pure ---------------------------------------------------------------------
+def _pinhole_rig():  # type: ignore[no-untyped-def]
+    from csc.fusion import CameraModel
+    from csc.fusion.camera import DistortionModel
+    from csc.synth.rig import default_rig
+
+    rig = default_rig(960, 604)
+    cam = rig.camera
+    model = CameraModel(DistortionModel.EQUIDISTANT, cam.k_matrix(), np.array(cam.d), 960, 604)
+    return model, np.linalg.inv(rig.front.matrix())
+
+
+def _tracks(**columns: list[object]) -> pd.DataFrame:
+    from csc.track import empty_tracks
+
+    n = len(next(iter(columns.values())))
+    base = {"t": [10.0] * n, "track_id": list(range(n)), "x": [0.0] * n, "y": [0.0] * n,
+            "vx_mps": [0.0] * n, "vy_mps": [0.0] * n, "confirmed": [True] * n,
+            "measured": [True] * n}  # fmt: skip
+    table = pd.DataFrame({**base, **columns})
+    for c in empty_tracks().columns:
+        if c not in table:
+            table[c] = 0
+    return table
+
+
+def test_a_track_ahead_walking_left_is_an_arrow_pointing_left() -> None:
+    from csc.playback.scene import track_views
+
+    camera, base_to_camera = _pinhole_rig()
+    # the car at (5, 3) facing +y of the odometry frame: 10 m ahead is (5, 13), and walking
+    # to the car's left is walking towards -x; behind the car is (5, -7)
+    pose = (5.0, 3.0, np.pi / 2)
+    rows = _tracks(
+        track_id=[12, 13, 14],
+        x=[5.0, 5.0, 5.0],
+        y=[13.0, 13.0, -7.0],
+        vx_mps=[-1.0, -1.0, -1.0],
+        confirmed=[True, False, True],  # 13: tentative, 14: behind the camera
+    )
+    views = track_views(
+        rows, 10.0, pose, camera=camera, base_to_camera=base_to_camera, min_depth_m=0.2
+    )
+    assert [v.track_id for v in views] == [12]
+    (tr,) = views
+    assert tr.speed_mps == pytest.approx(1.0)
+    assert tr.has_arrow
+    assert abs(tr.uv[0] - 480) < 10  # straight ahead: the image's horizontal centre
+    assert 302 < tr.uv[1] < 604  # the ground, below the horizon
+    du, dv = tr.ahead_uv - tr.uv
+    assert du < -10 and abs(dv) < 0.2 * abs(du)  # left, and along the ground
+
+    # 0.1 s after the scan the person has walked on 0.1 m left: further left in the image
+    (later,) = track_views(
+        rows.iloc[:1], 10.1, pose, camera=camera, base_to_camera=base_to_camera,
+        min_depth_m=0.2,
+    )  # fmt: skip
+    assert later.uv[0] < tr.uv[0] - 1
+    # no pose, no calibration: nothing drawn
+    assert track_views(rows, 10.0, None, camera=camera, base_to_camera=base_to_camera,
+                       min_depth_m=0.2) == ()  # fmt: skip
+    assert track_views(rows, 10.0, pose, camera=None, base_to_camera=None, min_depth_m=0.2) == ()
+
+
+def test_the_vehicle_frame_inverts_the_odometry_frame() -> None:
+    from csc.playback.scene import to_vehicle_frame
+    from csc.track import to_odometry_frame
+
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(20, 2)) * 10
+    odometry = pd.DataFrame({"t": [0.0, 1.0], "x": [4.0, 4.0], "y": [-2.0, -2.0],
+                             "yaw": [2.5, 2.5]})  # fmt: skip
+    peds = pd.DataFrame({"t": np.full(20, 0.5), "x": base[:, 0], "y": base[:, 1]})
+    odo = to_odometry_frame(peds, odometry)[["x", "y"]].to_numpy()
+    back, v = to_vehicle_frame(odo, np.array([[1.0, 0.0]]), (4.0, -2.0, 2.5))
+    np.testing.assert_allclose(back, base, atol=1e-9)
+    np.testing.assert_allclose(v, [[np.cos(2.5), -np.sin(2.5)]], atol=1e-12)
+
+
+def test_a_frame_shows_the_confirmed_tracks_of_the_latest_scan_within_the_hold() -> None:
+    from csc.playback.scene import TRACK_HOLD_S, poses_at, track_rows_at
+
+    tracks = _tracks(
+        t=[1.0, 1.0, 1.1, 1.1, 1.1],
+        track_id=[0, 1, 0, 1, 2],
+        confirmed=[True, False, True, True, False],
+    )
+    at = track_rows_at(tracks, [0.9, 1.0, 1.05, 1.1, 1.1 + TRACK_HOLD_S - 1e-9, 1.3])
+    assert [r.tolist() for r in at] == [[], [0], [0], [2, 3], [2, 3], []]
+    assert [r.size for r in track_rows_at(tracks.iloc[:0], [1.0, 2.0])] == [0, 0]
+    # poses: interpolated inside the odometry, None outside it or without x, y, yaw
+    odometry = pd.DataFrame({"t": [0.0, 2.0], "x": [0.0, 2.0], "y": [0.0, 0.0],
+                             "yaw": [0.0, 0.2]})  # fmt: skip
+    p, outside = poses_at(odometry, [1.0, 3.0])
+    assert p == pytest.approx((1.0, 0.0, 0.1)) and outside is None
+    assert poses_at(odometry[["t"]], [1.0]) == [None]
+
+
+def test_draw_scene_draws_a_track_s_arrow_and_label() -> None:
+    from csc.playback.draw import draw_scene, track_label
+    from csc.playback.scene import FrameScene, TrackView
+
+    assert track_label(12, 1.26) == "#12 1.3 m/s"
+    image = np.zeros((604, 960, 3), dtype=np.uint8)
+    arrow = TrackView(12, 1.3, np.array([480.0, 400.0]), np.array([380.0, 400.0]), True)
+    behind = TrackView(13, 1.0, np.array([200.0, 300.0]), np.array([np.nan, np.nan]), False)
+    scene = FrameScene(
+        t_s=1.0, boxes_xyxy=np.empty((0, 4)), box_match=np.empty(0, dtype=np.int64),
+        matches=(), speeds=None, tracks=(arrow, behind),
+    )  # fmt: skip
+    draw_scene(image, scene, 1.0)
+    assert image[400, 400:470].min(axis=1).max() > 200  # the shaft, white
+    assert image[400, 490:560].max() == 0  # nothing on the other side
+    assert image[405:440, 430:530].max() > 200  # the label below the ground point
+    assert image[300, 200].max() > 150 and not behind.has_arrow  # a disc, no arrow
+
+
 # -- export -----------------------------------------------------------------------------------
 def _read_mcap(path: Path) -> dict[str, list[tuple[int, object, str]]]:
     """Topic -> (log time, message, schema name): protobuf channels parsed with Foxglove's
@@ -221,6 +372,7 @@ def test_export_equals_the_tables(drive: Drive, tmp_path: Path) -> None:
         "/gmsl/A0/annotations",
         "/gmsl/A0/csc_frames/compressed",
         "/csc/pedestrians",
+        "/csc/tracks",
         "/csc/speeds",
         "/csc/road_type",
     }
@@ -268,6 +420,30 @@ def test_export_equals_the_tables(drive: Drive, tmp_path: Path) -> None:
         meta = {kv.key: kv.value for kv in e.metadata}
         assert float(meta["range_m"]) == pytest.approx(row.range)
         assert meta["sane"] == repr(bool(row.sane))
+
+    # tracks: one SceneUpdate per track scan, each confirmed track an arrow in base_link at
+    # the scan's time, back in the odometry frame = table
+    from csc.playback.scene import poses_at
+
+    tracks = topics["/csc/tracks"]
+    scans_t = np.unique(view.tracks["t"])
+    assert len(tracks) == len(scans_t)
+    confirmed = view.tracks[view.tracks["confirmed"]]
+    arrows = [(u, e) for _, u, _ in tracks for e in u.entities]  # type: ignore[attr-defined]
+    assert len(arrows) == len(confirmed) > 20
+    for (update, e), row in zip(arrows, confirmed.itertuples(index=False), strict=True):
+        assert isinstance(update, SceneUpdate)
+        assert e.frame_id == "base_link" and e.id == f"track/{row.track_id}"
+        assert e.timestamp.ToNanoseconds() == round(row.t * 1e9)
+        (pose,) = poses_at(view.odometry, [row.t])
+        assert pose is not None
+        x, y, yaw = pose
+        p = e.arrows[0].pose.position
+        c, s = np.cos(yaw), np.sin(yaw)
+        np.testing.assert_allclose(
+            [x + c * p.x - s * p.y, y + s * p.x + c * p.y], [row.x, row.y], atol=1e-6
+        )
+        assert e.texts[0].text == f"#{row.track_id} {row.speed_mps:.1f} m/s"
 
     # speeds: one JSON row per replay step at k = 2, NaN as null
     speeds = topics["/csc/speeds"]

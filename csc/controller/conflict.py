@@ -8,8 +8,11 @@ drive's own future route (csc.controller.route):
 
 1. **Prediction.** Each live track at a step is carried to the step's time and placed on
    the step's path: `s` along it, `l` beside it (signed), its velocity split into `v_s`
-   along the path and `v_l` across it. Its lateral speed is a band, `v_l ± z·σ_v`
-   (σ_v the track's velocity uncertainty, z `speed_band_sigma`). A track too young to
+   along the path and `v_l` across it. Its speed along its own heading is a band,
+   `|v| ± z·σ_v` (σ_v the track's velocity uncertainty, z `speed_band_sigma`; never
+   below 0), as Autoware's `run_out` widens an obstacle's speed along its predicted path:
+   a person walking parallel to the path stays parallel, only sooner or later. Slower than
+   `static_speed_mps` a track stands still (its heading is noise). A track too young to
    have a velocity (unconfirmed, or younger than `min_track_age_s`) walks straight at the
    path at `unknown_speed_mps` (Autoware's ObjectWithoutPath).
 2. **Conflict in space and time.** Over the horizon τ ∈ [0, H] the person is in the
@@ -151,12 +154,25 @@ def interval_where_linear_in(
     return start, end
 
 
+def speed_band(v_mps: F64, speed_mps: F64, band_mps: F64) -> tuple[F64, F64]:
+    """A velocity component V_MPS of a person walking at SPEED_MPS, with the walking speed
+    widened by ± BAND_MPS along the person's heading (not below 0): the component's lowest
+    and highest values."""
+    moving = speed_mps > 1e-9
+    safe = np.where(moving, speed_mps, 1.0)
+    c_lo = np.where(moving, np.maximum(0.0, 1.0 - band_mps / safe), 0.0)
+    c_hi = np.where(moving, 1.0 + band_mps / safe, 0.0)
+    a, b = v_mps * c_lo, v_mps * c_hi
+    return np.minimum(a, b), np.maximum(a, b)
+
+
 def lateral_interval(
-    l_m: F64, v_l_mps: F64, band_mps: F64, half_m: float, horizon_s: float
+    l_m: F64, v_lo_mps: F64, v_hi_mps: F64, half_m: float, horizon_s: float
 ) -> tuple[F64, F64]:
-    """When a person at offset L_M, moving across at V_L ± BAND, can be within HALF_M of the
-    path: the τ in [0, horizon] where the band's nearest edge reaches the corridor."""
-    v_lo, v_hi = v_l_mps - band_mps, v_l_mps + band_mps
+    """When a person at offset L_M, moving across at some speed in [V_LO, V_HI], can be
+    within HALF_M of the path: the τ in [0, horizon] where the band's nearest edge reaches
+    the corridor."""
+    v_lo, v_hi = v_lo_mps, v_hi_mps
     # lowest reach l + v_lo·τ <= half, highest reach l + v_hi·τ >= -half: two half-lines
     s1, e1 = interval_where_linear_in(l_m, v_lo, -np.inf, half_m, t0=0.0, t1=horizon_s)
     s2, e2 = interval_where_linear_in(l_m, v_hi, -half_m, np.inf, t0=0.0, t1=horizon_s)
@@ -176,7 +192,13 @@ def judge(
     v_l = np.where(people.known, v_l, toward)
     band = np.where(people.known, band, 0.0)
     half = car.half_width_m + cfg.person_radius_m
-    lat_start, lat_end = lateral_interval(on.l_m, v_l, band, half, cfg.horizon_s)
+    speed = np.hypot(people.vx_mps, people.vy_mps)
+    # below static_speed_mps the velocity's direction is the filter's noise: standing still
+    static = people.known & (speed < cfg.static_speed_mps)
+    v_s, v_l, band = (np.where(static, 0.0, a) for a in (v_s, v_l, band))
+    v_lo, v_hi = speed_band(v_l, speed, band)
+    v_lo, v_hi = np.where(people.known, v_lo, v_l), np.where(people.known, v_hi, v_l)
+    lat_start, lat_end = lateral_interval(on.l_m, v_lo, v_hi, half, cfg.horizon_s)
     v_car = np.maximum(car.speed_mps[people.step], cfg.min_ego_speed_mps)
     # the car's body covers the person's place along the path: s + (v_s - v_car)·τ between
     # the rear bumper and the front bumper, each widened by the person's radius
@@ -192,17 +214,32 @@ def judge(
     start = np.maximum(lat_start, np.maximum(lon_start, 0.0))
     end = np.minimum(lat_end, lon_end)
     ahead = on.within & (on.s_m > 0.0)
-    now = ahead & (start <= end) & (start <= cfg.horizon_s)
-    stop_now = on.s_m + v_s * np.where(now, start, 0.0)
+    stop_now = on.s_m + v_s * np.maximum(start, 0.0)
+    # braking avoids only what meets the car ahead of its front bumper: a person who would
+    # step into its side is not slowed for
+    now = ahead & (start <= end) & (start <= cfg.horizon_s) & (stop_now > car.front_offset_m)
     stop_arc = car.arc_m[people.step] + stop_now
-    conflict, held_arc = _hold(people, now, stop_arc, car, cfg)
+    # the person leaves the corridor before the horizon's end: the car may pass after them
+    t_step = people.step * car.step_s
+    clear_t = np.where(lat_end < cfg.horizon_s, t_step + lat_end + cfg.time_margin_s, np.inf)
+    # only a conflict predicted from a velocity holds: one from a track without a velocity
+    # yet (walking at the path by assumption) ends as soon as its velocity says otherwise
+    held, (held_arc, held_clear) = _hold(
+        people, now & people.known, (stop_arc, clear_t), car.step_s, cfg.hold_s
+    )
+    conflict = now | held
+    own = now & ~people.known
+    held_arc, held_clear = np.where(own, stop_arc, held_arc), np.where(own, clear_t, held_clear)
     stop_s = held_arc - car.arc_m[people.step]
     speed = np.full(people.step.shape, np.nan)
-    speed[conflict] = law.speed_mps(stop_s[conflict]) * MPS_TO_KPH
+    speed[conflict] = conflict_speed_kph(
+        law, stop_s[conflict], held_clear[conflict] - t_step[conflict], car, cfg
+    )
     beside = np.abs(on.l_m) - car.half_width_m
     near = (
         ~conflict
         & ahead
+        & (on.s_m > car.front_offset_m)  # ahead of the bumper, not at the car's side
         & (on.s_m <= max_range_m)
         & (beside > 0.0)
         & (beside <= cfg.lateral_margin_m)
@@ -225,23 +262,42 @@ def judge(
     )
 
 
-def _hold(people: People, now: Bool, stop_arc: F64, car: Car, cfg: PathConfig) -> tuple[Bool, F64]:
-    """Hysteresis: a pair is in conflict while its track's last conflict is at most `hold_s`
-    before it, at the stop point (along the route) of that last conflict."""
+def conflict_speed_kph(
+    law: SpeedLaw, stop_s_m: F64, clear_in_s: F64, car: Car, cfg: PathConfig
+) -> F64:
+    """The speed a conflict allows: the higher of the braking law's to its start STOP_S_M
+    (the car can still stop short of it) and the speed at which the car's front reaches the
+    person's place only after they have cleared the corridor, CLEAR_IN_S from now (inf:
+    they stay in it; the car then has to stop)."""
+    brake = law.speed_mps(stop_s_m)
+    room = np.maximum(0.0, stop_s_m - car.front_offset_m - cfg.person_radius_m)
+    wait = np.where(np.isfinite(clear_in_s), np.maximum(clear_in_s, 1e-3), np.inf)
+    after = np.where(np.isfinite(wait), room / wait, 0.0)
+    return np.asarray(np.maximum(brake, after) * MPS_TO_KPH, dtype=np.float64)
+
+
+def _hold(
+    people: People, now: Bool, values: tuple[F64, ...], step_s: float, hold_s: float
+) -> tuple[Bool, tuple[F64, ...]]:
+    """Hysteresis: a pair is in conflict while its track's last conflict (NOW) is at most
+    HOLD_S before it; VALUES (the stop point along the route, the time the person clears
+    it) are those of that last conflict."""
     n = people.step.size
     if n == 0:
-        return now.copy(), stop_arc.copy()
+        return now.copy(), tuple(v.copy() for v in values)
     order = np.lexsort((people.step, people.track_id))
     tid, st = people.track_id[order], people.step[order]
-    idx = np.where(now[order], np.arange(n), -1)
-    last = np.maximum.accumulate(idx)
-    same_track = (last >= 0) & (tid[np.clip(last, 0, None)] == tid)
-    recent = same_track & ((st - st[np.clip(last, 0, None)]) * car.step_s <= cfg.hold_s + 1e-9)
+    last = np.maximum.accumulate(np.where(now[order], np.arange(n), -1))
+    src = np.clip(last, 0, None)
+    recent = (last >= 0) & (tid[src] == tid) & ((st - st[src]) * step_s <= hold_s + 1e-9)
     held = np.zeros(n, dtype=bool)
     held[order] = recent
-    arc = stop_arc.copy()
-    arc[order] = np.where(recent, stop_arc[order][np.clip(last, 0, None)], stop_arc[order])
-    return held, arc
+    out = []
+    for v in values:  # one iteration per held quantity
+        w = v.copy()
+        w[order] = np.where(recent, v[order][src], v[order])
+        out.append(w)
+    return held, tuple(out)
 
 
 def path_proximity_kph(judged: Judged, n_steps: int) -> F64:

@@ -14,6 +14,7 @@ from matplotlib.patches import Patch
 from csc.style import LAYER_COLOURS, ROAD_COLOURS, WIDE_IN, figure
 
 HIST_RANGE_KPH = (-25.0, 15.0)
+PATH_COLOUR = "#6a3d9a"  # the path-aware proximity layer where the paper's is final's
 LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 2)))
 
 
@@ -33,6 +34,17 @@ def _shade_roads(ax: Axes, t: npt.NDArray[np.float64], road: npt.NDArray[np.str_
     return list(dict.fromkeys(drawn))
 
 
+def _proximity_layers(tl: pd.DataFrame, scale: float) -> tuple[str, tuple[str, str] | None]:
+    """The label of the timeline's proximity layer, and the column and label of the other
+    layer (None in a timeline that has only one)."""
+    if "path_proximity_kph" not in tl or "paper_proximity_kph" not in tl:
+        return "proximity", None
+    paper = f"proximity (paper, k = {scale:g})"
+    if np.array_equal(tl["proximity_kph"], tl["paper_proximity_kph"], equal_nan=True):
+        return paper, ("path_proximity_kph", "proximity (path layer)")
+    return "proximity (path layer)", ("paper_proximity_kph", paper)
+
+
 def timeline_figure(
     tl: pd.DataFrame, drive: str, window_s: tuple[float, float] | None = None
 ) -> Figure:
@@ -50,7 +62,10 @@ def timeline_figure(
     top.plot(
         t, tl["context_kph"], color=LAYER_COLOURS["context"], lw=3.0, alpha=0.55, label="context"
     )
-    top.plot(t, tl["proximity_kph"], color=LAYER_COLOURS["proximity"], lw=1.0, label="proximity")
+    main, other = _proximity_layers(tl, scale)
+    top.plot(t, tl["proximity_kph"], color=LAYER_COLOURS["proximity"], lw=1.0, label=main)
+    if other is not None:  # the other proximity layer, for comparison (not in final)
+        top.plot(t, tl[other[0]], color=PATH_COLOUR, lw=1.0, ls=":", label=other[1])
     top.plot(
         t,
         tl["final_kph"],

@@ -30,7 +30,12 @@ from csc.atomic import write_csv, write_text
 from csc.config import Config
 from csc.controller.plot import histogram_figure, timeline_figure
 from csc.controller.replay import load_inputs, replay, write_replay
-from csc.figures.findings import findings_markdown, profile_against_paper, sweep_summary
+from csc.figures.findings import (
+    findings_markdown,
+    layers_summary,
+    profile_against_paper,
+    sweep_summary,
+)
 from csc.figures.plots import binding_figure, evaluation_figure
 from csc.figures.tables import lookup_table, to_latex, to_markdown
 from csc.profile.plot import profile_figure
@@ -126,7 +131,9 @@ def build_figures(
     written.append(save(binding_figure(metrics), dirs.out / "binding.png", pdf=pdf))
     shared = tables.get(group_name(PROFILE_GROUPS[0][1]))
     findings = findings_markdown(
-        profile_against_paper(shared) if shared is not None else None, sweep_summary(metrics)
+        profile_against_paper(shared) if shared is not None else None,
+        sweep_summary(metrics),
+        layers_summary(result.layers),
     )
     written.append(write_text(dirs.out / "findings.md", findings))
     if evaluation is not None:

@@ -7,7 +7,11 @@ Two tables for shared and semi-shared space together (the paper's grouping):
 * `sweep_summary`: per lateral scaling factor k, the share of time each layer binds and
   mean(final − driver), pooled over the drives of `metrics.csv` weighted by their steps.
 
-`findings_markdown` renders both for `figures/findings.md` (and the README).
+A third, `layers_summary`, sets the two proximity layers side by side (the paper's at every
+k, the path-aware one): proximity binds, mean(final − driver), the share of time slower than
+the driver by more than 2 kph and the progress ratio, from `csc replay`'s layers.csv.
+
+`findings_markdown` renders them for `figures/findings.md` (and the README).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from csc.controller.compare import pooled
 from csc.controller.final import LAYERS
 from csc.profile.paper import DENSITY_BINS, PAPER_KPH
 
@@ -55,8 +60,21 @@ def sweep_summary(metrics: pd.DataFrame, roads: Sequence[str] = SHARED_ROADS) ->
     return pd.DataFrame(out, columns=columns)
 
 
-def findings_markdown(profile: pd.DataFrame | None, sweep: pd.DataFrame) -> str:
-    """Both tables as Markdown (the profile's only where one was built)."""
+def layers_summary(layers: pd.DataFrame, roads: Sequence[str] = SHARED_ROADS) -> pd.DataFrame:
+    """LAYERS (`csc replay`'s layers.csv) pooled over ROADS and the drives: one row per
+    layer and scale (the path layer's scale NaN), weighted by time."""
+    rows = layers[layers["road_type"].astype(str).isin(roads)].assign(road_type="+".join(roads))
+    table = pooled(rows)
+    return table.drop(columns=["road_type"]).sort_values(
+        ["layer", "scale"], kind="stable", na_position="last"
+    )
+
+
+def findings_markdown(
+    profile: pd.DataFrame | None, sweep: pd.DataFrame, layers: pd.DataFrame | None = None
+) -> str:
+    """The tables as Markdown (the profile's only where one was built, the layers' where
+    given)."""
     parts = ["# Findings: shared and semi-shared space\n"]
     if profile is not None:
         shown = profile.copy()
@@ -85,7 +103,27 @@ def findings_markdown(profile: pd.DataFrame | None, sweep: pd.DataFrame) -> str:
             shown.round(2).rename(columns={"mean_diff_kph": "mean(final − driver) km/h"})
         ),
     ]
+    if layers is not None and len(layers):
+        parts += ["## The two proximity layers\n", _plain_markdown(_layers_shown(layers))]
     return "\n".join(parts)
+
+
+def _layers_shown(layers: pd.DataFrame) -> pd.DataFrame:
+    names = [
+        f"paper, k = {k:g}" if layer == "paper" else "path-aware"
+        for layer, k in zip(layers["layer"], layers["scale"], strict=True)
+    ]
+    return pd.DataFrame(
+        {
+            "layer": names,
+            "proximity binds %": (100 * layers["share_proximity"]).round(1).to_numpy(),
+            "mean(final − driver) km/h": layers["mean_diff_kph"].round(2).to_numpy(),
+            "slower than the driver by > 2 km/h %": (100 * layers["share_slower_2kph"])
+            .round(1)
+            .to_numpy(),
+            "progress ∫final / ∫driver": layers["progress_ratio"].round(3).to_numpy(),
+        }
+    )
 
 
 def _plain_markdown(table: pd.DataFrame) -> str:

@@ -1,9 +1,13 @@
 """Drawing one frame's overlay (presentation; uses cv2): person boxes, the 3D matches'
-projected lidar points with their range and z-score, and a banner with the road type.
+projected lidar points with their range and z-score, the pedestrian tracks (a velocity
+arrow from the person's ground point, labelled `#12 1.3 m/s`) and a banner with the road
+type.
 
 Accepted matches take the fusion overlay's colour-blind-safe palette (less its vermillion),
 one colour each; matches the sanity check rejected are red; boxes without a match are thin grey. The
-drawing helpers (discs from a mask, label stacking) are the fusion overlay's.
+drawing helpers (discs from a mask, label stacking) are the fusion overlay's. Tracks are
+white on a black outline (light grey where the track was not detected at its latest scan,
+only predicted), so they read on any background and apart from the matches' colours.
 """
 
 from __future__ import annotations
@@ -13,13 +17,15 @@ import numpy as np
 import numpy.typing as npt
 
 from csc.fusion.overlay import PALETTE, bgr, draw_dots, place_label
-from csc.playback.scene import FrameScene
+from csc.playback.scene import FrameScene, TrackView
 
 U8 = npt.NDArray[np.uint8]
 REJECTED_BGR = (0, 0, 255)
 ACCEPTED_RGB = tuple(c for c in PALETTE if c != (213, 94, 0))  # vermillion: too like red
 UNMATCHED_BGR = (170, 170, 170)
 TEXT_BGR = (245, 245, 245)
+TRACK_BGR = (255, 255, 255)
+COASTING_BGR = (190, 190, 190)
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 ROAD_NAMES = {
@@ -61,8 +67,51 @@ def draw_scene(image: U8, scene: FrameScene, scale: float, *, radius_px: int = 2
         x, y = place_label(label, corner, font, placed)
         cv2.putText(image, label, (x, y), FONT, font, (0, 0, 0), 3, cv2.LINE_AA)
         cv2.putText(image, label, (x, y), FONT, font, colour, 1, cv2.LINE_AA)
+    draw_tracks(image, scene.tracks, scale, font=font, placed=placed)
     draw_banner(image, scene)
     return image
+
+
+def track_label(track_id: int, speed_mps: float) -> str:
+    """`#12 1.3 m/s`."""
+    return f"#{track_id} {speed_mps:.1f} m/s"
+
+
+def draw_tracks(
+    image: U8,
+    tracks: tuple[TrackView, ...],
+    scale: float,
+    *,
+    font: float,
+    placed: list[tuple[int, int, int, int]],
+) -> None:
+    """Each track's velocity arrow and label, in place (SCALE: original pixels to IMAGE's);
+    labels sit just below the ground point, stacked clear of the labels already PLACED."""
+    h, w = image.shape[:2]
+    for tr in tracks:
+        colour = TRACK_BGR if tr.measured else COASTING_BGR
+        u, v = (int(c) for c in (tr.uv * scale).round())
+        if tr.has_arrow:
+            # far ends are clipped: cv2 takes 32-bit pixels and clips to the image itself
+            end = np.clip((tr.ahead_uv * scale).round(), -4 * w, 4 * w).astype(int)
+            tip = (int(end[0]), int(end[1]))
+            cv2.arrowedLine(image, (u, v), tip, (0, 0, 0), 4, cv2.LINE_AA, tipLength=0.25)
+            cv2.arrowedLine(image, (u, v), tip, colour, 2, cv2.LINE_AA, tipLength=0.25)
+        cv2.circle(image, (u, v), 4, (0, 0, 0), -1, cv2.LINE_AA)
+        cv2.circle(image, (u, v), 3, colour, -1, cv2.LINE_AA)
+        label = track_label(tr.track_id, tr.speed_mps)
+        (tw, th), _ = cv2.getTextSize(label, FONT, font, 1)
+        x = max(0, min(u - tw // 2, w - tw - 2))
+        y = min(v + th + 10, h - 2)
+        while any(_overlaps((x, y - th, x + tw, y), r) for r in placed) and y < h - 2:
+            y = min(y + th + 3, h - 2)  # below the ones in the way
+        placed.append((x, y - th, x + tw, y))
+        cv2.putText(image, label, (x, y), FONT, font, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(image, label, (x, y), FONT, font, colour, 1, cv2.LINE_AA)
+
+
+def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
 def banner_text(scene: FrameScene) -> str:

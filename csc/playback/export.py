@@ -10,6 +10,11 @@ receive time where the tables have it, so both files play on one clock):
 * `/csc/pedestrians` (`foxglove.SceneUpdate`, one per lidar scan): each 3D pedestrian a
   cylinder with a range and z-score label, in the lidar's frame (the bag's point cloud
   frame), the scan's previous entities deleted first.
+* `/csc/tracks` (`foxglove.SceneUpdate`, one per scan of the pedestrian tracks): each
+  confirmed track an arrow along its velocity (its length: where it walks in 1 s) from its
+  ground point, labelled `#12 1.3 m/s`, in `base_link` at the scan's time (the vehicle's
+  pose interpolated from the odometry), the scan's previous entities deleted first; none
+  where the drive has no tracks.
 * `/csc/road_type` (`foxglove.SceneUpdate`): the road-type zone and its limit as a text
   above the vehicle (`base_link`), at every change of zone and once a second.
 * `<camera namespace>/csc_frames/compressed` (`foxglove.CompressedImage`, JPEG; only with
@@ -36,6 +41,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
+from foxglove_schemas_protobuf.ArrowPrimitive_pb2 import ArrowPrimitive
 from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
@@ -55,15 +61,23 @@ from csc.bags.mcap_view import McapViewWriter
 from csc.bags.records import ImageRecord
 from csc.controller.final import BINDING_NAMES
 from csc.fusion.extrinsics import apply as to_frame
-from csc.playback.draw import ROAD_NAMES, match_label
+from csc.playback.draw import ROAD_NAMES, match_label, track_label
 from csc.playback.inputs import DriveView
-from csc.playback.scene import boxes_by_frame, groups, matches_by_frame
+from csc.playback.scene import (
+    ARROW_S,
+    boxes_by_frame,
+    groups,
+    matches_by_frame,
+    poses_at,
+    tracks_in_vehicle_frame,
+)
 from csc.playback.span import BASE_FRAME, Rig, frame_keys, read_calibration, span_records
 
 F64 = npt.NDArray[np.float64]
 SPEEDS_TOPIC = "/csc/speeds"
 PEDESTRIANS_TOPIC = "/csc/pedestrians"
 ROAD_TOPIC = "/csc/road_type"
+TRACKS_TOPIC = "/csc/tracks"
 SCAN_LIFETIME_NS = 200_000_000  # a scan's pedestrians fade if the next scan is missing
 BODY_DIAMETER_M, BODY_HEIGHT_M = 0.6, 1.7
 ROAD_EVERY_S = 1.0
@@ -90,6 +104,8 @@ SPEEDS_SCHEMA = {
 ACCEPTED_RGBA = (0.0, 0.62, 0.45, 1.0)
 REJECTED_RGBA = (0.9, 0.16, 0.16, 1.0)
 UNMATCHED_RGBA = (0.67, 0.67, 0.67, 1.0)
+TRACK_RGBA = (1.0, 1.0, 1.0, 1.0)
+COASTING_RGBA = (0.75, 0.75, 0.75, 1.0)
 
 
 @dataclass(frozen=True)
@@ -225,11 +241,71 @@ def _pedestrians(
         yield entity
 
 
-def _pose(x: float, y: float, z: float) -> Pose:
+def _pose(x: float, y: float, z: float, yaw: float = 0.0) -> Pose:
     pose = Pose()
     pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(z)
-    pose.orientation.w = 1.0
+    pose.orientation.z, pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
     return pose
+
+
+def track_updates(view: DriveView) -> Iterator[tuple[int, SceneUpdate]]:
+    """(log time ns, message) for every scan of the tracks table: its confirmed tracks, in
+    base_link at the scan's time (scans without a vehicle pose: none)."""
+    tracks = view.tracks
+    if tracks.empty:
+        return
+    by_scan = groups(tracks[_column(tracks, "confirmed", bool)], "t")
+    t_scan = np.unique(_column(tracks, "t"))
+    scans = view.scans
+    receive = t_scan
+    if "t_receive" in scans and len(scans):  # the scans' receive times (tracks: a scan's t)
+        receive = np.interp(t_scan, _column(scans, "t"), _column(scans, "t_receive"))
+    for t, t_receive, pose in zip(
+        t_scan.tolist(), receive.tolist(), poses_at(view.odometry, t_scan), strict=True
+    ):
+        msg = SceneUpdate()
+        stamp = ns(t)
+        gone = msg.deletions.add()
+        gone.timestamp.FromNanoseconds(stamp)
+        gone.type = SceneEntityDeletion.ALL
+        rows = by_scan.get(t)
+        if rows is not None and pose is not None:
+            xy, v = tracks_in_vehicle_frame(rows, t, pose)
+            msg.entities.extend(_tracks(rows, xy, v, stamp))
+        yield ns(t_receive), msg
+
+
+def _tracks(rows: pd.DataFrame, xy: F64, v: F64, stamp: int) -> Iterator[SceneEntity]:
+    """One scan's tracks: an arrow (ARROW_S of walking) and a label each, at XY (base_link)."""
+    ids, measured = _column(rows, "track_id", np.int64), _column(rows, "measured", bool)
+    for i in range(len(rows)):
+        if not (np.isfinite(xy[i]).all() and np.isfinite(v[i]).all()):
+            continue
+        rgba = TRACK_RGBA if measured[i] else COASTING_RGBA
+        entity = SceneEntity(frame_id=BASE_FRAME, id=f"track/{int(ids[i])}")
+        entity.timestamp.FromNanoseconds(stamp)
+        entity.lifetime.FromNanoseconds(SCAN_LIFETIME_NS)
+        x, y = (float(c) for c in xy[i])
+        speed = math.hypot(float(v[i, 0]), float(v[i, 1]))
+        length = speed * ARROW_S
+        arrow = ArrowPrimitive(shaft_diameter=0.06, head_diameter=0.18)
+        arrow.pose.CopyFrom(_pose(x, y, 0.0, math.atan2(float(v[i, 1]), float(v[i, 0]))))
+        arrow.head_length = min(0.25, 0.4 * length)
+        arrow.shaft_length = length - arrow.head_length
+        arrow.color.CopyFrom(_colour(rgba))
+        entity.arrows.append(arrow)
+        label = TextPrimitive(billboard=True, font_size=14.0, scale_invariant=True)
+        label.pose.CopyFrom(_pose(x, y, BODY_HEIGHT_M + 0.7))
+        label.text = track_label(int(ids[i]), speed)
+        label.color.CopyFrom(_colour(rgba))
+        entity.texts.append(label)
+        meta = {
+            "track_id": int(ids[i]), "x_base_m": x, "y_base_m": y,
+            "vx_base_mps": float(v[i, 0]), "vy_base_mps": float(v[i, 1]), "speed_mps": speed,
+            "measured": bool(measured[i]),
+        }  # fmt: skip
+        entity.metadata.extend(KeyValuePair(key=k, value=repr(val)) for k, val in meta.items())
+        yield entity
 
 
 def _number(value: Any) -> float | None:
@@ -333,6 +409,7 @@ def export_drive(view: DriveView, out: Path, *, images: bool = False) -> ExportR
     streams: list[tuple[str, Iterator[tuple[int, Any]]]] = [
         (image_topic, image_annotations(view)),
         (PEDESTRIANS_TOPIC, pedestrian_updates(view, to_base, rig.lidar_frame)),
+        (TRACKS_TOPIC, track_updates(view)),
         (ROAD_TOPIC, road_updates(view)),
         (SPEEDS_TOPIC, speed_rows(view)),
     ]

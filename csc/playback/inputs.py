@@ -8,12 +8,18 @@ The 3D matches keep both outcomes of the sanity check (`zscore`, `sane`): playba
 the rejected ones too, while the timeline is computed, as `csc replay` does, from the
 accepted ones only. The sanity fit is the replay's: the profiles folder's `sanity.json`,
 else one made over the matches of every drive in the data folder.
+
+The pedestrian tracks (csc.track, odometry frame) are the same replay's: the table
+`csc replay` writes as `replay/<drive>/tracks.parquet`, computed here from the same
+accepted matches rather than read back, so a stale or missing replay folder cannot
+disagree with the timeline drawn beside it. A drive whose odometry has no pose (x, y,
+yaw) has no tracks.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +43,7 @@ from csc.tables import (
     SCANS,
     read_table,
 )
+from csc.track import empty_tracks
 
 DETECTION_COLUMNS = ("t", "camera", "frame_index", "x1", "y1", "x2", "y2", "score")
 FRAME_COLUMNS = ("t", "frame_index", "width", "height", "n_persons")
@@ -52,7 +59,10 @@ class DriveView:
 
     `frames` and `detections` are the front camera's; `pedestrians` every 3D match with
     `zscore` and `sane`; `timeline` the replay's steps at `scale`; `start_s` the bag's
-    first receive time, from which spans (`--from`, `--to`) are counted.
+    first receive time, from which spans (`--from`, `--to`) are counted. `tracks` are
+    the replay's pedestrian tracks (csc.track's columns, odometry frame; none without a
+    pose) and `odometry` the drive's odometry (`t`, and `x`, `y`, `yaw` where it has a
+    pose), to place them in the vehicle frame.
     """
 
     name: str
@@ -70,6 +80,8 @@ class DriveView:
     timeline: pd.DataFrame
     sanity: SanityFit | None
     notes: tuple[str, ...]
+    tracks: pd.DataFrame = field(default_factory=empty_tracks)
+    odometry: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def read_manifest(folder: Path) -> dict[str, Any]:
@@ -140,13 +152,16 @@ def drive_timeline(
     scale: float,
     sanity: SanityCheck,
     notes: list[str],
-) -> pd.DataFrame:
-    """The replay's timeline of one drive at SCALE (its pedestrians: the accepted ones)."""
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The replay's timeline of one drive at SCALE and its pedestrian tracks (as
+    `csc replay` writes them; its pedestrians: the accepted ones)."""
     profiles = built_profiles(profiles_dir)
     if not profiles:
         notes.append(f"no profiles built in {profiles_dir}: the paper's table is the context layer")
     inputs = ReplayInputs((drive,), segments, profiles, config.topics.front_camera, sanity, ())
-    return replay(inputs, config, [scale]).timelines[drive.name]
+    result = replay(inputs, config, [scale])
+    tracks = result.tracks.get(drive.name)
+    return result.timelines[drive.name], empty_tracks() if tracks is None else tracks
 
 
 def load_drive_view(
@@ -193,7 +208,9 @@ def load_drive_view(
     scans = read_table(folder / SCANS, ("t",), ())
     accepted = pedestrians[pedestrians["sane"].to_numpy(dtype=bool)].reset_index(drop=True)
     drive = dataclasses.replace(drive, pedestrians=accepted)
-    tl = drive_timeline(drive, segments, profiles, cfg, scale=scale, sanity=sanity, notes=notes)
+    tl, tracks = drive_timeline(
+        drive, segments, profiles, cfg, scale=scale, sanity=sanity, notes=notes
+    )
     start_s = float(manifest.get("start_s", frames["t"].min() if len(frames) else 0.0))
     end_s = float(manifest.get("end_s", frames["t"].max() if len(frames) else start_s))
     return DriveView(
@@ -212,4 +229,6 @@ def load_drive_view(
         timeline=tl,
         sanity=fit,
         notes=tuple(notes),
+        tracks=tracks.sort_values(["t", "track_id"], kind="stable").reset_index(drop=True),
+        odometry=drive.odometry.sort_values("t", kind="stable").reset_index(drop=True),
     )

@@ -3,7 +3,8 @@ controller's view drawn over it and the speed strip chart below.
 
 The video has one frame per extracted frame (the extraction's `[detector] camera_hz`),
 at that rate. The bag is read again over the span only (plus a short pass from its start
-for the calibration); the tables give the boxes, the 3D matches and the timeline. A frame
+for the calibration); the tables give the boxes, the 3D matches, the pedestrian tracks
+(with the odometry that places them in the vehicle frame) and the timeline. A frame
 waits for the scan its matches came from (usually within 0.1 s of it in the bag) before
 it is drawn, so only a second or so of frames is held in memory.
 """
@@ -33,12 +34,16 @@ from csc.playback.draw import draw_scene
 from csc.playback.inputs import DriveView, PlaybackError
 from csc.playback.scene import (
     FrameScene,
+    Pose,
     Speeds,
     boxes_by_frame,
     cluster_objects,
     match_views,
     matches_by_frame,
+    poses_at,
     speeds_at,
+    track_rows_at,
+    track_views,
 )
 from csc.playback.span import (
     Rig,
@@ -86,6 +91,8 @@ class _Frame:
     scan: int | None  # time key of the scan its matches came from
     matches: npt.NDArray[np.intp]  # positions in the pedestrians table
     speeds: Speeds | None
+    tracks: npt.NDArray[np.intp]  # positions in the tracks table: the live confirmed ones
+    pose: Pose | None  # the vehicle's, in the odometry frame
     image: U8 | None = None
 
 
@@ -185,11 +192,14 @@ def render_drive(
 
 
 def plan_frames(view: DriveView, table: pd.DataFrame) -> list[_Frame]:
-    """The video's frames: each table row with its 3D matches and its replay step."""
+    """The video's frames: each table row with its 3D matches, its replay step, its live
+    tracks and the vehicle's pose."""
     t = table["t"].to_numpy(np.float64)
     receive = (table["t_receive"] if "t_receive" in table else table["t"]).to_numpy(np.float64)
     index = table["frame_index"].to_numpy(np.int64)
     speeds = speeds_at(view.timeline, t)
+    tracks = track_rows_at(view.tracks, t)
+    poses = poses_at(view.odometry, t)
     by_frame = matches_by_frame(view.pedestrians, view.camera)
     scan_t = view.pedestrians["t"].to_numpy(np.float64) if len(view.pedestrians) else t
     none = np.empty(0, dtype=np.intp)
@@ -197,7 +207,8 @@ def plan_frames(view: DriveView, table: pd.DataFrame) -> list[_Frame]:
     for i in range(len(table)):
         rows = by_frame.get(int(index[i]), none)
         scan = time_key(float(scan_t[rows[0]])) if len(rows) else None
-        plan.append(_Frame(float(t[i]), float(receive[i]), int(index[i]), scan, rows, speeds[i]))
+        at = (float(t[i]), float(receive[i]), int(index[i]))
+        plan.append(_Frame(*at, scan, rows, speeds[i], tracks=tracks[i], pose=poses[i]))
     return plan
 
 
@@ -278,13 +289,23 @@ class _Renderer:
         boxes = self.boxes.get(frame.frame_index, np.empty((0, 4)))
         objects = self.scans.get(frame.scan) if frame.scan is not None else None
         ex = self.rig.extrinsics()
+        base_to_camera = None if ex is None else ex.base_to_camera
+        min_depth_m = self.view.config.fusion.min_depth_m
         matches, box_match = match_views(
             self.view.pedestrians.iloc[frame.matches],
             boxes,
             objects,
             camera=self.rig.model,
-            base_to_camera=None if ex is None else ex.base_to_camera,
-            min_depth_m=self.view.config.fusion.min_depth_m,
+            base_to_camera=base_to_camera,
+            min_depth_m=min_depth_m,
+        )
+        tracks = track_views(
+            self.view.tracks.iloc[frame.tracks],
+            frame.t,
+            frame.pose,
+            camera=self.rig.model,
+            base_to_camera=base_to_camera,
+            min_depth_m=min_depth_m,
         )
         return FrameScene(
             t_s=frame.t - self.view.start_s,
@@ -292,6 +313,7 @@ class _Renderer:
             box_match=box_match,
             matches=matches,
             speeds=frame.speeds,
+            tracks=tracks,
         )
 
 

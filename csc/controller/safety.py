@@ -1,0 +1,138 @@
+"""Safety of a proximity layer, measured on where people are and how they move.
+
+On a synthetic drive the truth is known (`<stem>.truth.scans.parquet`: every person's
+position at every lidar scan); on a real drive the tracks stand in for it, and the report
+says so. `truth_tracks` turns the truth scans into the tracks' table (velocities from the
+positions, no uncertainty), so both go through the same geometry.
+
+At each step the car drives the layer's final speed. A person is *in the car's path* when,
+both keeping their speeds, they would be in the car's corridor while its body is at their
+place along the path (csc.controller.conflict with no speed band, no time margin and no
+hysteresis: the plain kinematic question). For such a person:
+
+* **DRAC**, the deceleration rate to avoid the crash: the car must shed its closing speed
+  (its speed less the person's speed along the path, if they walk ahead) before the gap
+  from its front bumper to the person closes, `(v − max(v_s, 0))² / (2·gap)`. Archer's
+  threshold for a serious conflict is 3.35 m/s² (2005).
+* **TTC**, the time to collision: `gap / (v − v_s)` for a closing car.
+
+A person walking ahead of the car at its speed never closes, so never counts; a static
+braking distance is not what is measured.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from csc.config import Config
+from csc.controller.conflict import Car, People, judge
+from csc.controller.proximity import SpeedLaw
+from csc.controller.timeline import SCAN_HOLD_S, Track
+from csc.track import TRACK_COLUMNS, to_odometry_frame
+from csc.units import MPS_TO_KPH
+
+F64 = npt.NDArray[np.float64]
+DRAC_SERIOUS_MPS2 = 3.35  # Archer (2005): DRAC above this is a serious conflict
+MIN_GAP_M = 0.1
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Per step of a speed series: the largest DRAC (m/s², 0: nobody in the path) and the
+    least TTC (s, inf: none) over the people in the car's path."""
+
+    drac_mps2: F64
+    ttc_s: F64
+
+    def summary(self) -> dict[str, float]:
+        """max DRAC, the steps above 3.35 m/s², the least TTC and the steps with a person
+        in the path."""
+        in_path = self.drac_mps2 > 0
+        return {
+            "max_drac_mps2": float(self.drac_mps2.max()) if self.drac_mps2.size else 0.0,
+            "steps_drac_serious": int((self.drac_mps2 > DRAC_SERIOUS_MPS2).sum()),
+            "min_ttc_s": float(self.ttc_s.min()) if self.ttc_s.size else np.inf,
+            "steps_in_path": int(in_path.sum()),
+        }
+
+
+def truth_tracks(scans: pd.DataFrame, odometry: pd.DataFrame) -> pd.DataFrame:
+    """The truth scans (`t`, `person_id`, `x`, `y` in base_link) as a tracks table: the
+    odometry frame, velocities by central differences per person, no uncertainty."""
+    placed = to_odometry_frame(scans[["t", "x", "y"]], odometry)
+    ids = scans["person_id"].to_numpy(np.int64)
+    if len(placed) != len(scans):  # rows it could not place: keep the ids of those it did
+        keep = np.isin(scans["t"].to_numpy(np.float64), placed["t"].to_numpy(np.float64))
+        ids = ids[keep]
+        placed = placed.reset_index(drop=True)
+    t = placed["t"].to_numpy(np.float64)
+    x, y = placed["x"].to_numpy(np.float64), placed["y"].to_numpy(np.float64)
+    order = np.lexsort((t, ids))
+    t, x, y, ids = t[order], x[order], y[order], ids[order]
+    same_prev = np.concatenate(([False], ids[1:] == ids[:-1]))
+    same_next = np.concatenate((ids[1:] == ids[:-1], [False]))
+    prev = np.where(same_prev, np.arange(t.size) - 1, np.arange(t.size))
+    nxt = np.where(same_next, np.arange(t.size) + 1, np.arange(t.size))
+    dt = t[nxt] - t[prev]
+    safe = np.where(dt > 0, dt, 1.0)
+    vx = np.where(dt > 0, (x[nxt] - x[prev]) / safe, 0.0)
+    vy = np.where(dt > 0, (y[nxt] - y[prev]) / safe, 0.0)
+    out = pd.DataFrame(
+        {
+            "t": t,
+            "track_id": ids,
+            "x": x,
+            "y": y,
+            "vx_mps": vx,
+            "vy_mps": vy,
+            "speed_mps": np.hypot(vx, vy),
+            "pos_std_m": 0.0,
+            "vel_std_mps": 0.0,
+            "age_s": np.inf,
+            "hits": np.int64(1),
+            "misses": np.int64(0),
+            "confirmed": True,
+            "measured": True,
+        },
+        columns=list(TRACK_COLUMNS),
+    )
+    return out.sort_values(["t", "track_id"], kind="stable").reset_index(drop=True)
+
+
+def safety_of(speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config: Config) -> Safety:
+    """DRAC and TTC at each step of TRACK for a car driving SPEED_KPH (a layer's final
+    speed) among PEOPLE_TRACKS (truth_tracks, or the drive's own tracks)."""
+    cfg = config.controller
+    plain = dataclasses.replace(
+        config.path, speed_band_sigma=0.0, time_margin_s=0.0, hold_s=0.0, min_track_age_s=0.0
+    )
+    people = People.at_steps(people_tracks, track.t, hold_s=SCAN_HOLD_S, min_age_s=0.0)
+    v = np.nan_to_num(speed_kph, nan=0.0) / MPS_TO_KPH
+    car = Car(
+        step_s=cfg.step_s,
+        speed_mps=v,
+        arc_m=track.arc_m,
+        half_width_m=cfg.half_width_m,
+        front_offset_m=cfg.front_offset_m,
+        rear_offset_m=plain.rear_offset_m,
+    )
+    # min_ego_speed 0: a stopped car is in nobody's way
+    plain = dataclasses.replace(plain, min_ego_speed_mps=1e-6)
+    judged = judge(people, track.paths, car, SpeedLaw.of(cfg), plain, max_range_m=cfg.max_range_m)
+    v_pair = v[judged.step]
+    closing = v_pair - judged.v_s_mps
+    gap = np.maximum(judged.s_m - cfg.front_offset_m, MIN_GAP_M)
+    hit = judged.conflict_now & (closing > 0) & (v_pair > 0)
+    drac = np.where(hit, (v_pair - np.maximum(judged.v_s_mps, 0.0)) ** 2 / (2.0 * gap), 0.0)
+    ttc = np.where(hit, gap / np.where(closing > 0, closing, 1.0), np.inf)
+    n = track.t.size
+    drac_step = np.zeros(n)
+    ttc_step = np.full(n, np.inf)
+    np.maximum.at(drac_step, judged.step, drac)
+    np.minimum.at(ttc_step, judged.step, ttc)
+    return Safety(drac_step, ttc_step)
