@@ -6,11 +6,21 @@ controller (reading the tables, labelling, the three layers, the final speed, me
 writing the timeline) for one scale and for a sweep of five. Targets: one scale >= 500x
 real time (a one-hour drive in <= 7.2 s); five scales <= 2x the time of one. The figures
 (timeline and histogram PNGs) are timed apart.
+
+The path-aware proximity layer (issue 30) needs a drive with a pose and people who move
+consistently between scans: a second one-hour drive drives a winding route (x, y, yaw in
+the odometry) past a walker every 40 m (each with its own velocity, seen from the car
+within 30 m ahead, 0.1 m of noise), 10 Hz scans in `scans.parquet`. Its replay at k = 3 is
+timed three ways: the paper's layer alone (`both_layers = false`), the path layer alone
+(`proximity = "path"`, `both_layers = false`: tracking, planned paths, conflicts) and both
+(the default). Targets: the path layer alone <= 3x the paper's alone, and >= 500x real
+time.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from collections.abc import Sequence
@@ -64,6 +74,86 @@ def make_drive(duration_s: float) -> Path:
         {"t": ts, "x": rng.uniform(-5, 35, ts.size), "y": rng.uniform(-8, 8, ts.size), "z": 0.9}
     ).to_parquet(folder / "pedestrians.parquet")
     return folder
+
+
+def make_tracked_drive(duration_s: float) -> Path:
+    """A drive with a pose and trackable walkers (see the module docstring)."""
+    folder = ROOT / "data" / f"tracked-{duration_s:.0f}s"
+    if (folder / "scans.parquet").is_file():
+        return folder
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(2)
+    t = np.arange(0, duration_s, 0.02)
+    speed = np.clip(15 + 4 * np.sin(t / 40) + rng.normal(0, 0.3, t.size), 1, None) / 3.6
+    yaw_rate = 0.08 * np.sin(t / 17)
+    yaw = np.cumsum(yaw_rate) * 0.02
+    x, y = np.cumsum(speed * np.cos(yaw)) * 0.02, np.cumsum(speed * np.sin(yaw)) * 0.02
+    pd.DataFrame(
+        {
+            "t": t,
+            "speed_kph": speed * 3.6,
+            "speed_mps": speed,
+            "yaw_rate": yaw_rate,
+            "x": x,
+            "y": y,
+            "yaw": yaw,
+            "lat": LAT0 + 0.002 * np.sin(t / 600),
+            "lon": LON0 + 0.004 * (t / duration_s),
+        }
+    ).to_parquet(folder / "odometry.parquet")
+    tf = np.arange(0, duration_s, 0.2)
+    pd.DataFrame(
+        {"t": tf, "camera": "A0", "frame_index": np.arange(tf.size), "n_persons": 3}
+    ).to_parquet(folder / "frames.parquet")
+    ts = np.arange(0, duration_s, 0.1)
+    pd.DataFrame({"t": ts, "t_receive": ts, "n_points": 28000}).to_parquet(folder / "scans.parquet")
+    # a walker every 40 m of route: placed 1.5-6 m beside it, each with its own velocity
+    arc = np.concatenate(([0.0], np.cumsum(speed[1:] * 0.02)))
+    at = np.searchsorted(arc, np.arange(20.0, arc[-1], 40.0))
+    side = rng.choice([-1.0, 1.0], at.size) * rng.uniform(1.5, 6.0, at.size)
+    px = x[at] - np.sin(yaw[at]) * side
+    py = y[at] + np.cos(yaw[at]) * side
+    heading = rng.uniform(-np.pi, np.pi, at.size)
+    walk = rng.uniform(0.0, 1.5, at.size)
+    t_at = t[at]
+    # each walker seen from the scans of the 20 s around the car's passing
+    k = np.arange(-100, 100)
+    scan = np.clip(np.searchsorted(ts, t_at)[:, None] + k[None, :], 0, ts.size - 1)
+    ts_w = ts[scan]
+    wx = px[:, None] + walk[:, None] * np.cos(heading)[:, None] * (ts_w - t_at[:, None])
+    wy = py[:, None] + walk[:, None] * np.sin(heading)[:, None] * (ts_w - t_at[:, None])
+    car = np.searchsorted(t, ts_w).clip(0, t.size - 1)
+    c, s_ = np.cos(yaw[car]), np.sin(yaw[car])
+    dx, dy = wx - x[car], wy - y[car]
+    bx, by = c * dx + s_ * dy, -s_ * dx + c * dy
+    seen = (bx > 0) & (bx < 30) & (np.abs(by) < 15)
+    n = int(seen.sum())
+    pd.DataFrame(
+        {
+            "t": ts_w[seen],
+            "x": bx[seen] + rng.normal(0, 0.1, n),
+            "y": by[seen] + rng.normal(0, 0.1, n),
+            "z": 0.9,
+        }
+    ).sort_values("t", kind="stable").to_parquet(folder / "pedestrians.parquet")
+    return folder
+
+
+def path_layer_timings(duration_s: float, runs: int) -> dict[str, float]:
+    """Seconds (best of RUNS) of the tracked drive's replay at k = 3, per layer setting."""
+    folder = make_tracked_drive(duration_s)
+    base = Config()
+    settings = {
+        "paper alone": dataclasses.replace(base.controller, both_layers=False),
+        "path alone": dataclasses.replace(base.controller, proximity="path", both_layers=False),
+        "both (default)": base.controller,
+    }
+    out = {}
+    for name, controller in settings.items():
+        config = dataclasses.replace(base, controller=controller)
+        replay_once(folder, [3.0], config)  # warm-up
+        out[name] = best_of(runs, [3.0], folder, config)
+    return out
 
 
 def zones() -> Segments:
@@ -120,7 +210,28 @@ def run(duration_s: float, runs: int) -> None:
     print(f"  one scale:   {one:.2f} s = {factor:,.0f}x real time  (target >= 500x: {ok_one})")
     print(f"  five scales: {five:.2f} s = {five / one:.2f}x one scale  (target <= 2x: {ok_five})")
     print(f"  figures (timeline + histogram): {t_fig:.2f} s")
-    print(json.dumps({"replay_one_scale_s": round(one, 3), "replay_five_scales_s": round(five, 3)}))
+    layers = path_layer_timings(duration_s, runs)
+    drive = pd.read_parquet(make_tracked_drive(duration_s) / "pedestrians.parquet")
+    print(
+        f"path-aware layer, a {duration_s / 3600:.2f} h drive past walkers ({len(drive):,} 3D rows)"
+    )
+    for name, seconds in layers.items():
+        print(f"  {name:<15} {seconds:.2f} s = {duration_s / seconds:,.0f}x real time")
+    ratio = layers["path alone"] / layers["paper alone"]
+    rt = duration_s / layers["path alone"]
+    ok_ratio = "OK" if ratio <= 3 else "MISSED"
+    ok_rt = "OK" if rt >= 500 else "MISSED"
+    print(f"  path alone / paper alone: {ratio:.2f}x  (target <= 3x: {ok_ratio})")
+    print(f"  path alone: {rt:,.0f}x real time  (target >= 500x: {ok_rt})")
+    print(
+        json.dumps(
+            {
+                "replay_one_scale_s": round(one, 3),
+                "replay_five_scales_s": round(five, 3),
+                **{f"replay_{k.split()[0]}_s": round(v, 3) for k, v in layers.items()},
+            }
+        )
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -195,6 +195,11 @@ class ControllerConfig:
         "(tracked people in conflict with the drive's own route, [path]); both are computed",
         _one_of("paper", "path"),
     )
+    both_layers: bool = _key(
+        True,
+        "compute the other proximity layer too, for comparison (timeline's paper_* and "
+        "path_* columns, replay's layers.csv); false computes only the configured one",
+    )
     method: str = _key(
         "braking",
         "proximity speed: braking (allowable braking distance) or ttc (time to collision)",

@@ -10,7 +10,8 @@ import pytest
 
 from csc.config import TrackingConfig
 from csc.track import TRACK_COLUMNS, to_odometry_frame, track_pedestrians
-from csc.track.kalman import Gaussians, birth, predict, process_noise, update
+from csc.track.kalman import birth, predict, process_noise, update
+from tests import tracking_reference
 
 CFG = TrackingConfig()  # σ_m 0.25 m, σ_a 1 m/s², gate 1.5 m, merge 0.4 m, 3 hits, 5 misses
 HZ = 10.0
@@ -262,16 +263,37 @@ def test_dtypes_of_a_full_table() -> None:
 
 def test_kalman_predict_and_update_known_answers() -> None:
     dt, sa = 0.1, 1.0
-    q = process_noise(dt, sa)
-    assert q[0, 0] == pytest.approx(dt**4 / 4) and q[0, 2] == pytest.approx(dt**3 / 2)
-    assert q[2, 2] == pytest.approx(dt**2) and q[0, 1] == 0.0
-    g = Gaussians(np.array([[0.0, 0.0, 1.0, -2.0]]), np.eye(4)[None])
-    p = predict(g, dt, sa)
-    assert p.mean[0].tolist() == pytest.approx([0.1, -0.2, 1.0, -2.0])
-    assert p.cov[0, 0, 0] == pytest.approx(1.0 + dt**2 + dt**4 / 4)
+    q_pp, q_pv, q_vv = process_noise(dt, sa)
+    assert (q_pp, q_pv, q_vv) == pytest.approx((dt**4 / 4, dt**3 / 2, dt**2))
+    state, cov = np.array([[0.0, 0.0, 1.0, -2.0]]), np.array([[1.0, 0.0, 1.0]])
+    predict(state, cov, dt, sa)
+    assert state[0].tolist() == pytest.approx([0.1, -0.2, 1.0, -2.0])
+    assert cov[0, 0] == pytest.approx(1.0 + dt**2 + dt**4 / 4)
     # a scalar check of the update: equal prior and measurement variances halve the gap
-    b = birth(np.array([[0.0, 0.0]]), 1.0, 1.0)
-    u = update(b, np.array([[2.0, -2.0]]), 1.0)
-    assert u.mean[0, :2].tolist() == pytest.approx([1.0, -1.0])
-    assert u.cov[0, 0, 0] == pytest.approx(0.5)
-    assert np.allclose(u.cov, u.cov.transpose(0, 2, 1))
+    state, cov = birth(np.array([[0.0, 0.0]]), 1.0, 1.0)
+    update(state, cov, np.array([[2.0, -2.0]]), 1.0)
+    assert state[0, :2].tolist() == pytest.approx([1.0, -1.0])
+    assert cov[0, 0] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_the_block_filter_equals_the_general_matrix_form(seed: int) -> None:
+    """A crowd of walkers (starting, stopping, crossing, with missed detections and
+    duplicates) seen from the turning car: the tracker with one 2 x 2 covariance block per
+    track gives the table of the textbook 4 x 4 form (tests/tracking_reference.py)."""
+    rng = np.random.default_rng(seed)
+    t = scans(4.0)
+    rows = []
+    for _ in range(12):
+        start = rng.uniform(-15, 15, 2)
+        v = rng.normal(0, 1.0, 2)
+        x, y = walker(t, (start[0], start[1]), (v[0], v[1]), 0.15, rng)
+        seen = rng.random(t.size) < 0.8
+        rows.append(seen_from_car(t[seen], x[seen], y[seen]))
+    peds = pd.concat(rows, ignore_index=True).sort_values("t", kind="stable")
+    odo = car_odometry()
+    got = track_pedestrians(peds, odo, CFG, scan_times_s=t)
+    want = tracking_reference.track_pedestrians(peds, odo, CFG, scan_times_s=t)
+    assert len(got) == len(want) > 200
+    assert got["track_id"].nunique() > 10
+    pd.testing.assert_frame_equal(got, want, check_exact=False, rtol=1e-9, atol=1e-9)

@@ -78,6 +78,11 @@ class Paths:
     step_m: float
     from_route: Bool
 
+    @classmethod
+    def none(cls, n_steps: int) -> Paths:
+        """No path at any of N_STEPS steps (a replay without the path-aware layer)."""
+        return cls(np.empty((n_steps, 0)), np.empty((n_steps, 0)), 0.0, np.zeros(n_steps, bool))
+
 
 def future_paths(
     route: DriveRoute,

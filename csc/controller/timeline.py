@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from csc.config import Config
+from csc.config import Config, ControllerConfig
 from csc.controller.conflict import Car, People, judge, path_proximity_kph
 from csc.controller.final import (
     BINDING_NAMES,
@@ -179,8 +179,11 @@ def track_of(drive: DriveInputs, segments: Segments | None, config: Config, came
     x = peds["x"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
     y = peds["y"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
     s, d = along_path(x, y, curvature[step], cfg.half_width_m)
-    tracks = drive.tracks if drive.tracks is not None else tracks_of(drive, odo, config)
-    paths, arc = planned_paths(odo, t, curvature, config)
+    if uses_path_layer(cfg):
+        tracks = drive.tracks if drive.tracks is not None else tracks_of(drive, odo, config)
+        paths, arc = planned_paths(odo, t, curvature, config)
+    else:  # the paper's layer alone: no tracks, no planned paths
+        tracks, paths, arc = empty_tracks(), Paths.none(t.size), np.zeros(t.size)
     return Track(
         t=t,
         driver_kph=driver,
@@ -199,6 +202,16 @@ def track_of(drive: DriveInputs, segments: Segments | None, config: Config, came
 
 
 POSE_COLUMNS = ("x", "y", "yaw")
+
+
+def uses_path_layer(cfg: ControllerConfig) -> bool:
+    """Whether a replay computes the path-aware layer (configured, or for comparison)."""
+    return cfg.proximity == "path" or cfg.both_layers
+
+
+def uses_paper_layer(cfg: ControllerConfig) -> bool:
+    """Whether a replay computes the paper's layer (configured, or for comparison)."""
+    return cfg.proximity == "paper" or cfg.both_layers
 
 
 def tracks_of(drive: DriveInputs, odometry: pd.DataFrame, config: Config) -> pd.DataFrame:
@@ -290,16 +303,20 @@ def timeline(
     law = SpeedLaw.of(cfg)
     n, m = track.t.size, len(scales)
     judged_kph = minimum_of_layers(track.legal_kph, context_kph)
-    path_prox = drop_short_runs(path_layer_kph(track, judged_kph, config), cfg.min_detection_steps)
-    path_final = limit_decrease(
-        minimum_of_layers(track.legal_kph, context_kph, path_prox),
-        cfg.step_s,
-        cfg.max_decel_mps2,
-        cfg.max_jerk_mps3,
-    )
-    paper_prox = np.empty((m, n))
-    paper_final = np.empty((m, n))
-    for i, scale in enumerate(scales):  # one iteration per scale: arrays over all steps
+    path_prox = path_final = np.full(n, np.nan)
+    if uses_path_layer(cfg):
+        path_prox = drop_short_runs(
+            path_layer_kph(track, judged_kph, config), cfg.min_detection_steps
+        )
+        path_final = limit_decrease(
+            minimum_of_layers(track.legal_kph, context_kph, path_prox),
+            cfg.step_s,
+            cfg.max_decel_mps2,
+            cfg.max_jerk_mps3,
+        )
+    paper_prox = np.full((m, n), np.nan)
+    paper_final = np.full((m, n), np.nan)
+    for i, scale in enumerate(scales if uses_paper_layer(cfg) else ()):  # arrays over steps
         p = proximity_kph(
             track.ped_step,
             track.ped_s_m,

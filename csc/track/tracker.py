@@ -9,7 +9,8 @@
    several camera boxes): the connected components of the "closer than" graph are merged
    into their mean position.
 3. Each scan, every live track is predicted to the scan's time with the constant-velocity
-   model of `csc.track.kalman`, and detections are assigned to tracks by the Hungarian
+   model of `csc.track.kalman` (one 2 × 2 covariance block per track: the axes never
+   mix), and detections are assigned to tracks by the Hungarian
    method (`scipy.optimize.linear_sum_assignment`) on the Mahalanobis distance to the
    predicted position; a pair farther apart than `gate_m` (Euclidean) is never assigned.
    The assignment has the most pairs within the gate, and of those the lowest total cost.
@@ -34,7 +35,7 @@ count as misses only if their times are passed as `scan_times_s`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -45,7 +46,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from csc.config import TrackingConfig
-from csc.track.kalman import Gaussians, birth, mahalanobis, predict, update
+from csc.track.kalman import birth, innovation_var, predict, update
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -150,18 +151,18 @@ def merge_close(t_s: F64, xy_m: F64, merge_m: float) -> tuple[F64, F64]:
 
 
 def assign(
-    states: Gaussians, position_m: F64, config: TrackingConfig
+    state: F64, cov: F64, position_m: F64, config: TrackingConfig
 ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     """(track index, detection index) pairs: the Hungarian assignment on the Mahalanobis
     distance, with pairs beyond `gate_m` (Euclidean, m) forbidden."""
     none = np.zeros(0, dtype=np.intp)
-    if len(states) == 0 or position_m.shape[0] == 0:
+    if state.shape[0] == 0 or position_m.shape[0] == 0:
         return none, none
-    cost = mahalanobis(states, position_m, config.measurement_std_m)
-    gap = np.linalg.norm(position_m[None, :, :] - states.mean[:, None, :2], axis=2)
-    allowed = gap <= config.gate_m
+    gap2 = ((position_m[None, :, :] - state[:, None, :2]) ** 2).sum(axis=2)
+    allowed = gap2 <= config.gate_m * config.gate_m
     if not allowed.any():
         return none, none
+    cost = np.sqrt(gap2 / innovation_var(cov, config.measurement_std_m)[:, None])
     # a forbidden pair costs more than all allowed ones together: the solution has the most
     # allowed pairs, then the lowest cost; its forbidden pairs are dropped
     forbidden = 1.0 + 2.0 * cost[allowed].sum()
@@ -170,11 +171,13 @@ def assign(
     return rows[ok].astype(np.intp), cols[ok].astype(np.intp)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass
 class Tracks:
-    """The live tracks: their states and bookkeeping, one entry per track."""
+    """The live tracks, one entry per track: the filter's `state` (n, 4) and `cov` (n, 3)
+    (csc.track.kalman), and their bookkeeping. Mutable: the tracker's loop owns it."""
 
-    states: Gaussians
+    state: F64
+    cov: F64
     track_id: I64
     birth_s: F64
     hits: I64
@@ -184,88 +187,58 @@ class Tracks:
     def __len__(self) -> int:
         return len(self.track_id)
 
-    def take(self, index: npt.NDArray[np.intp] | B) -> Tracks:
-        """The tracks at INDEX (integer positions or a boolean mask)."""
-        return Tracks(
-            self.states.take(index),
-            self.track_id[index],
-            self.birth_s[index],
-            self.hits[index],
-            self.misses[index],
-            self.confirmed[index],
-        )
+    def keep(self, index: B) -> None:
+        """Keep only the tracks where INDEX is True."""
+        for name in ("state", "cov", "track_id", "birth_s", "hits", "misses", "confirmed"):
+            setattr(self, name, getattr(self, name)[index])
 
-    def concat(self, other: Tracks) -> Tracks:
-        """These tracks followed by OTHER's."""
-        return Tracks(
-            self.states.concat(other.states),
-            np.concatenate((self.track_id, other.track_id)),
-            np.concatenate((self.birth_s, other.birth_s)),
-            np.concatenate((self.hits, other.hits)),
-            np.concatenate((self.misses, other.misses)),
-            np.concatenate((self.confirmed, other.confirmed)),
-        )
+    def add(self, position_m: F64, t_s: float, first_id: int, config: TrackingConfig) -> None:
+        """New tentative tracks at POSITION_M (ids from FIRST_ID), born at T_S."""
+        k = position_m.shape[0]
+        state, cov = birth(position_m, config.measurement_std_m, config.initial_speed_std_mps)
+        self.state = np.concatenate((self.state, state))
+        self.cov = np.concatenate((self.cov, cov))
+        self.track_id = np.concatenate((self.track_id, np.arange(first_id, first_id + k)))
+        self.birth_s = np.concatenate((self.birth_s, np.full(k, t_s)))
+        self.hits = np.concatenate((self.hits, np.ones(k, dtype=np.int64)))
+        self.misses = np.concatenate((self.misses, np.zeros(k, dtype=np.int64)))
+        self.confirmed = np.concatenate((self.confirmed, np.full(k, config.confirm_hits <= 1)))
 
     @classmethod
     def empty(cls) -> Tracks:
         """No tracks."""
         i = np.zeros(0, dtype=np.int64)
-        return cls(Gaussians.empty(), i, np.zeros(0), i, i, np.zeros(0, dtype=bool))
+        return cls(np.zeros((0, 4)), np.zeros((0, 3)), i, np.zeros(0), i, i, np.zeros(0, bool))
 
 
 def step(
     tracks: Tracks, position_m: F64, t_s: float, first_id: int, config: TrackingConfig
-) -> tuple[Tracks, B]:
-    """One scan at T_S: assign the detections POSITION_M (m, 2) to the predicted TRACKS,
-    update, end and start tracks (new ids from FIRST_ID). Returns the live tracks and which
-    were measured at this scan."""
-    rows, cols = assign(tracks.states, position_m, config)
+) -> tuple[B, int]:
+    """One scan at T_S, in place: assign the detections POSITION_M (m, 2) to the predicted
+    TRACKS, update them, end and start tracks (new ids from FIRST_ID). Returns which of the
+    live tracks were measured at this scan, and how many were born."""
+    rows, cols = assign(tracks.state, tracks.cov, position_m, config)
     n = len(tracks)
     measured = np.zeros(n, dtype=bool)
     measured[rows] = True
-    mean, cov = tracks.states.mean.copy(), tracks.states.cov.copy()
-    posterior = update(tracks.states.take(rows), position_m[cols], config.measurement_std_m)
-    mean[rows], cov[rows] = posterior.mean, posterior.cov
-    hits = tracks.hits + measured
-    misses = np.where(measured, 0, tracks.misses + 1)
-    confirmed = tracks.confirmed | (hits >= config.confirm_hits)
-    old = Tracks(Gaussians(mean, cov), tracks.track_id, tracks.birth_s, hits, misses, confirmed)
-    alive = measured | (confirmed & (misses <= config.max_misses))
-
+    if rows.size:
+        state, cov = tracks.state[rows], tracks.cov[rows]
+        update(state, cov, position_m[cols], config.measurement_std_m)
+        tracks.state[rows], tracks.cov[rows] = state, cov
+    tracks.hits += measured
+    tracks.misses = np.where(measured, 0, tracks.misses + 1)
+    tracks.confirmed |= tracks.hits >= config.confirm_hits
+    alive = measured | (tracks.confirmed & (tracks.misses <= config.max_misses))
+    if not alive.all():
+        tracks.keep(alive)
+        measured = measured[alive]
     new = np.ones(position_m.shape[0], dtype=bool)
     new[cols] = False
-    k = int(new.sum())
-    born = Tracks(
-        birth(position_m[new], config.measurement_std_m, config.initial_speed_std_mps),
-        np.arange(first_id, first_id + k, dtype=np.int64),
-        np.full(k, t_s),
-        np.ones(k, dtype=np.int64),
-        np.zeros(k, dtype=np.int64),
-        np.full(k, config.confirm_hits <= 1),
-    )
-    live = old.take(alive).concat(born)
-    return live, np.concatenate((measured[alive], np.ones(k, dtype=bool)))
-
-
-def _rows(tracks: Tracks, measured: B, t_s: float) -> dict[str, npt.NDArray[np.generic]]:
-    m, p = tracks.states.mean, tracks.states.cov
-    diag = np.diagonal(p, axis1=1, axis2=2)
-    return {
-        "t": np.full(len(tracks), t_s),
-        "track_id": tracks.track_id,
-        "x": m[:, 0],
-        "y": m[:, 1],
-        "vx_mps": m[:, 2],
-        "vy_mps": m[:, 3],
-        "speed_mps": np.hypot(m[:, 2], m[:, 3]),
-        "pos_std_m": np.sqrt(diag[:, :2].mean(axis=1)),
-        "vel_std_mps": np.sqrt(diag[:, 2:].mean(axis=1)),
-        "age_s": t_s - tracks.birth_s,
-        "hits": tracks.hits,
-        "misses": tracks.misses,
-        "confirmed": tracks.confirmed,
-        "measured": measured,
-    }
+    born = int(new.sum())
+    if born:
+        tracks.add(position_m[new], t_s, first_id, config)
+        measured = np.concatenate((measured, np.ones(born, dtype=bool)))
+    return measured, born
 
 
 def empty_tracks() -> pd.DataFrame:
@@ -302,17 +275,56 @@ def track_pedestrians(
     ends = np.searchsorted(t_det, scans, side="right")
 
     tracks, next_id, t_prev = Tracks.empty(), 0, float(scans[0])
-    out: list[dict[str, npt.NDArray[np.generic]]] = []
+    out: list[tuple[float, F64, F64, I64, F64, I64, I64, B, B]] = []
     for t, a, b in zip(scans.tolist(), starts.tolist(), ends.tolist(), strict=True):
         if len(tracks):
-            states = predict(tracks.states, t - t_prev, config.accel_std_mps2)
-            tracks = replace(tracks, states=states)
-        tracks, measured = step(tracks, xy[a:b], t, next_id, config)
-        next_id += int((tracks.track_id >= next_id).sum())  # the ones born
+            predict(tracks.state, tracks.cov, t - t_prev, config.accel_std_mps2)
         t_prev = t
+        if a == b and not len(tracks):
+            continue  # nobody seen and nobody tracked: nothing to do
+        measured, born = step(tracks, xy[a:b], t, next_id, config)
+        next_id += born
         if len(tracks):
-            out.append(_rows(tracks, measured, t))
+            out.append(
+                (
+                    t,
+                    tracks.state.copy(),
+                    tracks.cov.copy(),
+                    tracks.track_id,
+                    tracks.birth_s,
+                    tracks.hits.copy(),
+                    tracks.misses,
+                    tracks.confirmed.copy(),
+                    measured,
+                )
+            )
     if not out:
         return empty_tracks()
-    table = pd.DataFrame({c: np.concatenate([o[c] for o in out]) for c in TRACK_COLUMNS})
+    return _table(out)
+
+
+def _table(out: list[tuple[float, F64, F64, I64, F64, I64, I64, B, B]]) -> pd.DataFrame:
+    """The rows of every scan's live tracks, as TRACK_COLUMNS."""
+    counts = np.array([len(o[3]) for o in out])
+    t = np.repeat(np.array([o[0] for o in out]), counts)
+    state = np.concatenate([o[1] for o in out])
+    cov = np.concatenate([o[2] for o in out])
+    table = pd.DataFrame(
+        {
+            "t": t,
+            "track_id": np.concatenate([o[3] for o in out]),
+            "x": state[:, 0],
+            "y": state[:, 1],
+            "vx_mps": state[:, 2],
+            "vy_mps": state[:, 3],
+            "speed_mps": np.hypot(state[:, 2], state[:, 3]),
+            "pos_std_m": np.sqrt(cov[:, 0]),
+            "vel_std_mps": np.sqrt(cov[:, 2]),
+            "age_s": t - np.concatenate([o[4] for o in out]),
+            "hits": np.concatenate([o[5] for o in out]),
+            "misses": np.concatenate([o[6] for o in out]),
+            "confirmed": np.concatenate([o[7] for o in out]),
+            "measured": np.concatenate([o[8] for o in out]),
+        }
+    )
     return table.astype(_DTYPES)
