@@ -26,6 +26,16 @@ BENCHMARKS = (
 )
 
 
+def where_it_runs() -> str:
+    """The machine every figure below was measured on: CPU model and flags, cores, torch's
+    threads and the libraries' versions (figures compare only within one run)."""
+    import os  # noqa: PLC0415
+
+    from csc.detect.capability import describe_runtime  # noqa: PLC0415
+
+    return f"on {describe_runtime().replace(chr(10), '; ')}; {os.cpu_count()} cores"
+
+
 def main(argv: list[str]) -> int:
     names = []
     while argv and not argv[0].startswith("-"):
@@ -43,6 +53,7 @@ def main(argv: list[str]) -> int:
                 raise
             continue
         print(f"\n=== bench.{name} ===", flush=True)
+        print(where_it_runs(), flush=True)
         module.main(rest if names else [])
     return 0
 

@@ -11,7 +11,11 @@ Items 7 and 8 of `python -m bench validity` (issue 30), on the same drives and r
    every k and the path layer, the share of time slower than the driver by > 2 kph and the
    progress ratio (csc.controller.compare), and the safety of each layer's final speed
    against the true people (csc.controller.safety: max DRAC, steps above 3.35 m/s², least
-   TTC) and the braking events each answers within 1 s. Run twice: with the detector's
+   TTC) and the braking events each answers within 1 s: all of the driver's, and those
+   whose person is in the car's path during the event's first second (the truth's
+   positions and velocities, no margins, the car at the lower of its legal and context
+   speeds, not slowing for anyone; the synthetic
+   driver also brakes for a crosser who is leaving its corridor). Run twice: with the detector's
    3D pedestrians, and with extraction's fusion of the true boxes (perfect perception).
 """
 
@@ -143,7 +147,8 @@ def layer_rows(
     rows = []
     for _, row in table.iterrows():
         layer, k = row["layer"], row["scale"]
-        drac, serious, ttc, answered, n_events = 0.0, 0, np.inf, 0, 0
+        drac, serious, ttc, answered, n_events, not_in_path = 0.0, 0, np.inf, 0, 0, 0
+        answered_in_path, events_in_path = 0, 0
         for r in runs:
             at = k if layer == "paper" else r.timeline["scale"].iloc[0]
             tl = r.timeline[r.timeline["scale"] == at]
@@ -162,6 +167,10 @@ def layer_rows(
                 ok = responds(ev, view)
                 answered += int(np.sum(ok))
                 n_events += len(ev)
+                in_path = in_the_path(ev, r, tl, config)
+                not_in_path += int(np.sum(~ok & ~in_path))
+                answered_in_path += int(np.sum(ok & in_path))
+                events_in_path += int(np.sum(in_path))
         rows.append(
             {
                 **row.to_dict(),
@@ -170,9 +179,31 @@ def layer_rows(
                 "min_ttc_s": ttc,
                 "events_answered": answered,
                 "events": n_events,
+                "unanswered_not_in_path": not_in_path,
+                "events_in_path": events_in_path,
+                "answered_in_path": answered_in_path,
             }
         )
     return pd.DataFrame(rows)
+
+
+def in_the_path(
+    events: pd.DataFrame, run: LayerRun, timeline: pd.DataFrame, config: Config
+) -> npt.NDArray[np.bool_]:
+    """Per braking event, whether its person is in the car's path during its first second,
+    as csc.controller.safety asks it: the truth's positions and velocities, no margins, and
+    the car at the speed it would drive without slowing for anyone (the lower of the legal
+    and context speeds; the driver's own speed already holds its braking)."""
+    from csc.controller.safety import in_path_steps  # noqa: PLC0415
+
+    legal, context = (timeline[c].to_numpy(np.float64) for c in ("legal_kph", "context_kph"))
+    unslowed = np.where(np.isfinite(context), np.minimum(legal, context), legal)
+    steps = in_path_steps(unslowed, run.track, run.truth, config)
+    out = []
+    for start, pid in zip(events["t_start"], events["person_id"], strict=True):
+        sel = (steps.t_s >= start) & (steps.t_s <= start + 1.0) & (steps.person_id == pid)
+        out.append(bool(sel.any()))
+    return np.asarray(out, dtype=bool)
 
 
 def interpolate_paper_at(table: pd.DataFrame, progress: float, column: str) -> float:

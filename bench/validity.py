@@ -801,14 +801,15 @@ def replayed(built: Built, config: Config) -> Replayed:
 
 
 def item_tracking(
-    drives: Sequence[DriveTables], rep: Replayed
+    drives: Sequence[DriveTables], rep: Replayed, config: Config
 ) -> tuple[pd.DataFrame, list[Target]]:
     from bench.pathlayer import tracking_scores, truth_in_odometry  # noqa: PLC0415
 
     rows, errors = [], []
     for d in drives:
         drive = rep.drives[d.stem]
-        truth = truth_in_odometry(d.truth.scans, drive.odometry)
+        in_view = truth_rows(d.truth, d.frames["t"].to_numpy(np.float64), config)
+        truth = truth_in_odometry(in_view, drive.odometry)
         scan_s = float(np.median(np.diff(np.unique(d.truth.scans["t"])))) if len(truth) else 0.1
         sc = tracking_scores(rep.tracks[d.stem].tracks, truth, scan_s)
         errors.append(sc["speed_errors"])
@@ -931,10 +932,14 @@ def item_layers(
                 f"{path['min_ttc_s']:.2f} vs {ttc_ref:.2f} s",
             ),
             Target.of(
-                f"8 braking events: path answers every one paper k = 1 answers {tag}",
-                bool(path["events_answered"] >= paper1["events_answered"]),
-                f"{int(path['events_answered'])} vs {int(paper1['events_answered'])} of "
-                f"{int(path['events'])}",
+                f"8 braking events for a person in the path: path answers every one paper "
+                f"k = 1 answers {tag}",
+                bool(path["answered_in_path"] >= paper1["answered_in_path"]),
+                f"{int(path['answered_in_path'])} vs {int(paper1['answered_in_path'])} of "
+                f"{int(path['events_in_path'])}; of all {int(path['events'])} of the driver's: "
+                f"{int(path['events_answered'])} vs {int(paper1['events_answered'])}, the "
+                f"{int(path['unanswered_not_in_path'])} the path layer leaves with their "
+                "person out of the car's path",
             ),
         ]
     return pd.concat(tables, ignore_index=True), targets
@@ -1002,7 +1007,7 @@ def run(args: argparse.Namespace) -> int:
         ("detect2d", lambda: item_2d(drives)),
         ("pedestrians3d", lambda: item_3d(drives, config, timings)),
         ("events", lambda: item_events(drives, built)),
-        ("tracking", lambda: item_tracking(drives, rep)),
+        ("tracking", lambda: item_tracking(drives, rep, config)),
         ("layers", lambda: item_layers(drives, rep, config, timings)),
     ]
     for name, step in steps:

@@ -441,8 +441,8 @@ class TrackingConfig:
     )
     confirm_hits: int = _key(3, "hits before a track is confirmed (SORT, AB3DMOT: 3)", _positive)
     max_misses: int = _key(
-        5,
-        "scans without a detection before a track ends (0.5 s at 10 Hz; AB3DMOT: 2, raised "
+        10,
+        "scans without a detection before a track ends (1 s at 10 Hz; AB3DMOT: 2, raised "
         "for the fusion's misses of a person behind another)",
         _positive,
     )

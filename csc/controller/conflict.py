@@ -220,21 +220,21 @@ def judge(
     now = ahead & (start <= end) & (start <= cfg.horizon_s) & (stop_now > car.front_offset_m)
     stop_arc = car.arc_m[people.step] + stop_now
     # the person leaves the corridor before the horizon's end: the car may pass after them
-    t_step = people.step * car.step_s
-    clear_t = np.where(lat_end < cfg.horizon_s, t_step + lat_end + cfg.time_margin_s, np.inf)
+    clear_in = np.where(lat_end < cfg.horizon_s, lat_end + cfg.time_margin_s, np.inf)
+    after = yield_speed_mps(stop_now, clear_in, car, cfg)
     # only a conflict predicted from a velocity holds: one from a track without a velocity
     # yet (walking at the path by assumption) ends as soon as its velocity says otherwise
-    held, (held_arc, held_clear) = _hold(
-        people, now & people.known, (stop_arc, clear_t), car.step_s, cfg.hold_s
+    held, (held_arc, held_after) = _hold(
+        people, now & people.known, (stop_arc, after), car.step_s, cfg.hold_s
     )
     conflict = now | held
     own = now & ~people.known
-    held_arc, held_clear = np.where(own, stop_arc, held_arc), np.where(own, clear_t, held_clear)
+    held_arc, held_after = np.where(own, stop_arc, held_arc), np.where(own, after, held_after)
     stop_s = held_arc - car.arc_m[people.step]
     speed = np.full(people.step.shape, np.nan)
-    speed[conflict] = conflict_speed_kph(
-        law, stop_s[conflict], held_clear[conflict] - t_step[conflict], car, cfg
-    )
+    # the higher of: stopping short of the conflict, and passing after the person
+    brake = law.speed_mps(stop_s[conflict])
+    speed[conflict] = np.maximum(brake, held_after[conflict]) * MPS_TO_KPH
     beside = np.abs(on.l_m) - car.half_width_m
     near = (
         ~conflict
@@ -262,26 +262,23 @@ def judge(
     )
 
 
-def conflict_speed_kph(
-    law: SpeedLaw, stop_s_m: F64, clear_in_s: F64, car: Car, cfg: PathConfig
-) -> F64:
-    """The speed a conflict allows: the higher of the braking law's to its start STOP_S_M
-    (the car can still stop short of it) and the speed at which the car's front reaches the
-    person's place only after they have cleared the corridor, CLEAR_IN_S from now (inf:
-    they stay in it; the car then has to stop)."""
-    brake = law.speed_mps(stop_s_m)
+def yield_speed_mps(stop_s_m: F64, clear_in_s: F64, car: Car, cfg: PathConfig) -> F64:
+    """The speed at which the car's front reaches the person's place STOP_S_M along the path
+    only once they have left the corridor, CLEAR_IN_S from now (inf: they stay in it, and
+    the car has to stop: 0). In a conflict it is below the speed judged, which arrives too
+    early."""
     room = np.maximum(0.0, stop_s_m - car.front_offset_m - cfg.person_radius_m)
-    wait = np.where(np.isfinite(clear_in_s), np.maximum(clear_in_s, 1e-3), np.inf)
-    after = np.where(np.isfinite(wait), room / wait, 0.0)
-    return np.asarray(np.maximum(brake, after) * MPS_TO_KPH, dtype=np.float64)
+    finite = np.isfinite(clear_in_s)
+    wait = np.where(finite, np.maximum(clear_in_s, 1e-3), 1.0)
+    return np.asarray(np.where(finite, room / wait, 0.0), dtype=np.float64)
 
 
 def _hold(
     people: People, now: Bool, values: tuple[F64, ...], step_s: float, hold_s: float
 ) -> tuple[Bool, tuple[F64, ...]]:
     """Hysteresis: a pair is in conflict while its track's last conflict (NOW) is at most
-    HOLD_S before it; VALUES (the stop point along the route, the time the person clears
-    it) are those of that last conflict."""
+    HOLD_S before it; VALUES (the stop point along the route, the speed that passes after
+    the person) are those of that last conflict."""
     n = people.step.size
     if n == 0:
         return now.copy(), tuple(v.copy() for v in values)

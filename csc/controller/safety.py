@@ -30,7 +30,7 @@ import numpy.typing as npt
 import pandas as pd
 
 from csc.config import Config
-from csc.controller.conflict import Car, People, judge
+from csc.controller.conflict import Car, Judged, People, judge
 from csc.controller.proximity import SpeedLaw
 from csc.controller.timeline import SCAN_HOLD_S, Track
 from csc.track import TRACK_COLUMNS, to_odometry_frame
@@ -104,12 +104,38 @@ def truth_tracks(scans: pd.DataFrame, odometry: pd.DataFrame) -> pd.DataFrame:
     return out.sort_values(["t", "track_id"], kind="stable").reset_index(drop=True)
 
 
-def safety_of(speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config: Config) -> Safety:
-    """DRAC and TTC at each step of TRACK for a car driving SPEED_KPH (a layer's final
-    speed) among PEOPLE_TRACKS (truth_tracks, or the drive's own tracks)."""
+@dataclass(frozen=True)
+class InPath:
+    """The (step time, person) pairs where a person is in the car's path."""
+
+    t_s: F64
+    person_id: npt.NDArray[np.int64]
+
+
+def in_path_steps(
+    speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config: Config
+) -> InPath:
+    """Where, with the car at SPEED_KPH, each of PEOPLE_TRACKS is in its path (the plain
+    kinematic question of `safety_of`)."""
+    judged, _ = _plain_judge(speed_kph, track, people_tracks, config)
+    hit = judged.conflict_now
+    return InPath(track.t[judged.step[hit]], judged.track_id[hit])
+
+
+def _plain_judge(
+    speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config: Config
+) -> tuple[Judged, F64]:
+    """csc.controller.conflict's judge with no speed band, no time margin, no hysteresis,
+    every track's velocity taken as known, and the car at SPEED_KPH; and that speed (m/s)."""
     cfg = config.controller
     plain = dataclasses.replace(
-        config.path, speed_band_sigma=0.0, time_margin_s=0.0, hold_s=0.0, min_track_age_s=0.0
+        config.path,
+        speed_band_sigma=0.0,
+        time_margin_s=0.0,
+        hold_s=0.0,
+        min_track_age_s=0.0,
+        static_speed_mps=0.0,
+        min_ego_speed_mps=1e-6,  # a stopped car is in nobody's way
     )
     people = People.at_steps(people_tracks, track.t, hold_s=SCAN_HOLD_S, min_age_s=0.0)
     v = np.nan_to_num(speed_kph, nan=0.0) / MPS_TO_KPH
@@ -121,9 +147,15 @@ def safety_of(speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config:
         front_offset_m=cfg.front_offset_m,
         rear_offset_m=plain.rear_offset_m,
     )
-    # min_ego_speed 0: a stopped car is in nobody's way
-    plain = dataclasses.replace(plain, min_ego_speed_mps=1e-6)
     judged = judge(people, track.paths, car, SpeedLaw.of(cfg), plain, max_range_m=cfg.max_range_m)
+    return judged, v
+
+
+def safety_of(speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config: Config) -> Safety:
+    """DRAC and TTC at each step of TRACK for a car driving SPEED_KPH (a layer's final
+    speed) among PEOPLE_TRACKS (truth_tracks, or the drive's own tracks)."""
+    cfg = config.controller
+    judged, v = _plain_judge(speed_kph, track, people_tracks, config)
     v_pair = v[judged.step]
     closing = v_pair - judged.v_s_mps
     gap = np.maximum(judged.s_m - cfg.front_offset_m, MIN_GAP_M)

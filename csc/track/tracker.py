@@ -24,7 +24,7 @@ multi-object tracking: SORT (Bewley et al. 2016, "Simple online and realtime tra
 confirms a track after min_hits = 3 detections and ends it at its first miss (max_age 1);
 AB3DMOT (Weng et al. 2020, "3D multi-object tracking: a baseline and new evaluation
 metrics"), the 3D lidar baseline, confirms at 3 hits and ends a track after max_age = 2
-misses. Here a confirmed track lives through 5 misses (0.5 s at 10 Hz), as the fusion
+misses. Here a confirmed track lives through 10 misses (1 s at 10 Hz), as the fusion
 misses a person while another walks in front of them; tentative tracks still end at their
 first miss, which keeps one-scan false matches from lingering.
 
