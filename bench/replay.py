@@ -13,8 +13,10 @@ the odometry) past a walker every 40 m (each with its own velocity, seen from th
 within 30 m ahead, 0.1 m of noise), 10 Hz scans in `scans.parquet`. Its replay at k = 3 is
 timed three ways: the paper's layer alone (`both_layers = false`), the path layer alone
 (`proximity = "path"`, `both_layers = false`: tracking, planned paths, conflicts) and both
-(the default). Targets: the path layer alone <= 3x the paper's alone, and >= 500x real
-time.
+(the default). The same three settings replay the demo's three drives (`make demo`
+first; skipped without them) as `csc replay` does, from reading the tables to writing the
+timelines. Targets (issue 30, on the demo's drives): the path layer alone <= 3x the
+paper's alone, and >= 500x real time.
 """
 
 from __future__ import annotations
@@ -156,6 +158,40 @@ def path_layer_timings(duration_s: float, runs: int) -> dict[str, float]:
     return out
 
 
+DEMO = Path("demo")
+
+
+def demo_layer_timings(runs: int) -> tuple[float, dict[str, float]] | None:
+    """(drive seconds, seconds per layer setting, best of RUNS) of `csc replay`'s work on
+    the demo's drives: read, replay at k = 3, write the timelines; None without a demo."""
+    from csc.controller.replay import load_inputs, replay  # noqa: PLC0415
+    from csc.segments import load_segments  # noqa: PLC0415
+
+    data, profiles = DEMO / "data", DEMO / "profiles"
+    if not (data / "segments.geojson").is_file():
+        return None
+    base = Config()
+    segments = load_segments(data / "segments.geojson")
+    settings = {
+        "paper alone": dataclasses.replace(base.controller, both_layers=False),
+        "path alone": dataclasses.replace(base.controller, proximity="path", both_layers=False),
+        "both (default)": base.controller,
+    }
+    out, duration = {}, 0.0
+    for name, controller in settings.items():
+        config = dataclasses.replace(base, controller=controller)
+        times = []
+        for _ in range(runs + 1):  # the first is a warm-up
+            t0 = time.perf_counter()
+            result = replay(load_inputs(data, profiles, segments, config), config, [3.0])
+            for drive, tl in result.timelines.items():
+                write_parquet(ROOT / "out" / "demo" / drive / "timeline.parquet", tl)
+            times.append(time.perf_counter() - t0)
+            duration = sum(float(tl["t"].max() - tl["t"].min()) for tl in result.timelines.values())
+        out[name] = min(times[1:])
+    return duration, out
+
+
 def zones() -> Segments:
     def ring(a: float, b: float) -> list[list[float]]:
         lo, hi = LAT0 - 0.01, LAT0 + 0.01
@@ -218,14 +254,30 @@ def run(duration_s: float, runs: int) -> None:
     for name, seconds in layers.items():
         print(f"  {name:<15} {seconds:.2f} s = {duration_s / seconds:,.0f}x real time")
     ratio = layers["path alone"] / layers["paper alone"]
-    rt = duration_s / layers["path alone"]
-    ok_ratio = "OK" if ratio <= 3 else "MISSED"
-    ok_rt = "OK" if rt >= 500 else "MISSED"
-    print(f"  path alone / paper alone: {ratio:.2f}x  (target <= 3x: {ok_ratio})")
-    print(f"  path alone: {rt:,.0f}x real time  (target >= 500x: {ok_rt})")
+    print(f"  path alone / paper alone: {ratio:.2f}x (the targets are on the demo's drives)")
+    demo = demo_layer_timings(runs)
+    if demo is None:
+        print("path-aware layer on the demo's drives: skipped (no demo/data: make demo first)")
+        demo_figures: dict[str, float] = {}
+    else:
+        drive_s, timed = demo
+        print(
+            f"path-aware layer on the demo's drives ({drive_s:.0f} s of driving), csc replay's work"
+        )
+        for name, seconds in timed.items():
+            print(f"  {name:<15} {seconds:.3f} s = {drive_s / seconds:,.0f}x real time")
+        d_ratio = timed["path alone"] / timed["paper alone"]
+        d_rt = drive_s / timed["path alone"]
+        print(
+            f"  path alone / paper alone: {d_ratio:.2f}x  (target <= 3x: "
+            f"{'OK' if d_ratio <= 3 else 'MISSED'}); {d_rt:,.0f}x real time  (target >= 500x: "
+            f"{'OK' if d_rt >= 500 else 'MISSED'})"
+        )
+        demo_figures = {f"demo_{k.split()[0]}_s": round(v, 3) for k, v in timed.items()}
     print(
         json.dumps(
             {
+                **demo_figures,
                 "replay_one_scale_s": round(one, 3),
                 "replay_five_scales_s": round(five, 3),
                 **{f"replay_{k.split()[0]}_s": round(v, 3) for k, v in layers.items()},

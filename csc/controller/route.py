@@ -158,22 +158,25 @@ def project(paths: Paths, step: npt.NDArray[np.intp], px: F64, py: F64) -> OnPat
         empty = np.empty(0)
         return OnPath(empty, empty, empty, empty, np.empty(0, dtype=bool))
     xs, ys = paths.x[step], paths.y[step]  # (points, samples)
-    ax, ay = xs[:, :-1], ys[:, :-1]
-    ex, ey = xs[:, 1:] - ax, ys[:, 1:] - ay
+    rows = np.arange(step.size)
+    # the nearest sample, then the nearer of the two segments either side of it
+    k = np.argmin((xs - px[:, None]) ** 2 + (ys - py[:, None]) ** 2, axis=1)
+    last = xs.shape[1] - 2  # the last segment's index
+    cand = np.stack((np.clip(k - 1, 0, last), np.clip(k, 0, last)), axis=1)  # (points, 2)
+    ax, ay = xs[rows[:, None], cand], ys[rows[:, None], cand]
+    ex, ey = xs[rows[:, None], cand + 1] - ax, ys[rows[:, None], cand + 1] - ay
     length2 = np.maximum(ex * ex + ey * ey, 1e-12)
     u = np.clip(((px[:, None] - ax) * ex + (py[:, None] - ay) * ey) / length2, 0.0, 1.0)
     fx, fy = ax + u * ex, ay + u * ey
-    dist2 = (px[:, None] - fx) ** 2 + (py[:, None] - fy) ** 2
-    j = np.argmin(dist2, axis=1)
-    rows = np.arange(step.size)
-    seg_len = np.sqrt(length2[rows, j])
-    tx, ty = ex[rows, j] / seg_len, ey[rows, j] / seg_len
-    seg_start = np.concatenate(
-        (np.zeros((step.size, 1)), np.cumsum(np.sqrt(length2), axis=1)), axis=1
-    )
-    s = seg_start[rows, j] + u[rows, j] * seg_len
-    dx, dy = px - fx[rows, j], py - fy[rows, j]
+    pick = np.argmin((px[:, None] - fx) ** 2 + (py[:, None] - fy) ** 2, axis=1)
+    j = cand[rows, pick]
+    u_j, seg_len = u[rows, pick], np.sqrt(length2[rows, pick])
+    tx, ty = ex[rows, pick] / seg_len, ey[rows, pick] / seg_len
+    # arc length to the segment's start: the samples are `step_m` apart along the path
+    seg_lengths = np.hypot(np.diff(xs, axis=1), np.diff(ys, axis=1))
+    seg_start = np.concatenate((np.zeros((step.size, 1)), np.cumsum(seg_lengths, axis=1)), axis=1)
+    s = seg_start[rows, j] + u_j * seg_len
+    dx, dy = px - fx[rows, pick], py - fy[rows, pick]
     lateral = tx * dy - ty * dx
-    last = xs.shape[1] - 2
-    within = ~(((j == 0) & (u[rows, j] <= 0.0)) | ((j == last) & (u[rows, j] >= 1.0)))
+    within = ~(((j == 0) & (u_j <= 0.0)) | ((j == last) & (u_j >= 1.0)))
     return OnPath(s, lateral, tx, ty, within)

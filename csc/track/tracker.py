@@ -35,7 +35,7 @@ count as misses only if their times are passed as `scan_times_s`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
 import numpy as np
 import numpy.typing as npt
@@ -46,7 +46,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from csc.config import TrackingConfig
-from csc.track.kalman import birth, innovation_var, predict, update
+from csc.track.kalman import process_noise
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -150,95 +150,117 @@ def merge_close(t_s: F64, xy_m: F64, merge_m: float) -> tuple[F64, F64]:
     return t_merged[order], mean[order]
 
 
+class Track:
+    """One live track: the filter's state and covariance block (csc.track.kalman) as plain
+    floats, and its bookkeeping. Mutable: the tracker's loop owns it."""
+
+    __slots__ = (
+        "birth_s",
+        "confirmed",
+        "hits",
+        "measured",
+        "misses",
+        "p_pp",
+        "p_pv",
+        "p_vv",
+        "track_id",
+        "vx",
+        "vy",
+        "x",
+        "y",
+    )  # fmt: skip
+
+    def __init__(self, x: float, y: float, track_id: int, t_s: float, config: TrackingConfig):
+        """A new tentative track at (X, Y), at rest, born at T_S."""
+        self.x, self.y, self.vx, self.vy = x, y, 0.0, 0.0
+        self.p_pp, self.p_pv = config.measurement_std_m**2, 0.0
+        self.p_vv = config.initial_speed_std_mps**2
+        self.track_id, self.birth_s = track_id, t_s
+        self.hits, self.misses = 1, 0
+        self.confirmed, self.measured = config.confirm_hits <= 1, True
+
+    def predict(self, dt_s: float, q: tuple[float, float, float]) -> None:
+        """DT_S seconds on: csc.track.kalman.predict for one track (Q from process_noise)."""
+        self.x += dt_s * self.vx
+        self.y += dt_s * self.vy
+        self.p_pp += dt_s * (2.0 * self.p_pv + dt_s * self.p_vv) + q[0]
+        self.p_pv += dt_s * self.p_vv + q[1]
+        self.p_vv += q[2]
+
+    def update(self, x: float, y: float, r: float) -> None:
+        """The detection (X, Y) with variance R: csc.track.kalman.update for one track."""
+        s = self.p_pp + r
+        k_p, k_v = self.p_pp / s, self.p_pv / s
+        ex, ey = x - self.x, y - self.y
+        self.x += k_p * ex
+        self.y += k_p * ey
+        self.vx += k_v * ex
+        self.vy += k_v * ey
+        self.p_vv -= k_v * self.p_pv
+        self.p_pp *= 1.0 - k_p
+        self.p_pv *= 1.0 - k_p
+
+
 def assign(
-    state: F64, cov: F64, position_m: F64, config: TrackingConfig
-) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    tracks: list[Track], detections: list[tuple[float, float]], config: TrackingConfig
+) -> list[tuple[int, int]]:
     """(track index, detection index) pairs: the Hungarian assignment on the Mahalanobis
-    distance, with pairs beyond `gate_m` (Euclidean, m) forbidden."""
-    none = np.zeros(0, dtype=np.intp)
-    if state.shape[0] == 0 or position_m.shape[0] == 0:
-        return none, none
-    gap2 = ((position_m[None, :, :] - state[:, None, :2]) ** 2).sum(axis=2)
-    allowed = gap2 <= config.gate_m * config.gate_m
-    if not allowed.any():
-        return none, none
-    cost = np.sqrt(gap2 / innovation_var(cov, config.measurement_std_m)[:, None])
-    # a forbidden pair costs more than all allowed ones together: the solution has the most
-    # allowed pairs, then the lowest cost; its forbidden pairs are dropped
-    forbidden = 1.0 + 2.0 * cost[allowed].sum()
-    rows, cols = linear_sum_assignment(np.where(allowed, cost, forbidden))
-    ok = allowed[rows, cols]
-    return rows[ok].astype(np.intp), cols[ok].astype(np.intp)
-
-
-@dataclass
-class Tracks:
-    """The live tracks, one entry per track: the filter's `state` (n, 4) and `cov` (n, 3)
-    (csc.track.kalman), and their bookkeeping. Mutable: the tracker's loop owns it."""
-
-    state: F64
-    cov: F64
-    track_id: I64
-    birth_s: F64
-    hits: I64
-    misses: I64
-    confirmed: B
-
-    def __len__(self) -> int:
-        return len(self.track_id)
-
-    def keep(self, index: B) -> None:
-        """Keep only the tracks where INDEX is True."""
-        for name in ("state", "cov", "track_id", "birth_s", "hits", "misses", "confirmed"):
-            setattr(self, name, getattr(self, name)[index])
-
-    def add(self, position_m: F64, t_s: float, first_id: int, config: TrackingConfig) -> None:
-        """New tentative tracks at POSITION_M (ids from FIRST_ID), born at T_S."""
-        k = position_m.shape[0]
-        state, cov = birth(position_m, config.measurement_std_m, config.initial_speed_std_mps)
-        self.state = np.concatenate((self.state, state))
-        self.cov = np.concatenate((self.cov, cov))
-        self.track_id = np.concatenate((self.track_id, np.arange(first_id, first_id + k)))
-        self.birth_s = np.concatenate((self.birth_s, np.full(k, t_s)))
-        self.hits = np.concatenate((self.hits, np.ones(k, dtype=np.int64)))
-        self.misses = np.concatenate((self.misses, np.zeros(k, dtype=np.int64)))
-        self.confirmed = np.concatenate((self.confirmed, np.full(k, config.confirm_hits <= 1)))
-
-    @classmethod
-    def empty(cls) -> Tracks:
-        """No tracks."""
-        i = np.zeros(0, dtype=np.int64)
-        return cls(np.zeros((0, 4)), np.zeros((0, 3)), i, np.zeros(0), i, i, np.zeros(0, bool))
+    distance, with pairs beyond `gate_m` (Euclidean, m) forbidden. Of the assignments, the
+    one with the most pairs within the gate, then the lowest total cost; where the gated
+    pairs already pair each track and detection at most once, they are that assignment."""
+    gate2, r = config.gate_m * config.gate_m, config.measurement_std_m**2
+    allowed: list[tuple[int, int, float]] = []
+    for i, tr in enumerate(tracks):  # a few tracks by a few detections: plain floats
+        for j, (x, y) in enumerate(detections):
+            gap2 = (x - tr.x) ** 2 + (y - tr.y) ** 2
+            if gap2 <= gate2:
+                allowed.append((i, j, gap2))
+    rows = [i for i, _, _ in allowed]
+    cols = [j for _, j, _ in allowed]
+    if len(set(rows)) == len(rows) and len(set(cols)) == len(cols):
+        return list(zip(rows, cols, strict=True))
+    cost = np.full((len(tracks), len(detections)), np.inf)
+    for i, j, gap2 in allowed:
+        cost[i, j] = math.sqrt(gap2 / (tracks[i].p_pp + r))
+    ok = np.isfinite(cost)
+    # a forbidden pair costs more than all allowed ones together; it is dropped after
+    forbidden = 1.0 + 2.0 * float(cost[ok].sum())
+    r_idx, c_idx = linear_sum_assignment(np.where(ok, cost, forbidden))
+    return [(int(i), int(j)) for i, j in zip(r_idx, c_idx, strict=True) if ok[i, j]]
 
 
 def step(
-    tracks: Tracks, position_m: F64, t_s: float, first_id: int, config: TrackingConfig
-) -> tuple[B, int]:
-    """One scan at T_S, in place: assign the detections POSITION_M (m, 2) to the predicted
-    TRACKS, update them, end and start tracks (new ids from FIRST_ID). Returns which of the
-    live tracks were measured at this scan, and how many were born."""
-    rows, cols = assign(tracks.state, tracks.cov, position_m, config)
-    n = len(tracks)
-    measured = np.zeros(n, dtype=bool)
-    measured[rows] = True
-    if rows.size:
-        state, cov = tracks.state[rows], tracks.cov[rows]
-        update(state, cov, position_m[cols], config.measurement_std_m)
-        tracks.state[rows], tracks.cov[rows] = state, cov
-    tracks.hits += measured
-    tracks.misses = np.where(measured, 0, tracks.misses + 1)
-    tracks.confirmed |= tracks.hits >= config.confirm_hits
-    alive = measured | (tracks.confirmed & (tracks.misses <= config.max_misses))
-    if not alive.all():
-        tracks.keep(alive)
-        measured = measured[alive]
-    new = np.ones(position_m.shape[0], dtype=bool)
-    new[cols] = False
-    born = int(new.sum())
-    if born:
-        tracks.add(position_m[new], t_s, first_id, config)
-        measured = np.concatenate((measured, np.ones(born, dtype=bool)))
-    return measured, born
+    tracks: list[Track],
+    detections: list[tuple[float, float]],
+    t_s: float,
+    first_id: int,
+    config: TrackingConfig,
+) -> tuple[list[Track], int]:
+    """One scan at T_S on the predicted TRACKS: assign the DETECTIONS, update, end and
+    start tracks (new ids from FIRST_ID). Returns the live tracks (`measured` set), in id
+    order, and how many were born."""
+    pairs = assign(tracks, detections, config)
+    r = config.measurement_std_m**2
+    for tr in tracks:
+        tr.measured = False
+    for i, j in pairs:
+        tr = tracks[i]
+        tr.update(detections[j][0], detections[j][1], r)
+        tr.measured = True
+    live = []
+    for tr in tracks:
+        if tr.measured:
+            tr.hits += 1
+            tr.misses = 0
+        else:
+            tr.misses += 1
+        tr.confirmed = tr.confirmed or tr.hits >= config.confirm_hits
+        if tr.measured or (tr.confirmed and tr.misses <= config.max_misses):
+            live.append(tr)
+    taken = {j for _, j in pairs}
+    new = [d for j, d in enumerate(detections) if j not in taken]
+    live += [Track(x, y, first_id + k, t_s, config) for k, (x, y) in enumerate(new)]
+    return live, len(new)
 
 
 def empty_tracks() -> pd.DataFrame:
@@ -274,57 +296,50 @@ def track_pedestrians(
     starts = np.searchsorted(t_det, scans, side="left")
     ends = np.searchsorted(t_det, scans, side="right")
 
-    tracks, next_id, t_prev = Tracks.empty(), 0, float(scans[0])
-    out: list[tuple[float, F64, F64, I64, F64, I64, I64, B, B]] = []
+    tracks: list[Track] = []
+    next_id, t_prev = 0, float(scans[0])
+    rows: list[tuple[float, ...]] = []
+    points = xy.tolist()
     for t, a, b in zip(scans.tolist(), starts.tolist(), ends.tolist(), strict=True):
-        if len(tracks):
-            predict(tracks.state, tracks.cov, t - t_prev, config.accel_std_mps2)
+        if tracks:
+            q = process_noise(t - t_prev, config.accel_std_mps2)
+            for tr in tracks:
+                tr.predict(t - t_prev, q)
         t_prev = t
-        if a == b and not len(tracks):
+        if a == b and not tracks:
             continue  # nobody seen and nobody tracked: nothing to do
-        measured, born = step(tracks, xy[a:b], t, next_id, config)
+        tracks, born = step(tracks, points[a:b], t, next_id, config)
         next_id += born
-        if len(tracks):
-            out.append(
-                (
-                    t,
-                    tracks.state.copy(),
-                    tracks.cov.copy(),
-                    tracks.track_id,
-                    tracks.birth_s,
-                    tracks.hits.copy(),
-                    tracks.misses,
-                    tracks.confirmed.copy(),
-                    measured,
-                )
-            )
-    if not out:
+        rows += [
+            (t, tr.track_id, tr.x, tr.y, tr.vx, tr.vy, tr.p_pp, tr.p_vv, tr.birth_s,
+             tr.hits, tr.misses, tr.confirmed, tr.measured)
+            for tr in tracks
+        ]  # fmt: skip
+    if not rows:
         return empty_tracks()
-    return _table(out)
+    return _table(np.array(rows, dtype=np.float64))
 
 
-def _table(out: list[tuple[float, F64, F64, I64, F64, I64, I64, B, B]]) -> pd.DataFrame:
-    """The rows of every scan's live tracks, as TRACK_COLUMNS."""
-    counts = np.array([len(o[3]) for o in out])
-    t = np.repeat(np.array([o[0] for o in out]), counts)
-    state = np.concatenate([o[1] for o in out])
-    cov = np.concatenate([o[2] for o in out])
+def _table(rows: F64) -> pd.DataFrame:
+    """The rows (t, id, x, y, vx, vy, p_pp, p_vv, birth, hits, misses, confirmed,
+    measured) of every scan's live tracks, as TRACK_COLUMNS."""
+    t = rows[:, 0]
     table = pd.DataFrame(
         {
             "t": t,
-            "track_id": np.concatenate([o[3] for o in out]),
-            "x": state[:, 0],
-            "y": state[:, 1],
-            "vx_mps": state[:, 2],
-            "vy_mps": state[:, 3],
-            "speed_mps": np.hypot(state[:, 2], state[:, 3]),
-            "pos_std_m": np.sqrt(cov[:, 0]),
-            "vel_std_mps": np.sqrt(cov[:, 2]),
-            "age_s": t - np.concatenate([o[4] for o in out]),
-            "hits": np.concatenate([o[5] for o in out]),
-            "misses": np.concatenate([o[6] for o in out]),
-            "confirmed": np.concatenate([o[7] for o in out]),
-            "measured": np.concatenate([o[8] for o in out]),
+            "track_id": rows[:, 1],
+            "x": rows[:, 2],
+            "y": rows[:, 3],
+            "vx_mps": rows[:, 4],
+            "vy_mps": rows[:, 5],
+            "speed_mps": np.hypot(rows[:, 4], rows[:, 5]),
+            "pos_std_m": np.sqrt(rows[:, 6]),
+            "vel_std_mps": np.sqrt(rows[:, 7]),
+            "age_s": t - rows[:, 8],
+            "hits": rows[:, 9],
+            "misses": rows[:, 10],
+            "confirmed": rows[:, 11] > 0,
+            "measured": rows[:, 12] > 0,
         }
     )
     return table.astype(_DTYPES)
