@@ -590,10 +590,27 @@ def replay(
     )
     for line in layer_lines(result.layers):
         typer.echo(line)
+    for line in safety_lines(result.safety):
+        typer.echo(line)
     typer.echo(
-        f"wrote {files.metrics_csv}, {files.layers_csv}, {files.histogram_png} and "
-        f"{len(files.timelines)} timelines (with tracks.parquet)"
+        f"wrote {files.metrics_csv}, {files.layers_csv}, {files.safety_csv}, "
+        f"{files.histogram_png} and {len(files.timelines)} timelines (with tracks.parquet)"
     )
+
+
+def safety_lines(safety: Any) -> list[str]:
+    """One line per layer: its worst DRAC and least TTC over the drives, against the tracks."""
+    if safety is None or not len(safety):
+        return []
+    lines = ["  safety against the tracks (no ground truth in real drives):"]
+    for layer, group in safety.groupby("layer", sort=True):
+        drac, serious = float(group["max_drac_mps2"].max()), int(group["steps_drac_serious"].sum())
+        ttc = float(group["min_ttc_s"].min())
+        lines.append(
+            f"    {layer:<6} max DRAC {drac:.2f} m/s2 ({serious} steps above 3.35), least TTC "
+            f"{ttc:.1f} s"
+        )
+    return lines
 
 
 def layer_lines(layers: Any) -> list[str]:

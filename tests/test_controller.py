@@ -285,6 +285,41 @@ def test_replay_end_to_end_on_tables(tmp_path: Path) -> None:
     assert (out / "histogram.png").stat().st_size > 10_000
     assert (out / "d1" / "timeline.png").stat().st_size > 10_000
     assert any("no pedestrians.parquet" in n for n in result.notes)
+    # both proximity layers, side by side; the odometry has no pose, so no tracks: the
+    # path layer never slows the car, the paper's does for the person on the path
+    layers = pd.read_csv(out / "layers.csv")
+    pd.testing.assert_frame_equal(layers, result.layers, check_dtype=False)
+    d1 = layers[(layers["drive"] == "d1") & (layers["road_type"] == "shared")]
+    paper3 = d1[(d1["layer"] == "paper") & (d1["scale"] == 3.0)].iloc[0]
+    path = d1[d1["layer"] == "path"].iloc[0]
+    at3 = tl[tl["scale"] == 3.0]
+    assert paper3["share_proximity"] == pytest.approx((at3["binding"] == "proximity").mean())
+    assert 0.09 < paper3["share_proximity"] < 0.12  # 2 s of the person, of 20 s
+    assert path["share_proximity"] == 0.0 and np.isnan(path["scale"])
+    assert path["progress_ratio"] == pytest.approx(14.7 / 18.0)
+    assert paper3["progress_ratio"] < path["progress_ratio"]
+    np.testing.assert_allclose(tl["paper_final_kph"], tl["final_kph"])  # paper: the default
+    assert tl["path_proximity_kph"].isna().all()
+    assert pd.read_parquet(out / "d1" / "tracks.parquet").empty
+    safety = pd.read_csv(out / "safety.csv")
+    assert set(safety["reference"]) == {"tracks"} and set(safety["layer"]) == {"paper", "path"}
+
+
+def test_replay_cli_prints_both_layers(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from csc.cli import app
+
+    _drive_tables(tmp_path / "data" / "d1")
+    zones = _zones(tmp_path / "zones.geojson")
+    args = ["replay", "--data", str(tmp_path / "data"), "--segments", str(zones)]
+    args += ["--profiles", str(tmp_path / "p"), "--out", str(tmp_path / "r"), "--scale", "1"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "proximity paper k = 1" in result.stdout
+    assert "proximity path-aware" in result.stdout
+    assert "safety against the tracks" in result.stdout
+    assert (tmp_path / "r" / "layers.csv").is_file() and (tmp_path / "r" / "safety.csv").is_file()
 
 
 def test_replay_cli_errors(tmp_path: Path) -> None:

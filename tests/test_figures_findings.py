@@ -44,3 +44,30 @@ def test_sweep_pools_shared_and_semi_shared_weighted_by_steps() -> None:
 
 def _profile() -> pd.DataFrame:
     return pd.DataFrame({"density_bin": ["0-2"], "n_samples": [10], "mean_kph": [14.0]})
+
+
+def test_the_layers_pool_shared_and_semi_shared_weighted_by_time() -> None:
+    from csc.figures.findings import layers_summary
+
+    columns = ["drive", "road_type", "layer", "scale", "n_steps", "duration_s", "share_proximity",
+               "mean_diff_kph", "share_slower_2kph", "progress_ratio"]  # fmt: skip
+    layers = pd.DataFrame(
+        [
+            ("a", "shared", "paper", 1.0, 300, 30.0, 0.4, -2.0, 0.3, 0.8),
+            ("b", "semi-shared", "paper", 1.0, 100, 10.0, 0.0, 0.0, 0.1, 1.0),
+            ("a", "regular", "paper", 1.0, 900, 90.0, 1.0, -9.0, 1.0, 0.1),  # not pooled
+            ("a", "shared", "path", float("nan"), 300, 30.0, 0.1, -0.5, 0.1, 0.96),
+            ("b", "semi-shared", "path", float("nan"), 100, 10.0, 0.0, 0.0, 0.0, 1.0),
+        ],
+        columns=columns,
+    )
+    got = layers_summary(layers).set_index("layer")
+    assert got.loc["paper", "share_proximity"] == pytest.approx(0.3)
+    assert got.loc["paper", "share_slower_2kph"] == pytest.approx(0.25)
+    assert got.loc["paper", "progress_ratio"] == pytest.approx(0.85)
+    assert got.loc["path", "mean_diff_kph"] == pytest.approx(-0.375)
+    text = findings_markdown(None, sweep_summary(pd.DataFrame(columns=[
+        "drive", "road_type", "scale", "n_steps", "share_legal", "share_context",
+        "share_proximity", "mean_diff_kph"])), layers_summary(layers))  # fmt: skip
+    assert "## The two proximity layers" in text
+    assert "| paper, k = 1 | 30 |" in text and "| path-aware | 7.5 |" in text

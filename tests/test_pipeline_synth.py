@@ -136,6 +136,46 @@ def test_replay_context_tracks_the_driver_and_lower_k_is_more_conservative(
     assert mean_final[1.0] < mean_final[8.0]
 
 
+def test_tracks_follow_the_true_walkers_and_the_path_layer_holds_back_less(
+    pipeline: Pipeline, tmp_path: Path
+) -> None:
+    """On the extracted drive: tracks older than 1 s have their true person's speed within
+    0.3 m/s (median; true velocities from the synth's positions); the path-aware layer is
+    slower than the driver by > 2 kph less often than the paper's at k = 1 and lets the car
+    cover more of the driver's distance; against the truth, neither it nor the paper's
+    needs a deceleration above 3.35 m/s² to avoid anyone."""
+    from scipy.spatial import cKDTree
+
+    from csc.controller.replay import load_inputs, replay
+    from csc.controller.safety import DRAC_SERIOUS_MPS2, safety_of, truth_tracks
+    from csc.controller.timeline import track_of
+
+    config = Config()
+    inputs = load_inputs(pipeline.data, tmp_path / "no-profiles", pipeline.segments, config)
+    (drive,) = inputs.drives
+    track = track_of(drive, pipeline.segments, config, inputs.camera)
+    truth = truth_tracks(pd.read_parquet(pipeline.synth.truth_scans), drive.odometry)
+    tracks = track.tracks[track.tracks["age_s"] > 1.0]
+    assert len(tracks) > 100
+    tree = cKDTree(np.column_stack([truth["x"], truth["y"], truth["t"] * 1e3]))
+    dist, idx = tree.query(
+        np.column_stack([tracks["x"], tracks["y"], tracks["t"] * 1e3]), distance_upper_bound=1.0
+    )
+    ok = np.isfinite(dist)
+    assert ok.mean() > 0.8
+    error = np.abs(tracks["speed_mps"].to_numpy()[ok] - truth["speed_mps"].to_numpy()[idx[ok]])
+    assert np.median(error) < 0.3
+
+    result = replay(inputs, config, [1.0])
+    layers = result.layers[result.layers["road_type"] == "all"].set_index("layer")
+    assert layers.loc["path", "share_slower_2kph"] < layers.loc["paper", "share_slower_2kph"]
+    assert layers.loc["path", "progress_ratio"] > layers.loc["paper", "progress_ratio"]
+    tl = result.timelines[drive.name]
+    for layer in ("paper", "path"):
+        drac = safety_of(tl[f"{layer}_final_kph"].to_numpy(), track, truth, config).drac_mps2
+        assert drac.max() <= DRAC_SERIOUS_MPS2
+
+
 def test_figures_from_the_drive(pipeline: Pipeline, tmp_path: Path) -> None:
     from csc.figures.build import FigureDirs, build_figures
 

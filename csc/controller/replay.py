@@ -26,7 +26,8 @@ from csc.config import Config
 from csc.controller.compare import layer_comparison
 from csc.controller.context import ContextTable, context_from_profiles, paper_context
 from csc.controller.metrics import SKIP_ROADS, replay_metrics
-from csc.controller.timeline import DriveInputs, timeline, track_of
+from csc.controller.safety import safety_of
+from csc.controller.timeline import DriveInputs, Track, timeline, track_of
 from csc.errors import CscError
 from csc.profile.binning import DensityBins
 from csc.sanity import SanityCheck, keep_sane, sanity_check
@@ -87,6 +88,9 @@ class ReplayResult:
     # (csc.controller.compare: one row per drive, road type, layer and scale)
     tracks: Mapping[str, pd.DataFrame] = field(default_factory=dict)
     layers: pd.DataFrame = field(default_factory=pd.DataFrame)
+    # per drive and layer (the paper's at the first scale): DRAC and TTC against the tracks
+    # (a real drive has no ground truth; csc.controller.safety)
+    safety: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     @property
     def drives(self) -> tuple[str, ...]:
@@ -109,6 +113,7 @@ class ReplayFiles:
     context_json: Path
     timelines: tuple[Path, ...]
     layers_csv: Path | None = None
+    safety_csv: Path | None = None
 
 
 def check_scales(scales: Sequence[float]) -> tuple[float, ...]:
@@ -212,7 +217,7 @@ def replay(
     tracks = [track_of(drive, inputs.segments, config, camera) for drive in inputs.drives]
     visited = set().union(*(set(np.unique(tr.road_type)) for tr in tracks)) - set(SKIP_ROADS)
     context = context_table(inputs.profiles, visited, config)
-    timelines, metrics, layers = {}, [], []
+    timelines, metrics, layers, safety = {}, [], [], []
     step_s = config.controller.step_s
     for drive, track in zip(inputs.drives, tracks, strict=True):
         progress(drive.name)
@@ -220,6 +225,7 @@ def replay(
         timelines[drive.name] = tl
         metrics.append(replay_metrics(tl, drive.name, step_s))
         layers.append(layer_comparison(tl, drive.name, step_s))
+        safety.append(safety_against_tracks(tl, track, drive.name, config))
     return ReplayResult(
         scales=ks,
         timelines=timelines,
@@ -228,7 +234,39 @@ def replay(
         notes=inputs.notes,
         tracks={d.name: tr.tracks for d, tr in zip(inputs.drives, tracks, strict=True)},
         layers=pd.concat(layers, ignore_index=True),
+        safety=pd.concat(safety, ignore_index=True),
     )
+
+
+SAFETY_COLUMNS = (
+    "drive",
+    "layer",
+    "scale",
+    "reference",
+    "max_drac_mps2",
+    "steps_drac_serious",
+    "min_ttc_s",
+    "steps_in_path",
+)
+
+
+def safety_against_tracks(
+    timeline: pd.DataFrame, track: Track, drive: str, config: Config
+) -> pd.DataFrame:
+    """Each computed layer's safety on DRIVE (the paper's at the timeline's first scale),
+    with the drive's own tracks in place of the truth it does not have."""
+    rows = []
+    first = timeline[timeline["scale"] == timeline["scale"].iloc[0]] if len(timeline) else timeline
+    for layer in ("paper", "path"):
+        final = first[f"{layer}_final_kph"].to_numpy(np.float64)
+        if not np.isfinite(final).any():
+            continue  # not computed ([controller] both_layers = false)
+        summary = safety_of(final, track, track.tracks, config).summary()
+        scale = float(first["scale"].iloc[0]) if layer == "paper" else np.nan
+        rows.append(
+            {"drive": drive, "layer": layer, "scale": scale, "reference": "tracks", **summary}
+        )
+    return pd.DataFrame(rows, columns=list(SAFETY_COLUMNS))
 
 
 def write_replay(result: ReplayResult, out_dir: Path) -> ReplayFiles:
@@ -244,8 +282,9 @@ def write_replay(result: ReplayResult, out_dir: Path) -> ReplayFiles:
         save(timeline_figure(tl, name), out_dir / name / "timeline.png")
     metrics_csv = write_csv(out_dir / "metrics.csv", result.metrics)
     layers_csv = write_csv(out_dir / "layers.csv", result.layers)
+    safety_csv = write_csv(out_dir / "safety.csv", result.safety)
     all_tl = pd.concat(list(result.timelines.values()), ignore_index=True)
     hist = save(histogram_figure(all_tl, result.scales), out_dir / "histogram.png")
     sources = json.dumps(dict(result.context_sources), indent=2) + "\n"
     context_json = write_text(out_dir / "context.json", sources)
-    return ReplayFiles(metrics_csv, hist, context_json, tuple(paths), layers_csv)
+    return ReplayFiles(metrics_csv, hist, context_json, tuple(paths), layers_csv, safety_csv)
