@@ -32,7 +32,10 @@ k = 1, 2, 3, 5, 8. Then it holds each stage against the synth's ground truth:
    (no fused match within 1 m of the true position), `failed sanity check`, `off the path /
    beyond max range` (matched, but no proximity speed), `proximity defined, not below
    context`;
-6. the **timings** of each stage.
+6. the **timings** of each stage;
+7. and 8. (issue 30, `bench.pathlayer`): the tracks against the truth, and the paper's and
+   the path-aware proximity layers side by side: conservatism, safety against the truth,
+   braking events answered.
 
 Printed as plain tables and a final targets block; written to `.bench/validity/`:
 `summary.json` and `profile.csv`, `binding.csv`, `detect2d.csv`, `pedestrians3d.csv`,
