@@ -19,11 +19,8 @@ from csc.config import TrackingConfig
 from csc.track.tracker import (
     _DTYPES,
     TRACK_COLUMNS,
-    _column,
     empty_tracks,
-    merge_close,
-    pose_at,
-    to_odometry_frame,
+    scan_detections,
 )
 
 F64 = npt.NDArray[np.float64]
@@ -268,19 +265,9 @@ def track_pedestrians(
     order). x, y, vx_mps, vy_mps are in the odometry frame: the posterior where the track
     was measured, else the prediction.
     """
-    points = to_odometry_frame(pedestrians, odometry)
-    t_det, xy = merge_close(
-        _column(points, "t"), points[["x", "y"]].to_numpy(dtype=np.float64), config.merge_m
-    )
-    scans = t_det
-    if scan_times_s is not None:
-        extra = np.asarray(scan_times_s, dtype=np.float64).ravel()
-        scans = np.concatenate((scans, extra[pose_at(odometry, extra)[3]]))
-    scans = np.unique(scans)
+    scans, starts, ends, xy = scan_detections(pedestrians, odometry, config, scan_times_s)
     if scans.size == 0:
         return empty_tracks()
-    starts = np.searchsorted(t_det, scans, side="left")
-    ends = np.searchsorted(t_det, scans, side="right")
 
     tracks, next_id, t_prev = Tracks.empty(), 0, float(scans[0])
     out: list[dict[str, npt.NDArray[np.generic]]] = []

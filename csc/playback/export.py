@@ -180,6 +180,16 @@ def image_annotations(view: DriveView) -> Iterator[tuple[int, ImageAnnotations]]
         yield ns(float(receive[i])), msg
 
 
+def _replacing_update(t_s: float) -> tuple[SceneUpdate, int]:
+    """A SceneUpdate at T_S that first deletes every entity shown before, and its stamp (ns)."""
+    msg = SceneUpdate()
+    stamp = ns(t_s)
+    gone = msg.deletions.add()
+    gone.timestamp.FromNanoseconds(stamp)
+    gone.type = SceneEntityDeletion.ALL
+    return msg, stamp
+
+
 def pedestrian_updates(
     view: DriveView, lidar_to_base: F64 | None, lidar_frame: str
 ) -> Iterator[tuple[int, SceneUpdate]]:
@@ -192,11 +202,7 @@ def pedestrian_updates(
     t_scan = _column(scans, "t")
     receive = _column(scans, "t_receive") if "t_receive" in scans else t_scan
     for t, t_receive in zip(t_scan.tolist(), receive.tolist(), strict=True):
-        msg = SceneUpdate()
-        stamp = ns(t)
-        gone = msg.deletions.add()
-        gone.timestamp.FromNanoseconds(stamp)
-        gone.type = SceneEntityDeletion.ALL
+        msg, stamp = _replacing_update(t)
         rows = by_scan.get(t)
         if rows is not None:
             base = rows[["x", "y", "z"]].to_numpy(np.float64)
@@ -263,11 +269,7 @@ def track_updates(view: DriveView) -> Iterator[tuple[int, SceneUpdate]]:
     for t, t_receive, pose in zip(
         t_scan.tolist(), receive.tolist(), poses_at(view.odometry, t_scan), strict=True
     ):
-        msg = SceneUpdate()
-        stamp = ns(t)
-        gone = msg.deletions.add()
-        gone.timestamp.FromNanoseconds(stamp)
-        gone.type = SceneEntityDeletion.ALL
+        msg, stamp = _replacing_update(t)
         rows = by_scan.get(t)
         if rows is not None and pose is not None:
             xy, v = tracks_in_vehicle_frame(rows, t, pose)

@@ -268,6 +268,31 @@ def empty_tracks() -> pd.DataFrame:
     return pd.DataFrame({c: np.zeros(0, dtype=_DTYPES[c]) for c in TRACK_COLUMNS})
 
 
+def scan_detections(
+    pedestrians: pd.DataFrame,
+    odometry: pd.DataFrame,
+    config: TrackingConfig,
+    scan_times_s: npt.ArrayLike | None,
+) -> tuple[F64, npt.NDArray[np.intp], npt.NDArray[np.intp], F64]:
+    """The scans to track over and their detections: (scan times, each scan's first and
+    end row in XY, XY (m, 2) the merged detections in the odometry frame, in time order).
+
+    A scan is a time of the pedestrians table, or of SCAN_TIMES_S (scans with or without
+    matches), with a pose."""
+    points = to_odometry_frame(pedestrians, odometry)
+    t_det, xy = merge_close(
+        _column(points, "t"), points[["x", "y"]].to_numpy(dtype=np.float64), config.merge_m
+    )
+    scans = t_det
+    if scan_times_s is not None:
+        extra = np.asarray(scan_times_s, dtype=np.float64).ravel()
+        scans = np.concatenate((scans, extra[pose_at(odometry, extra)[3]]))
+    scans = np.unique(scans)
+    starts = np.searchsorted(t_det, scans, side="left").astype(np.intp)
+    ends = np.searchsorted(t_det, scans, side="right").astype(np.intp)
+    return scans, starts, ends, xy
+
+
 def track_pedestrians(
     pedestrians: pd.DataFrame,
     odometry: pd.DataFrame,
@@ -282,20 +307,9 @@ def track_pedestrians(
     order). x, y, vx_mps, vy_mps are in the odometry frame: the posterior where the track
     was measured, else the prediction.
     """
-    points = to_odometry_frame(pedestrians, odometry)
-    t_det, xy = merge_close(
-        _column(points, "t"), points[["x", "y"]].to_numpy(dtype=np.float64), config.merge_m
-    )
-    scans = t_det
-    if scan_times_s is not None:
-        extra = np.asarray(scan_times_s, dtype=np.float64).ravel()
-        scans = np.concatenate((scans, extra[pose_at(odometry, extra)[3]]))
-    scans = np.unique(scans)
+    scans, starts, ends, xy = scan_detections(pedestrians, odometry, config, scan_times_s)
     if scans.size == 0:
         return empty_tracks()
-    starts = np.searchsorted(t_det, scans, side="left")
-    ends = np.searchsorted(t_det, scans, side="right")
-
     tracks: list[Track] = []
     next_id, t_prev = 0, float(scans[0])
     rows: list[tuple[float, ...]] = []
