@@ -47,7 +47,7 @@ from csc.bags.records import (
     TransformRecord,
 )
 from csc.bags.writer import BagWriter, H264Writer, bag_path
-from csc.config import Config
+from csc.config import Config, DetectorConfig
 from csc.extract.scans import FrameBoxes
 
 CACHE = Path(__file__).resolve().parent.parent / ".bench"
@@ -277,7 +277,7 @@ def _write(spec: RealisticSpec, clip: Path) -> int:
 
 # -- the benchmark ------------------------------------------------------------------------
 TARGET_RTF, TARGET_OF_BOUND, TARGET_PEAK_MB = 3.0, 1.2, 1.5 * 1024
-CAMERA_HZ = 5.0
+CAMERA_HZ = DetectorConfig().camera_hz  # the default a user gets
 
 
 @dataclass(frozen=True)
@@ -402,7 +402,6 @@ def time_detector(frames: list[U8], input_size: int, device: str, threads: int) 
     """Seconds per frame of YOLOv3-tiny (csc's detector, batch 8) on FRAMES."""
     import torch  # noqa: PLC0415
 
-    from csc.config import DetectorConfig  # noqa: PLC0415
     from csc.detect import load_detector  # noqa: PLC0415
 
     torch.set_num_threads(threads)
@@ -620,7 +619,16 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--video-hz", type=float, default=30.0, help="front video rate (30)")
     parser.add_argument("--video-mbps", type=float, default=8.0, help="video bit rate (8)")
     parser.add_argument(
-        "--input-size", type=int, default=416, help="detector input (default 416; csc's is 608)"
+        "--input-size",
+        type=int,
+        default=DetectorConfig().input_size,
+        help="detector input of the headline (default: csc's default, 608)",
+    )
+    parser.add_argument(
+        "--second-size",
+        type=int,
+        default=416,
+        help="detector input of a second, one-round row (default 416; 0: none)",
     )
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     parser.add_argument(
@@ -643,8 +651,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
     spec = RealisticSpec(args.minutes, args.width, args.height, args.video_hz, args.video_mbps)
     start = time.perf_counter()
-    print("csc extract at the car's data rates (issue 17)")
+    print(f"csc extract at the car's data rates, the defaults: {args.input_size} px (issue 17)")
     measure(spec, args.input_size, args.device, args.sample, args.rounds)
+    if args.second_size and args.second_size != args.input_size:
+        print(f"\nsecond row: the detector at {args.second_size} px, one round")
+        measure(spec, args.second_size, args.device, args.sample, 1)
     print(f"\nbenchmark wall time {time.perf_counter() - start:.1f} s")
     return 0
 
