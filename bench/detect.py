@@ -2,14 +2,17 @@
 
 What it measures, and why:
 
-* Throughput. YOLOv3-tiny (the fetched COCO weights) at 416 px on 2 threads
+* Throughput. YOLOv3-tiny (the fetched COCO weights) at csc's default input (608 px;
+  `--input-size 416` for the earlier figures) on 2 threads
   (`torch.set_num_threads(2)`, `cv2.setNumThreads(2)`), over real photos (bus.jpg,
   person.jpg, cycled). Each engine does the whole job from BGR frames to person boxes:
   OpenCV = `blobFromImages` + `forward` + person scores + `NMSBoxes`; csc =
-  `Detector.detect` (resize, network, decoding, NMS). Batch 1 and batch 8; csc in fp32
-  and in bf16. Passes are interleaved, best of `--runs`. The ratio csc / OpenCV is the
-  figure of merit; the target (issue 17) is >= 2 for fp32 at both batches (bf16, on AMX,
-  is shown without a target).
+  `Detector.detect` (resize, network, decoding, NMS). Batch 1 and batch 8; csc in fp32,
+  and in bf16 where the CPU has native bf16 (`--bf16` forces it elsewhere: it is emulated
+  there, ten times slower). Passes are interleaved, best of `--runs`. The ratio csc /
+  OpenCV is the figure of merit; the target (issue 29) for fp32 at both batches is >= 2
+  on a CPU with AVX-512 (or AMX) and >= 1.5 on an AVX2-only one (bf16 is shown without
+  a target).
 * Full YOLOv3 (the paper's detector; `yolov3.cfg` with random Darknet weights, heads
   biased to "nothing here" as a trained network's are almost everywhere; written
   once into `.bench/`: the network's timing does not depend on the values) at 416 and 608, fp32,
@@ -41,17 +44,17 @@ from numpy.typing import NDArray
 from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import Detections, Detector, load_detector
+from csc.detect.capability import cpu_info, native_bf16
 from csc.detect.cfg import DarknetCfg, YoloSpec, parse_cfg
 from csc.detect.decode import iou_matrix
 from csc.detect.preprocess import read_image
 from csc.detect.weights import DarknetWeights, random_weights, write_weights
 
-TARGET_TINY_FP32 = 2.0  # YOLOv3-tiny fp32, batch 1 and 8 (bf16 is shown, untargeted)
+TARGET_TINY_FP32 = {True: 2.0, False: 1.5}  # YOLOv3-tiny fp32 by "has AVX-512": issue 29
 TARGET_YOLOV3 = 1.5  # full YOLOv3 fp32 at 416 and 608
 CACHE = Path(__file__).resolve().parent.parent / ".bench"
 THREADS = 2
 PHOTOS = tuple(n for n in ("bus.jpg", "person.jpg") if is_fetched(n))  # person.jpg: optional
-INPUT_PX = 416  # the size the earlier figures were measured at; 608 is the default now
 U8 = NDArray[np.uint8]
 Engine = Callable[[Sequence[U8]], list[Detections]]
 
@@ -166,32 +169,49 @@ def machine_line(device: str) -> str:
 
 
 def build_engines(
-    batch: int, device: str, *, eager: bool
+    batch: int, device: str, *, eager: bool, input_px: int, bf16: bool
 ) -> tuple[dict[str, Engine], dict[str, Detector]]:
-    base = DetectorConfig(batch_size=batch, device=device, input_size=INPUT_PX)
-    bf16 = DetectorConfig(batch_size=batch, device=device, bf16="force", input_size=INPUT_PX)
-    ours = {"csc fp32": load_detector(base), "csc bf16": load_detector(bf16)}
+    base = DetectorConfig(batch_size=batch, device=device, input_size=input_px)
+    half = DetectorConfig(batch_size=batch, device=device, bf16="force", input_size=input_px)
+    ours = {"csc fp32": load_detector(base)}
+    if bf16:
+        ours["csc bf16"] = load_detector(half)
     if eager:  # plain torch convs, without oneDNN's packed, fused kernels
         ours["csc fp32 eager"] = load_detector(base, pack=False)
-        ours["csc bf16 eager"] = load_detector(bf16, pack=False)
+        if bf16:
+            ours["csc bf16 eager"] = load_detector(half, pack=False)
     engines: dict[str, Engine] = {"OpenCV 4 DNN": OpenCvDetector(base).detect}
     engines.update({name: det.detect for name, det in ours.items()})
     return engines, ours
 
 
-def run(n_frames: int, runs: int, device: str, *, eager: bool = False) -> list[Row]:
+def run(
+    n_frames: int,
+    runs: int,
+    device: str,
+    *,
+    eager: bool = False,
+    input_px: int = 608,
+    bf16: bool | None = None,
+) -> list[Row]:
+    """YOLOv3-tiny against OpenCV; BF16 None: where the CPU has native bf16 (or on CUDA)."""
     photos = [read_image(asset_path(name)) for name in PHOTOS]
     frames = [photos[i % len(photos)] for i in range(n_frames)]
+    cpu = cpu_info()
+    with_bf16 = (device == "cuda" or native_bf16(cpu)) if bf16 is None else bf16
     print("csc detector benchmark (issue 4: YOLOv3 in torch vs OpenCV 4 DNN)")
-    print(f"machine  {machine_line(device)}")
+    print(f"machine  {machine_line(device)}; {cpu.vector_flags()}")
     print(
-        f"yolov3-tiny COCO weights, input {INPUT_PX}, {THREADS} threads, {n_frames} frames "
+        f"yolov3-tiny COCO weights, input {input_px}, {THREADS} threads, {n_frames} frames "
         f"({', '.join(PHOTOS)} cycled), best of {runs}, csc on {device}"
     )
+    if not with_bf16:
+        print("  bf16 not timed: this CPU has no native bf16 (--bf16 times it emulated)")
+    target = TARGET_TINY_FP32["avx512f" in cpu.flags or device == "cuda"]
     rows: list[Row] = []
     agree: dict[str, list[str]] = {}
     for batch in (1, 8):
-        engines, ours = build_engines(batch, device, eager=eager)
+        engines, ours = build_engines(batch, device, eager=eager, input_px=input_px, bf16=with_bf16)
         best = time_engines(engines, frames, runs)
         rows += [Row(name, batch, seconds, n_frames) for name, seconds in best.items()]
         if batch == 1:
@@ -201,7 +221,7 @@ def run(n_frames: int, runs: int, device: str, *, eager: bool = False) -> list[R
                     f"{photo} {agreement(o, r)}"
                     for photo, o, r in zip(PHOTOS, det.detect(photos), ref, strict=True)
                 ]
-    print_table(rows, targets={"csc fp32": TARGET_TINY_FP32})
+    print_table(rows, targets={"csc fp32": target})
     print("\npersons at score >= 0.25, csc vs OpenCV")
     for name, lines in agree.items():
         print(f"  {name:<14} " + "; ".join(lines))
@@ -298,6 +318,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--eager", action="store_true", help="also time plain torch convs (no oneDNN packing)"
     )
+    parser.add_argument(
+        "--input-size",
+        type=int,
+        default=DetectorConfig().input_size,
+        help="YOLOv3-tiny's input (default csc's, 608)",
+    )
+    parser.add_argument(
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="time bf16 (default: where the CPU has native bf16)",
+    )
     return parser.parse_args(argv)
 
 
@@ -310,7 +342,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cv2.setNumThreads(THREADS)
     frames, runs = (8, 1) if args.quick else (args.frames, args.runs)
     start = time.perf_counter()
-    run(frames, runs, args.device, eager=args.eager)
+    run(frames, runs, args.device, eager=args.eager, input_px=args.input_size, bf16=args.bf16)
     if not args.no_yolov3:
         run_yolov3(2 if args.quick else args.yolov3_frames, min(runs, 3), args.device)
     print(f"\nbenchmark wall time {time.perf_counter() - start:.1f} s")
