@@ -22,13 +22,18 @@ drive's own future route (csc.controller.route):
    holds the driver's reaction), covers the person's place along the path during another
    (its body from `rear_offset_m` behind base_link to `front_offset_m` ahead, plus the
    person radius). They conflict when the two intervals, the second widened by
-   `time_margin_s`, overlap. A conflict holds for `hold_s` after it was last seen
-   (hysteresis), at the place along the route where it began.
-3. **Speed.** In conflict: the braking law of the paper's layer (csc.controller.proximity)
-   to the point along the path where the conflict starts. Not in conflict but beside the
-   corridor by less than `lateral_margin_m`, ahead within `max_range_m`: a lateral
-   slow-down from `slow_min_kph` at the corridor's edge to `slow_max_kph` at the margin,
-   as `obstacle_slow_down` interpolates. Otherwise the person does not slow the car.
+   `time_margin_s`, overlap, and the person's place then is ahead of the front bumper
+   (braking cannot avoid someone stepping into the car's side). A conflict predicted from
+   a velocity holds for `hold_s` after it was last seen (hysteresis), at the place along
+   the route where it began.
+3. **Speed.** In conflict: the higher of the braking law of the paper's layer
+   (csc.controller.proximity) to the point along the path where the conflict starts, and
+   the speed at which the car reaches that point only after the person has left the
+   corridor (plus `time_margin_s`; none if they stay in it). Not in conflict but beside
+   the car's side by less than `lateral_margin_m`, ahead of its bumper within
+   `max_range_m`: a lateral slow-down from `slow_min_kph` at the car's side to
+   `slow_max_kph` at the margin, as `obstacle_slow_down` interpolates. Otherwise the
+   person does not slow the car.
 
 Everything is vectorised over (step, track) pairs; the one loop is over the intervals'
 bounds, not over people or steps.
