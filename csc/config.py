@@ -520,7 +520,7 @@ class PathConfig:
     )
     lateral_margin_m: float = _key(
         1.0,
-        "a person beside the corridor by less than this, not in conflict, slows the car "
+        "a person less than this beside the car's side, ahead, not in conflict, slows the car "
         "(as Autoware's obstacle_slow_down does)",
         _non_negative,
     )
