@@ -872,7 +872,7 @@ def layer_runs(
         if true_boxes:
             matches, _ = true_box_run(d, config, timings)
             drive = dataclasses.replace(
-                drive, pedestrians=matches[["t", "x", "y"]].reset_index(drop=True), tracks=None
+                drive, pedestrians=matches[["t", "x", "y"]].reset_index(drop=True)
             )
         track = (
             track_of(drive, rep.segments, config, config.topics.front_camera)

@@ -87,31 +87,23 @@ class People:
     known: Bool
 
     @classmethod
-    def at_steps(
-        cls, tracks: pd.DataFrame, t_steps: F64, *, hold_s: float, min_age_s: float
+    def of_rows(
+        cls,
+        tracks: pd.DataFrame,
+        t_steps: F64,
+        step: Idx,
+        rows: Idx,
+        *,
+        min_age_s: float,
     ) -> People:
-        """Each step's live tracks: those of the latest track scan within HOLD_S before it."""
-        if tracks.empty or t_steps.size == 0:
-            e = np.empty(0)
-            return cls(
-                np.empty(0, np.intp), np.empty(0, np.int64), e, e, e, e, e, np.empty(0, bool)
-            )
-        t_rows = tracks["t"].to_numpy(np.float64)
-        order = np.argsort(t_rows, kind="stable")
-        scan_t, first, count = np.unique(t_rows[order], return_index=True, return_counts=True)
-        j = np.searchsorted(scan_t, t_steps, side="right") - 1
-        ok = (j >= 0) & (t_steps - scan_t[np.clip(j, 0, None)] <= hold_s)
-        steps = np.flatnonzero(ok)
-        n = count[j[steps]]
-        step_of_row = np.repeat(steps, n)
-        offsets = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
-        rows = order[np.repeat(first[j[steps]], n) + offsets]
+        """The track ROWS seen at each STEP (the (step, row) pairs of
+        csc.controller.timeline.pedestrians_per_step), carried to the steps' times."""
         col = {c: tracks[c].to_numpy()[rows] for c in tracks.columns}
-        dt = t_steps[step_of_row] - col["t"].astype(np.float64)
+        dt = t_steps[step] - col["t"].astype(np.float64)
         vx, vy = col["vx_mps"].astype(np.float64), col["vy_mps"].astype(np.float64)
         known = col["confirmed"].astype(bool) & (col["age_s"].astype(np.float64) >= min_age_s)
         return cls(
-            step_of_row.astype(np.intp),
+            step.astype(np.intp),
             col["track_id"].astype(np.int64),
             col["x"].astype(np.float64) + vx * dt,
             col["y"].astype(np.float64) + vy * dt,

@@ -32,7 +32,7 @@ import pandas as pd
 from csc.config import Config
 from csc.controller.conflict import Car, Judged, People, judge
 from csc.controller.proximity import SpeedLaw
-from csc.controller.timeline import SCAN_HOLD_S, Track
+from csc.controller.timeline import Track, pedestrians_per_step
 from csc.track import TRACK_COLUMNS, to_odometry_frame
 from csc.units import MPS_TO_KPH
 
@@ -137,7 +137,8 @@ def _plain_judge(
         static_speed_mps=0.0,
         min_ego_speed_mps=1e-6,  # a stopped car is in nobody's way
     )
-    people = People.at_steps(people_tracks, track.t, hold_s=SCAN_HOLD_S, min_age_s=0.0)
+    step, rows = pedestrians_per_step(people_tracks, track.t)
+    people = People.of_rows(people_tracks, track.t, step, rows, min_age_s=0.0)
     v = np.nan_to_num(speed_kph, nan=0.0) / MPS_TO_KPH
     car = Car(
         step_s=cfg.step_s,

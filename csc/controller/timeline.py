@@ -76,8 +76,6 @@ class DriveInputs:
     pedestrians: pd.DataFrame  # t, x, y (vehicle frame), sanity-checked; may be empty
     # the lidar scans' times (scans with and without a match), None: unknown
     scan_times: F64 | None = None
-    # the 3D pedestrians tracked over scans (csc.track), None: tracked from `pedestrians`
-    tracks: pd.DataFrame | None = None
 
 
 @dataclass(frozen=True)
@@ -180,7 +178,7 @@ def track_of(drive: DriveInputs, segments: Segments | None, config: Config, came
     y = peds["y"].to_numpy(np.float64)[rows] if rows.size else np.empty(0)
     s, d = along_path(x, y, curvature[step], cfg.half_width_m)
     if uses_path_layer(cfg):
-        tracks = drive.tracks if drive.tracks is not None else tracks_of(drive, odo, config)
+        tracks = tracks_of(drive, odo, config)
         paths, arc = planned_paths(odo, t, curvature, config)
     else:  # the paper's layer alone: no tracks, no planned paths
         tracks, paths, arc = empty_tracks(), Paths.none(t.size), np.zeros(t.size)
@@ -261,8 +259,9 @@ def path_layer_kph(track: Track, judged_kph: F64, config: Config) -> F64:
     """The path-aware proximity speed at every step (NaN: nobody slows the car), with the
     car's times along the path from JUDGED_KPH (the speed the other layers allow)."""
     cfg = config.controller
-    people = People.at_steps(
-        track.tracks, track.t, hold_s=SCAN_HOLD_S, min_age_s=config.path.min_track_age_s
+    step, rows = pedestrians_per_step(track.tracks, track.t)
+    people = People.of_rows(
+        track.tracks, track.t, step, rows, min_age_s=config.path.min_track_age_s
     )
     car = Car(
         step_s=cfg.step_s,
