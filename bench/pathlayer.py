@@ -32,6 +32,7 @@ from scipy.spatial import cKDTree
 
 from csc.config import Config
 from csc.controller.compare import layer_comparison, pooled
+from csc.controller.events import in_path_events
 from csc.controller.safety import DRAC_SERIOUS_MPS2, safety_of, truth_tracks
 from csc.controller.timeline import DriveInputs, Track, timeline, track_of
 
@@ -190,20 +191,11 @@ def layer_rows(
 def in_the_path(
     events: pd.DataFrame, run: LayerRun, timeline: pd.DataFrame, config: Config
 ) -> npt.NDArray[np.bool_]:
-    """Per braking event, whether its person is in the car's path during its first second,
-    as csc.controller.safety asks it: the truth's positions and velocities, no margins, and
-    the car at the speed it would drive without slowing for anyone (the lower of the legal
-    and context speeds; the driver's own speed already holds its braking)."""
-    from csc.controller.safety import in_path_steps  # noqa: PLC0415
-
+    """Per braking event, whether its person is in the car's path during its first second
+    (csc.controller.events.in_path_events, the truth's positions and velocities)."""
     legal, context = (timeline[c].to_numpy(np.float64) for c in ("legal_kph", "context_kph"))
     unslowed = np.where(np.isfinite(context), np.minimum(legal, context), legal)
-    steps = in_path_steps(unslowed, run.track, run.truth, config)
-    out = []
-    for start, pid in zip(events["t_start"], events["person_id"], strict=True):
-        sel = (steps.t_s >= start) & (steps.t_s <= start + 1.0) & (steps.person_id == pid)
-        out.append(bool(sel.any()))
-    return np.asarray(out, dtype=bool)
+    return in_path_events(events, run.track, run.truth, unslowed, config)
 
 
 def interpolate_paper_at(table: pd.DataFrame, progress: float, column: str) -> float:

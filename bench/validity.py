@@ -65,6 +65,12 @@ import pandas as pd
 
 from bench.pedestrians import Truth, fuse_true_boxes, print_table, sane_only, score, truth_rows
 from csc.config import Config, ControllerConfig, ProfileConfig
+from csc.controller.events import (
+    RESPONSE_S,
+    answered,
+    slows_below,
+    truth_braking_events,
+)
 from csc.controller.metrics import replay_metrics
 from csc.detect.decode import iou_matrix
 from csc.figures.findings import SHARED_ROADS, profile_against_paper, sweep_summary
@@ -79,8 +85,6 @@ RANGE_2D_M = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0)  # the table's bins
 JUDGED_2D_M = (5.0, 25.0)  # the target's range
 IOU_MATCH = 0.5
 WITHIN_M = 15.0  # bench.pedestrians.WITHIN_M
-MERGE_S = 1.0  # braking runs closer than this are one event
-RESPONSE_S = 1.0  # the proximity layer must respond within this of an event's start
 MATCH_M = 1.0  # a 3D match this close to a person's true position is theirs
 SCAN_SAME_S = 1e-3
 DRIVE_T_OFFSET_S = 1e6  # drives share the synth's clock: shifted apart when scored together
@@ -241,74 +245,22 @@ def shifted(tables: Sequence[pd.DataFrame], column: str = "t") -> pd.DataFrame:
 
 
 # -- 5. braking events -----------------------------------------------------------------------
-def braking_events(
-    frames: pd.DataFrame, merge_s: float = MERGE_S, *, person_binds: bool = True
-) -> pd.DataFrame:
-    """The driver's braking-for-a-person events of one drive's truth FRAMES.
-
-    A braking frame: `gap_person_id >= 0` and `person_limit_kph < target_kph` (the person
-    caps the command below the table); with PERSON_BINDS, also `person_limit_kph <=
-    feature_limit_kph` where that column exists (the person, not a turn or bump ahead, is
-    the lower cap). An event is a maximal run of braking frames, runs separated by less than
-    MERGE_S merged. Columns: `t_start`, `t_end` (first and last braking frame), `person_id`
-    and `road_type` at the start, `min_person_limit_kph`, `n_frames` (braking frames).
-    """
-    f = frames.sort_values("t", kind="stable").reset_index(drop=True)
-    brake = (f["person_limit_kph"] < f["target_kph"]) & (f["gap_person_id"] >= 0)
-    if person_binds and "feature_limit_kph" in f:
-        brake &= f["person_limit_kph"] <= f["feature_limit_kph"]
-    edges = np.diff(np.concatenate(([0], brake.to_numpy(np.int8), [0])))
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # [start, end)
-    t = f["t"].to_numpy(np.float64)
-    runs: list[list[int]] = []
-    for a, b in zip(starts, ends, strict=True):  # one iteration per run
-        if runs and t[a] - t[runs[-1][1] - 1] < merge_s:
-            runs[-1][1] = int(b)
-        else:
-            runs.append([int(a), int(b)])
-    limit = f["person_limit_kph"].to_numpy(np.float64)
-    rows = [
-        {
-            "t_start": t[a],
-            "t_end": t[b - 1],
-            "person_id": int(f["gap_person_id"].iloc[a]),
-            "road_type": str(f["road_type"].iloc[a]),
-            "min_person_limit_kph": float(limit[a:b][brake.to_numpy()[a:b]].min()),
-            "n_frames": int(brake.iloc[a:b].sum()),
-        }
-        for a, b in runs
-    ]
-    columns = ["t_start", "t_end", "person_id", "road_type", "min_person_limit_kph", "n_frames"]
-    return pd.DataFrame(rows, columns=columns)
-
-
-def any_in_window(t: F64, flag: Bool, starts: F64, within_s: float) -> Bool:
-    """Per start, whether FLAG holds at some T in [start, start + WITHIN_S] (T sorted)."""
-    cum = np.concatenate(([0], np.cumsum(np.asarray(flag, dtype=np.int64))))
-    lo = np.searchsorted(t, starts, side="left")
-    hi = np.searchsorted(t, starts + within_s, side="right")
-    return np.asarray(cum[hi] - cum[lo] > 0, dtype=bool)
+braking_events = truth_braking_events
 
 
 def proximity_below(timeline: pd.DataFrame) -> Bool:
     """Per step of one scale's TIMELINE: proximity defined and below the context speed
     (below the legal limit where the context is undefined)."""
-    prox = timeline["proximity_kph"].to_numpy(np.float64)
-    context = timeline["context_kph"].to_numpy(np.float64)
-    ref = np.where(np.isfinite(context), context, timeline["legal_kph"].to_numpy(np.float64))
-    return np.asarray(np.isfinite(prox) & (prox < ref), dtype=bool)
+    cols = ("proximity_kph", "context_kph", "legal_kph")
+    return slows_below(*(timeline[c].to_numpy(np.float64) for c in cols))
 
 
 def responds(events: pd.DataFrame, timeline: pd.DataFrame, within_s: float = RESPONSE_S) -> Bool:
     """Per event, whether the proximity layer responds (`proximity_below`) within WITHIN_S
     of its start; TIMELINE is one drive's, at one scale."""
     tl = timeline.sort_values("t", kind="stable")
-    return any_in_window(
-        tl["t"].to_numpy(np.float64),
-        proximity_below(tl),
-        events["t_start"].to_numpy(np.float64),
-        within_s,
-    )
+    t = tl["t"].to_numpy(np.float64)
+    return answered(events, t, proximity_below(tl), within_s=within_s)
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,10 @@ def _bf16_choice(value: bool | str) -> str | None:
     return None if isinstance(value, bool) or value == "force" else 'must be true, false or "force"'
 
 
+def _power_of_two(value: int) -> str | None:
+    return None if value > 0 and value & (value - 1) == 0 else "must be a power of 2"
+
+
 def _multiple_of_32(value: int) -> str | None:
     return None if value > 0 and value % 32 == 0 else "must be a positive multiple of 32"
 
@@ -536,6 +540,87 @@ class PathConfig:
 
 
 @dataclass(frozen=True)
+class RoadConfig:
+    """One road type's own controller settings (what `csc tune` writes); a key left unset
+    takes the `[controller]` or `[path]` value."""
+
+    scale: float | None = _key(
+        None, "the paper layer's k on this road type, for every run of a --scale sweep", _positive
+    )
+    lateral_margin_m: float | None = _key(
+        None, "the path layer's lateral slow-down reach on this road type", _non_negative
+    )
+    time_margin_s: float | None = _key(
+        None, "the path layer's conflict margin in time on this road type", _non_negative
+    )
+
+
+@dataclass(frozen=True)
+class RoadsConfig:
+    """Settings per road type, `[roads.shared]`, `[roads.semi-shared]`, `[roads.regular]`
+    (csc tune's tuned.toml sets them)."""
+
+    shared: RoadConfig = field(default_factory=RoadConfig, metadata={"doc": "shared space"})
+    semi_shared: RoadConfig = field(
+        default_factory=RoadConfig, metadata={"doc": "semi-shared road", "toml": "semi-shared"}
+    )
+    regular: RoadConfig = field(default_factory=RoadConfig, metadata={"doc": "regular road"})
+
+    def of(self, road_type: str) -> RoadConfig:
+        """ROAD_TYPE's settings (all unset for a road type without a table)."""
+        for f in dataclasses.fields(self):
+            if f.metadata.get("toml", f.name) == road_type:
+                value: RoadConfig = getattr(self, f.name)
+                return value
+        return RoadConfig()
+
+    def named(self) -> dict[str, RoadConfig]:
+        """Every road type's settings by its name in the segments file."""
+        return {
+            f.metadata.get("toml", f.name): getattr(self, f.name) for f in dataclasses.fields(self)
+        }
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """`csc tune`: the search space, the safety limits and the minimum data per road type."""
+
+    k_min: float = _key(0.5, "the smallest lateral scaling factor k searched", _positive)
+    k_max: float = _key(16.0, "the largest k searched", _positive)
+    k_points: int = _key(25, "k's log-spaced grid, refined by bounded Brent per fold", _positive)
+    lateral_margin_max_m: float = _key(
+        3.0, "the path layer's lateral_margin_m is searched in [0, this]", _non_negative
+    )
+    time_margin_max_s: float = _key(
+        2.0, "the path layer's time_margin_s is searched in [0, this]", _non_negative
+    )
+    path_points: int = _key(
+        32, "points of the path layer's Sobol design (plus the defaults)", _power_of_two
+    )
+    min_seconds: float = _key(
+        20.0,
+        "a road type with less time with pedestrians in view (over the drives fitted) is "
+        "skipped, not fitted",
+        _positive,
+    )
+    drac_limit_mps2: float = _key(
+        3.35,
+        "a parameter set with one step above this DRAC is infeasible (Archer 2005)",
+        _positive,
+    )
+    response_s: float = _key(
+        1.0, "a braking event is answered when the proximity layer slows within this", _positive
+    )
+    brake_decel_mps2: float = _key(
+        0.5,
+        "a braking event of a real drive (no truth): the driver decelerates at least this",
+        _positive,
+    )
+    brake_min_s: float = _key(0.5, "for at least this long", _positive)
+    seed: int = _key(0, "seed of the Sobol design's scrambling")
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole config: one section per TOML table."""
 
@@ -548,6 +633,8 @@ class Config:
     fusion: FusionConfig = field(default_factory=FusionConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     path: PathConfig = field(default_factory=PathConfig)
+    roads: RoadsConfig = field(default_factory=RoadsConfig)
+    tune: TuneConfig = field(default_factory=TuneConfig)
 
 
 def _section_types() -> dict[str, type[Any]]:
@@ -559,7 +646,7 @@ def _coerce(where: str, value: Any, hint: Any) -> Any:
     """Check `value` against a field's type; int is accepted for float."""
     origin = typing.get_origin(hint)
     if origin is types.UnionType:  # the first arm that takes the value
-        arms = typing.get_args(hint)
+        arms = tuple(a for a in typing.get_args(hint) if a is not type(None))  # TOML has no null
         for arm in arms:
             try:
                 return _coerce(where, value, arm)
@@ -591,8 +678,14 @@ def _coerce(where: str, value: Any, hint: Any) -> Any:
     raise ConfigError(f"{where}: unsupported type {hint}")  # pragma: no cover
 
 
+def _toml_name(f: dataclasses.Field[Any]) -> str:
+    """A field's key in the TOML file (`semi-shared` for `semi_shared`)."""
+    name: str = f.metadata.get("toml", f.name)
+    return name
+
+
 def _build_section(source: str, name: str, cls: type[T], values: Mapping[str, Any]) -> T:
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    fields = {_toml_name(f): f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     hints = typing.get_type_hints(cls)
     unknown = sorted(set(values) - set(fields))
     if unknown:
@@ -602,11 +695,17 @@ def _build_section(source: str, name: str, cls: type[T], values: Mapping[str, An
     kwargs: dict[str, Any] = {}
     for key, value in values.items():
         where = f"{source}: [{name}] {key}"
-        coerced = _coerce(where, value, hints[key])
+        hint = hints[fields[key].name]
+        if dataclasses.is_dataclass(hint):  # a table inside the section: [roads.shared]
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{where}: must be a table of keys, got {value!r}")
+            kwargs[fields[key].name] = _build_section(source, f"{name}.{key}", hint, value)  # type: ignore[arg-type]
+            continue
+        coerced = _coerce(where, value, hint)
         check: Check | None = fields[key].metadata.get("check")
         if check is not None and (problem := check(coerced)) is not None:
             raise ConfigError(f"{where} = {json.dumps(coerced)} {problem}")
-        kwargs[key] = coerced
+        kwargs[fields[key].name] = coerced
     return cls(**kwargs)
 
 
@@ -676,24 +775,40 @@ def discover(
 
 def _loaded(path: Path, origin: str) -> LoadedConfig:
     config, data = _read(path)
-    keys = frozenset(
-        f"{section}.{key}"
-        for section, values in data.items()
-        if isinstance(values, Mapping)
-        for key in values
-    )
+    keys = frozenset(_dotted_keys(data))
     return LoadedConfig(config, origin, path, keys)
+
+
+def _dotted_keys(data: Mapping[str, Any], prefix: str = "") -> list[str]:
+    """The `section.key` (`roads.shared.scale`) names of the keys a parsed TOML sets."""
+    out = []
+    for key, value in data.items():
+        if isinstance(value, Mapping):
+            out += _dotted_keys(value, f"{prefix}{key}.")
+        elif prefix:
+            out.append(f"{prefix}{key}")
+    return out
+
+
+def _tables(obj: Any, name: str) -> list[tuple[str, Any]]:
+    """OBJ (a section) and the tables inside it, each with its TOML name."""
+    inner = [f for f in dataclasses.fields(obj) if dataclasses.is_dataclass(getattr(obj, f.name))]
+    if not inner:
+        return [(name, obj)]
+    return [(f"{name}.{_toml_name(f)}", getattr(obj, f.name)) for f in inner]
 
 
 def dump_sources(loaded: LoadedConfig) -> str:
     """Every key with its value and where that value comes from (`csc config dump --sources`)."""
     lines = [f"# config: {loaded.path} ({loaded.origin})" if loaded.path else "# config: defaults"]
     for section in dataclasses.fields(loaded.config):
-        obj = getattr(loaded.config, section.name)
-        lines += ["", f"[{section.name}]"]
-        for f in dataclasses.fields(obj):
-            value = f"{f.name} = {_toml_value(getattr(obj, f.name))}"
-            lines.append(f"{value:<48} # {loaded.source_of(f'{section.name}.{f.name}')}")
+        for name, obj in _tables(getattr(loaded.config, section.name), section.name):
+            lines += ["", f"[{name}]"]
+            for f in dataclasses.fields(obj):
+                value = getattr(obj, f.name)
+                text = f"{f.name} = {_toml_value(value)}" if value is not None else f"# {f.name}"
+                where = loaded.source_of(f"{name}.{f.name}") if value is not None else "unset"
+                lines.append(f"{text:<48} # {where}")
     return "\n".join(lines) + "\n"
 
 
@@ -731,10 +846,17 @@ def dump(config: Config | None = None) -> str:
     ]
     for section in dataclasses.fields(config):
         obj = getattr(config, section.name)
-        lines += ["", f"# {(type(obj).__doc__ or '').strip()}", f"[{section.name}]"]
-        for f in dataclasses.fields(obj):
-            lines.append(f"# {f.metadata['doc']}")
-            lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}")
+        doc = " ".join((type(obj).__doc__ or "").split())
+        for i, (name, table) in enumerate(_tables(obj, section.name)):
+            lines += ["", f"# {doc}"] if i == 0 else [""]
+            lines.append(f"[{name}]")
+            for f in dataclasses.fields(table):
+                value = getattr(table, f.name)
+                lines.append(f"# {f.metadata['doc']}")
+                if value is None:
+                    lines.append(f"# {f.name} =   (unset)")
+                else:
+                    lines.append(f"{f.name} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"
 
 

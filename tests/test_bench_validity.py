@@ -11,10 +11,8 @@ import pytest
 from bench.validity import (
     Evidence,
     against_paper,
-    any_in_window,
     binding_shares,
     box_iou,
-    braking_events,
     match_2d,
     miss_cause,
     plain,
@@ -155,51 +153,7 @@ def test_match_2d_and_recall_by_range() -> None:
     assert math.isnan(table.loc["15-20 m", "recall_iou"])
 
 
-def _braking(rows: list[tuple[float, float, float, int]]) -> pd.DataFrame:
-    f = pd.DataFrame(rows, columns=["t", "person_limit_kph", "target_kph", "gap_person_id"])
-    return f.assign(road_type="shared")
-
-
-def test_braking_events_merge_runs_less_than_a_second_apart() -> None:
-    inf = math.inf
-    frames = _braking(
-        [
-            (0.0, inf, 14.7, -1),
-            (0.1, 10.0, 14.7, 4),  # event 1 starts
-            (0.2, 8.0, 14.7, 4),
-            (0.3, inf, 14.7, -1),
-            (0.9, 9.0, 14.7, 4),  # 0.7 s after the last braking frame: merged
-            (1.0, 12.0, 11.1, 4),  # the person no longer caps the command
-            (3.0, 5.0, 14.7, 7),  # event 2
-            (3.1, 5.0, 14.7, -1),  # nobody in the corridor: no cap
-        ]
-    )
-    ev = braking_events(frames.sample(frac=1.0, random_state=1))  # any row order
-    assert len(ev) == 2
-    assert ev["t_start"].tolist() == [0.1, 3.0]
-    assert ev["t_end"].tolist() == [0.9, 3.0]
-    assert ev["person_id"].tolist() == [4, 7]
-    assert ev["n_frames"].tolist() == [3, 1]
-    assert ev["min_person_limit_kph"].tolist() == [8.0, 5.0]
-    assert braking_events(frames.iloc[:1]).empty
-
-
-def test_braking_events_leave_out_runs_a_turn_or_bump_caps_lower() -> None:
-    rows = [(0.0, 10.0, 14.7, 4), (0.1, 9.0, 14.7, 4), (0.2, math.inf, 14.7, -1)]
-    frames = _braking([*rows, (5.0, 6.0, 14.7, 5)])
-    frames["feature_limit_kph"] = [8.0, 12.0, 12.0, math.inf]  # the bump caps lower at first
-    ev = braking_events(frames)
-    assert ev["t_start"].tolist() == [0.1, 5.0]
-    assert len(braking_events(frames, person_binds=False)) == 2
-    assert braking_events(frames, person_binds=False)["t_start"].iloc[0] == 0.0
-
-
-def test_any_in_window_and_proximity_response() -> None:
-    t = np.arange(0.0, 3.0, 0.1)
-    flag = np.zeros(t.size, dtype=bool)
-    flag[15] = True  # t = 1.5
-    got = any_in_window(t, flag, np.array([0.0, 0.5, 1.6]), 1.0)
-    assert got.tolist() == [False, True, False]
+def test_proximity_response() -> None:
     tl = pd.DataFrame(
         {
             "t": [0.0, 0.1, 0.2, 5.0],

@@ -177,10 +177,21 @@ def lateral_interval(
 
 
 def judge(
-    people: People, paths: Paths, car: Car, law: SpeedLaw, cfg: PathConfig, *, max_range_m: float
+    people: People,
+    paths: Paths,
+    car: Car,
+    law: SpeedLaw,
+    cfg: PathConfig,
+    *,
+    max_range_m: float,
+    on: OnPath | None = None,
 ) -> Judged:
-    """Every (step, person) pair against the step's path and the car's speed there."""
-    on: OnPath = project(paths, people.step, people.x, people.y)
+    """Every (step, person) pair against the step's path and the car's speed there.
+
+    ON is the people's places on the paths where already projected (it depends on neither
+    the car's speed nor CFG)."""
+    if on is None:
+        on = project(paths, people.step, people.x, people.y)
     v_s = people.vx_mps * on.tx + people.vy_mps * on.ty
     v_l = on.tx * people.vy_mps - on.ty * people.vx_mps
     band = cfg.speed_band_sigma * people.vel_std_mps

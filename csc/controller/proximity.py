@@ -61,11 +61,12 @@ class SpeedLaw:
         return -at + np.sqrt(at * at + 2.0 * self.decel_mps2 * room)
 
 
-def effective_range_m(s_m: npt.ArrayLike, d_m: npt.ArrayLike, scale: float) -> F64:
-    """r = s + k·d."""
-    if not scale > 0:
+def effective_range_m(s_m: npt.ArrayLike, d_m: npt.ArrayLike, scale: float | F64) -> F64:
+    """r = s + k·d (SCALE: one k, or one per row)."""
+    k = np.asarray(scale, dtype=np.float64)
+    if not np.all(k > 0):
         raise ValueError(f"the lateral scaling factor must be > 0, got {scale}")
-    return np.asarray(s_m, dtype=np.float64) + scale * np.asarray(d_m, dtype=np.float64)
+    return np.asarray(s_m, dtype=np.float64) + k * np.asarray(d_m, dtype=np.float64)
 
 
 def relevant(s_m: npt.ArrayLike, max_range_m: float) -> npt.NDArray[np.bool_]:
@@ -80,17 +81,20 @@ def proximity_kph(
     d_m: F64,
     *,
     n_steps: int,
-    scale: float,
+    scale: float | F64,
     law: SpeedLaw,
     max_range_m: float,
 ) -> F64:
     """Per time step, the lowest proximity speed over its pedestrians (NaN: none relevant).
 
-    STEP gives each pedestrian row its time step; s and d are the rows' path coordinates.
+    STEP gives each pedestrian row its time step; s and d are the rows' path coordinates;
+    SCALE is k, one for all rows or one per row.
     """
     out = np.full(n_steps, np.nan)
     keep = relevant(s_m, max_range_m)
-    v = law.speed_mps(effective_range_m(s_m[keep], d_m[keep], scale)) * MPS_TO_KPH
+    k = np.asarray(scale, dtype=np.float64)
+    v = law.speed_mps(effective_range_m(s_m[keep], d_m[keep], k[keep] if k.ndim else k))
+    v = v * MPS_TO_KPH
     st = step[keep]
     if st.size == 0:
         return out

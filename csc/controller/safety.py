@@ -30,9 +30,9 @@ import numpy.typing as npt
 import pandas as pd
 
 from csc.config import Config
-from csc.controller.conflict import Car, Judged, People, judge
+from csc.controller.conflict import Car, Judged, judge
 from csc.controller.proximity import SpeedLaw
-from csc.controller.timeline import Track, pedestrians_per_step
+from csc.controller.timeline import Placed, Track
 from csc.track import TRACK_COLUMNS, to_odometry_frame
 from csc.units import MPS_TO_KPH
 
@@ -113,17 +113,21 @@ class InPath:
 
 
 def in_path_steps(
-    speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config: Config
+    speed_kph: F64,
+    track: Track,
+    people_tracks: pd.DataFrame,
+    config: Config,
+    placed: Placed | None = None,
 ) -> InPath:
     """Where, with the car at SPEED_KPH, each of PEOPLE_TRACKS is in its path (the plain
-    kinematic question of `safety_of`)."""
-    judged, _ = _plain_judge(speed_kph, track, people_tracks, config)
+    kinematic question of `safety_of`; PLACED: PEOPLE_TRACKS already on the paths)."""
+    judged, _ = _plain_judge(speed_kph, track, placed or Placed.of(track, people_tracks), config)
     hit = judged.conflict_now
     return InPath(track.t[judged.step[hit]], judged.track_id[hit])
 
 
 def _plain_judge(
-    speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config: Config
+    speed_kph: F64, track: Track, placed: Placed, config: Config
 ) -> tuple[Judged, F64]:
     """csc.controller.conflict's judge with no speed band, no time margin, no hysteresis,
     every track's velocity taken as known, and the car at SPEED_KPH; and that speed (m/s)."""
@@ -137,8 +141,7 @@ def _plain_judge(
         static_speed_mps=0.0,
         min_ego_speed_mps=1e-6,  # a stopped car is in nobody's way
     )
-    step, rows = pedestrians_per_step(people_tracks, track.t)
-    people = People.of_rows(people_tracks, track.t, step, rows, min_age_s=0.0)
+    people = placed.people(track.t, 0.0)
     v = np.nan_to_num(speed_kph, nan=0.0) / MPS_TO_KPH
     car = Car(
         step_s=cfg.step_s,
@@ -148,15 +151,23 @@ def _plain_judge(
         front_offset_m=cfg.front_offset_m,
         rear_offset_m=plain.rear_offset_m,
     )
-    judged = judge(people, track.paths, car, SpeedLaw.of(cfg), plain, max_range_m=cfg.max_range_m)
+    law = SpeedLaw.of(cfg)
+    judged = judge(people, track.paths, car, law, plain, max_range_m=cfg.max_range_m, on=placed.on)
     return judged, v
 
 
-def safety_of(speed_kph: F64, track: Track, people_tracks: pd.DataFrame, config: Config) -> Safety:
+def safety_of(
+    speed_kph: F64,
+    track: Track,
+    people_tracks: pd.DataFrame,
+    config: Config,
+    placed: Placed | None = None,
+) -> Safety:
     """DRAC and TTC at each step of TRACK for a car driving SPEED_KPH (a layer's final
-    speed) among PEOPLE_TRACKS (truth_tracks, or the drive's own tracks)."""
+    speed) among PEOPLE_TRACKS (truth_tracks, or the drive's own tracks; PLACED: them
+    already on the paths, csc.controller.timeline.Placed)."""
     cfg = config.controller
-    judged, v = _plain_judge(speed_kph, track, people_tracks, config)
+    judged, v = _plain_judge(speed_kph, track, placed or Placed.of(track, people_tracks), config)
     v_pair = v[judged.step]
     closing = v_pair - judged.v_s_mps
     gap = np.maximum(judged.s_m - cfg.front_offset_m, MIN_GAP_M)

@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from csc.config import Config, ControllerConfig
+from csc.config import Config, ControllerConfig, PathConfig
 from csc.controller.conflict import Car, People, judge, path_proximity_kph
 from csc.controller.final import (
     BINDING_NAMES,
@@ -37,7 +37,8 @@ from csc.controller.final import (
 from csc.controller.legal import legal_kph
 from csc.controller.path import along_path, curvature_from_yaw_rate
 from csc.controller.proximity import SpeedLaw, proximity_kph
-from csc.controller.route import DriveRoute, Paths, future_paths
+from csc.controller.roads import path_settings, scale_per_step
+from csc.controller.route import DriveRoute, OnPath, Paths, future_paths, project
 from csc.profile.samples import MAX_GAP_S
 from csc.segments import Segments, label_rows
 from csc.timejoin import join_by_time
@@ -255,26 +256,101 @@ def planned_paths(
     return paths, arc
 
 
-def path_layer_kph(track: Track, judged_kph: F64, config: Config) -> F64:
+@dataclass(frozen=True)
+class Placed:
+    """A tracks table's rows on each step's planned path: each step's (step, row) pairs and
+    their places on its path. It depends on neither the car's speed nor any setting of the
+    layer, so a sweep computes it once."""
+
+    tracks: pd.DataFrame
+    step: npt.NDArray[np.intp]
+    rows: npt.NDArray[np.intp]
+    on: OnPath
+
+    @classmethod
+    def of(cls, track: Track, tracks: pd.DataFrame) -> Placed:
+        """TRACKS (csc.track's table, or the truth as one) on TRACK's planned paths."""
+        step, rows = pedestrians_per_step(tracks, track.t)
+        carried = People.of_rows(tracks, track.t, step, rows, min_age_s=0.0)  # to step times
+        return cls(tracks, step, rows, project(track.paths, step, carried.x, carried.y))
+
+    def people(self, t: F64, min_age_s: float) -> People:
+        """The placed rows as the conflict test's people."""
+        return People.of_rows(self.tracks, t, self.step, self.rows, min_age_s=min_age_s)
+
+
+def path_layer_kph(
+    track: Track, judged_kph: F64, config: Config, placed: Placed | None = None
+) -> F64:
     """The path-aware proximity speed at every step (NaN: nobody slows the car), with the
-    car's times along the path from JUDGED_KPH (the speed the other layers allow)."""
+    car's times along the path from JUDGED_KPH (the speed the other layers allow).
+
+    A road type with margins of its own (`[roads.<type>]`) is judged with them on its steps.
+    PLACED is the track's own tracks already on the paths (None: placed here).
+    """
+    placed = placed if placed is not None else Placed.of(track, track.tracks)
+    out = np.full(track.t.size, np.nan)
+    for path, on in path_settings(track.road_type, config.path, config.roads):
+        if on.any():
+            out[on] = _path_layer_with(track, judged_kph, config, path, placed)[on]
+    return out
+
+
+def _path_layer_with(
+    track: Track, judged_kph: F64, config: Config, path: PathConfig, placed: Placed
+) -> F64:
     cfg = config.controller
-    step, rows = pedestrians_per_step(track.tracks, track.t)
-    people = People.of_rows(
-        track.tracks, track.t, step, rows, min_age_s=config.path.min_track_age_s
-    )
+    people = placed.people(track.t, path.min_track_age_s)
     car = Car(
         step_s=cfg.step_s,
         speed_mps=np.nan_to_num(judged_kph, nan=cfg.default_limit_kph) / MPS_TO_KPH,
         arc_m=track.arc_m,
         half_width_m=cfg.half_width_m,
         front_offset_m=cfg.front_offset_m,
-        rear_offset_m=config.path.rear_offset_m,
+        rear_offset_m=path.rear_offset_m,
     )
-    judged = judge(
-        people, track.paths, car, SpeedLaw.of(cfg), config.path, max_range_m=cfg.max_range_m
-    )
+    law = SpeedLaw.of(cfg)
+    judged = judge(people, track.paths, car, law, path, max_range_m=cfg.max_range_m, on=placed.on)
     return path_proximity_kph(judged, track.t.size)
+
+
+def final_kph(track: Track, context_kph: F64, proximity: F64, cfg: ControllerConfig) -> F64:
+    """The final speed: the lowest of the legal, context and PROXIMITY speeds, its falls
+    bounded by `[controller] max_decel_mps2` and `max_jerk_mps3`."""
+    lowest = minimum_of_layers(track.legal_kph, context_kph, proximity)
+    return limit_decrease(lowest, cfg.step_s, cfg.max_decel_mps2, cfg.max_jerk_mps3)
+
+
+def paper_layer(
+    track: Track, context_kph: F64, scale: float | F64, config: Config
+) -> tuple[F64, F64]:
+    """The paper's proximity speed at every step and the final speed it gives, at k = SCALE
+    (one k, or one per step)."""
+    cfg = config.controller
+    k = np.asarray(scale, dtype=np.float64)
+    p = proximity_kph(
+        track.ped_step,
+        track.ped_s_m,
+        track.ped_d_m,
+        n_steps=track.t.size,
+        scale=k[track.ped_step] if k.ndim else k,
+        law=SpeedLaw.of(cfg),
+        max_range_m=cfg.max_range_m,
+    )
+    prox = drop_short_runs(p, cfg.min_detection_steps)
+    return prox, final_kph(track, context_kph, prox, cfg)
+
+
+def path_layer(
+    track: Track, context_kph: F64, config: Config, placed: Placed | None = None
+) -> tuple[F64, F64]:
+    """The path-aware proximity speed at every step and the final speed it gives (PLACED:
+    the track's tracks already on its paths)."""
+    cfg = config.controller
+    judged_kph = minimum_of_layers(track.legal_kph, context_kph)
+    prox = path_layer_kph(track, judged_kph, config, placed)
+    prox = drop_short_runs(prox, cfg.min_detection_steps)
+    return prox, final_kph(track, context_kph, prox, cfg)
 
 
 def drop_short_runs(values: F64, min_steps: int) -> F64:
@@ -299,35 +375,15 @@ def timeline(
     CONTEXT_KPH is the context layer's speed at each step of TRACK (NaN: none).
     """
     cfg = config.controller
-    law = SpeedLaw.of(cfg)
     n, m = track.t.size, len(scales)
-    judged_kph = minimum_of_layers(track.legal_kph, context_kph)
     path_prox = path_final = np.full(n, np.nan)
     if uses_path_layer(cfg):
-        path_prox = drop_short_runs(
-            path_layer_kph(track, judged_kph, config), cfg.min_detection_steps
-        )
-        path_final = limit_decrease(
-            minimum_of_layers(track.legal_kph, context_kph, path_prox),
-            cfg.step_s,
-            cfg.max_decel_mps2,
-            cfg.max_jerk_mps3,
-        )
+        path_prox, path_final = path_layer(track, context_kph, config)
     paper_prox = np.full((m, n), np.nan)
     paper_final = np.full((m, n), np.nan)
     for i, scale in enumerate(scales if uses_paper_layer(cfg) else ()):  # arrays over steps
-        p = proximity_kph(
-            track.ped_step,
-            track.ped_s_m,
-            track.ped_d_m,
-            n_steps=n,
-            scale=scale,
-            law=law,
-            max_range_m=cfg.max_range_m,
-        )
-        paper_prox[i] = drop_short_runs(p, cfg.min_detection_steps)
-        f = minimum_of_layers(track.legal_kph, context_kph, paper_prox[i])
-        paper_final[i] = limit_decrease(f, cfg.step_s, cfg.max_decel_mps2, cfg.max_jerk_mps3)
+        k = scale_per_step(track.road_type, scale, config.roads)
+        paper_prox[i], paper_final[i] = paper_layer(track, context_kph, k, config)
     if cfg.proximity == "path":
         prox, final = np.tile(path_prox, (m, 1)), np.tile(path_final, (m, 1))
     else:

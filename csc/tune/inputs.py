@@ -1,0 +1,111 @@
+"""The drives `csc tune` fits on, loaded once: tracks, context, safety reference, events."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from csc.config import Config
+from csc.controller.events import in_path_events, speed_braking_events, truth_braking_events
+from csc.controller.final import minimum_of_layers
+from csc.controller.metrics import SKIP_ROADS
+from csc.controller.replay import ReplayInputs, context_table
+from csc.controller.safety import truth_tracks
+from csc.controller.timeline import DriveInputs, Placed, Track, track_of
+from csc.settings import drive_settings
+
+F64 = npt.NDArray[np.float64]
+Bool = npt.NDArray[np.bool_]
+TRUTH_SCANS = ".truth.scans.parquet"
+TRUTH_FRAMES = ".truth.frames.parquet"
+
+
+@dataclass(frozen=True)
+class TuneDrive:
+    """One drive on the replay's step grid, with what its scores are judged against.
+
+    `people` are the tracks table safety is measured on: the synthetic truth
+    (`reference` "truth") or the drive's own tracks ("tracks"). `events` are the driver's
+    braking events for a person in the path (truth frames, else its speed). `present`
+    marks the steps with pedestrians in view (a camera count or a 3D pedestrian).
+    """
+
+    name: str
+    track: Track
+    context_kph: F64
+    people: pd.DataFrame
+    reference: str
+    events: pd.DataFrame
+    present: Bool
+    placed_people: Placed  # `people` on the track's planned paths
+    placed_tracks: Placed  # the drive's own tracks on them (the path layer's input)
+
+
+def truth_beside(folder: Path) -> tuple[Path, Path] | None:
+    """The synthetic truth (scans, frames) beside the bag FOLDER's manifest names, if any."""
+    settings = drive_settings(folder)
+    if settings is None or settings.bag is None:
+        return None
+    scans = settings.bag.parent / f"{folder.name}{TRUTH_SCANS}"
+    frames = settings.bag.parent / f"{folder.name}{TRUTH_FRAMES}"
+    return (scans, frames) if scans.is_file() and frames.is_file() else None
+
+
+def tune_drive(
+    drive: DriveInputs, inputs: ReplayInputs, config: Config, truth: tuple[Path, Path] | None
+) -> TuneDrive:
+    """DRIVE ready to score: its track (with tracks and planned paths), context speeds,
+    safety reference and braking events for a person in the path."""
+    both = dataclasses.replace(
+        config, controller=dataclasses.replace(config.controller, both_layers=True)
+    )
+    track = track_of(drive, inputs.segments, both, inputs.camera)
+    roads = set(np.unique(track.road_type)) - set(SKIP_ROADS)
+    context = context_table(inputs.profiles, roads, config).lookup_kph(track.road_type, track.n_2d)
+    if truth is not None:
+        people = truth_tracks(pd.read_parquet(truth[0]), drive.odometry.sort_values("t"))
+        events = truth_braking_events(pd.read_parquet(truth[1]))
+        reference = "truth"
+    else:
+        people = track.tracks
+        tc = config.tune
+        events = speed_braking_events(
+            track.t,
+            track.driver_kph,
+            track.road_type,
+            decel_mps2=tc.brake_decel_mps2,
+            min_s=tc.brake_min_s,
+        )
+        reference = "tracks"
+    unslowed = minimum_of_layers(track.legal_kph, context)  # not slowing for anyone
+    placed_tracks = Placed.of(track, track.tracks)
+    placed_people = placed_tracks if reference == "tracks" else Placed.of(track, people)
+    in_path = in_path_events(events, track, people, unslowed, config, placed=placed_people)
+    present = (np.nan_to_num(track.n_2d) >= 1) | (track.n_3d >= 1)
+    return TuneDrive(
+        drive.name,
+        track,
+        context,
+        people,
+        reference,
+        events[in_path].reset_index(drop=True),
+        present,
+        placed_people,
+        placed_tracks,
+    )
+
+
+def tune_drives(
+    inputs: ReplayInputs, config: Config, folders: Sequence[Path]
+) -> tuple[TuneDrive, ...]:
+    """Every drive of INPUTS (extracted into FOLDERS, in the same order) ready to score."""
+    return tuple(
+        tune_drive(d, inputs, config, truth_beside(f))
+        for d, f in zip(inputs.drives, folders, strict=True)
+    )
