@@ -681,6 +681,75 @@ def figures(
 
 @app.command()
 @user_errors
+def tune(
+    data_arg: Annotated[
+        Path | None,
+        typer.Argument(metavar="[DATA]", help="Folder of extracted drives (default: data)."),
+    ] = None,
+    data: Annotated[
+        Path | None, typer.Option("--data", "-d", help="The same as DATA.", show_default=False)
+    ] = None,
+    segments: SegmentsOption = None,
+    profiles: Annotated[
+        Path, typer.Option("--profiles", "-p", help="Folder of built profiles (csc profile).")
+    ] = Path("profiles"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("tune"),
+    config: ConfigOption = None,
+    camera: CameraOption = None,
+    mixed: MixedOption = False,
+    pdf: Annotated[bool, typer.Option(help="Also write the figure as PDF.")] = False,
+) -> None:
+    """Fit the controller to the driver per road type, held out by drive, safety a hard limit.
+
+    Writes OUT/tuned.toml (a config for csc replay --config), tune.csv, tune.md, tune.png.
+    """
+    from csc.segments import load_segments
+    from csc.tune.inputs import load_tune_drives
+    from csc.tune.report import target_line, write_tune
+    from csc.tune.search import tune as tune_drives
+
+    if data_arg is not None and data is not None and data_arg != data:
+        raise CscError(f"give the data folder once: DATA {data_arg} or --data {data}, not both")
+    folder = data_arg or data or Path("data")
+    loaded = config_mod.discover(config)
+    zones = load_segments(_segments_file(segments, folder))
+    front = _resolve(folder, loaded, camera, mixed)
+    say = functools.partial(typer.echo, err=True)
+    drives, notes = load_tune_drives(folder, profiles, zones, loaded.config, front)
+    for note in notes:
+        say(f"note: {note}")
+    count = 0
+
+    def progress(candidate: Any) -> None:
+        nonlocal count
+        count += 1
+        if count % 10 == 0:
+            say(
+                f"  {count} settings evaluated (last: {candidate.layer} layer, {candidate.label()})"
+            )
+
+    result = tune_drives(drives, loaded.config, progress=progress, say=say)
+    files = write_tune(result, out, pdf=pdf)
+    typer.echo(f"tuned on {len(result.drives)} drive(s), {result.n_evaluations} settings evaluated")
+    for fit in result.fits:
+        held = [fo.held.wasserstein_kph for fo in fit.folds if fo.held is not None]
+        spread = f", held out {min(held):.2f}-{max(held):.2f}" if held else ", nothing held out"
+        typer.echo(
+            f"  {fit.road:<11} {fit.layer:<5} {fit.tuned.label():<28} W1 "
+            f"{fit.in_sample.wasserstein_kph:.2f} kph in sample{spread} "
+            f"({fit.baseline.label()}: {fit.baseline_in.wasserstein_kph:.2f})"
+        )
+    for road, why in result.skipped.items():
+        typer.echo(f"  {road}: skipped ({why})")
+    typer.echo(f"  {target_line(result)}")
+    typer.echo(
+        f"wrote {files.tuned_toml} (csc replay --config {files.tuned_toml}), {files.tune_csv}, "
+        f"{files.tune_md}, {files.tune_png}"
+    )
+
+
+@app.command()
+@user_errors
 def run(
     bags: Annotated[list[Path], typer.Argument(help="Bags or folders (searched recursively).")],
     segments: Annotated[

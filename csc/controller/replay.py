@@ -27,7 +27,7 @@ from csc.controller.compare import layer_comparison
 from csc.controller.context import ContextTable, context_from_profiles, paper_context
 from csc.controller.metrics import SKIP_ROADS, replay_metrics
 from csc.controller.safety import safety_of
-from csc.controller.timeline import DriveInputs, Track, timeline, track_of
+from csc.controller.timeline import DriveInputs, Track, timeline, track_of, uses_paper_layer
 from csc.errors import CscError
 from csc.profile.binning import DensityBins
 from csc.sanity import SanityCheck, keep_sane, sanity_check
@@ -226,12 +226,17 @@ def replay(
         metrics.append(replay_metrics(tl, drive.name, step_s))
         layers.append(layer_comparison(tl, drive.name, step_s))
         safety.append(safety_against_tracks(tl, track, drive.name, config))
+    own_k = {r: c.scale for r, c in config.roads.named().items() if c.scale is not None}
+    notes = inputs.notes
+    if own_k and uses_paper_layer(config.controller):
+        listed = ", ".join(f"{r} k = {k:g}" for r, k in own_k.items())
+        notes += (f"[roads] sets the paper layer's k on {listed}; the sweep's k on the rest",)
     return ReplayResult(
         scales=ks,
         timelines=timelines,
         metrics=pd.concat(metrics, ignore_index=True),
         context_sources=dict(context.source),
-        notes=inputs.notes,
+        notes=notes,
         tracks={d.name: tr.tracks for d, tr in zip(inputs.drives, tracks, strict=True)},
         layers=pd.concat(layers, ignore_index=True),
         safety=pd.concat(safety, ignore_index=True),

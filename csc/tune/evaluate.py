@@ -35,6 +35,7 @@ MAX_KPH = 100.0
 N_BINS = round(MAX_KPH / BIN_KPH)
 CENTRES_KPH = (np.arange(N_BINS) + 0.5) * BIN_KPH
 LAYERS = ("paper", "path")
+TTC_EXPOSED_S = 3.0  # time exposed to a TTC below this (TET: Minderhoud and Bovy 2001)
 
 
 @dataclass(frozen=True, order=True)
@@ -76,6 +77,7 @@ class Tally:
     n_steps: int  # all steps with both speeds defined
     n_slower: int  # of those, the final slower than the driver by > 2 kph
     min_ttc_s: float  # least time to collision with an in-path person (inf: none)
+    n_ttc_short: int  # steps with a TTC below TTC_EXPOSED_S (time exposed, Minderhoud 2001)
     max_drac_mps2: float
     n_drac_over: int  # steps above [tune] drac_limit_mps2
     n_events: int  # the driver's braking events for a person in the path
@@ -85,7 +87,7 @@ class Tally:
     def empty(cls) -> Tally:
         """Nothing tallied: the sum's identity."""
         zero = np.zeros(N_BINS, dtype=np.int64)
-        return cls(zero, zero, 0.0, 0, 0, 0, math.inf, 0.0, 0, 0, 0)
+        return cls(zero, zero, 0.0, 0, 0, 0, math.inf, 0, 0.0, 0, 0, 0)
 
     def __add__(self, other: Tally) -> Tally:
         return Tally(
@@ -96,6 +98,7 @@ class Tally:
             self.n_steps + other.n_steps,
             self.n_slower + other.n_slower,
             min(self.min_ttc_s, other.min_ttc_s),
+            self.n_ttc_short + other.n_ttc_short,
             max(self.max_drac_mps2, other.max_drac_mps2),
             self.n_drac_over + other.n_drac_over,
             self.n_events + other.n_events,
@@ -182,6 +185,7 @@ def evaluate(drive: TuneDrive, candidate: Candidate, config: Config) -> dict[str
             n_steps=int(on.sum()),
             n_slower=int((diff[on] < -SLOWER_KPH).sum()),
             min_ttc_s=float(safety.ttc_s[on].min()) if on.any() else math.inf,
+            n_ttc_short=int((safety.ttc_s[on] < TTC_EXPOSED_S).sum()),
             max_drac_mps2=float(drac.max()) if drac.size else 0.0,
             n_drac_over=int((drac > limit).sum()),
             n_events=int(mine.sum()),

@@ -15,10 +15,12 @@ from csc.config import Config
 from csc.controller.events import in_path_events, speed_braking_events, truth_braking_events
 from csc.controller.final import minimum_of_layers
 from csc.controller.metrics import SKIP_ROADS
-from csc.controller.replay import ReplayInputs, context_table
+from csc.controller.replay import ReplayInputs, context_table, load_inputs
 from csc.controller.safety import truth_tracks
 from csc.controller.timeline import DriveInputs, Placed, Track, track_of
+from csc.segments import Segments
 from csc.settings import drive_settings
+from csc.tables import extracted_drives
 
 F64 = npt.NDArray[np.float64]
 Bool = npt.NDArray[np.bool_]
@@ -83,6 +85,9 @@ def tune_drive(
             min_s=tc.brake_min_s,
         )
         reference = "tracks"
+    # the road type of the replay's segments file, as the steps are fitted by
+    at = np.clip(np.searchsorted(track.t, events["t_start"].to_numpy(np.float64)), 0, None)
+    events = events.assign(road_type=track.road_type[np.minimum(at, track.t.size - 1)])
     unslowed = minimum_of_layers(track.legal_kph, context)  # not slowing for anyone
     placed_tracks = Placed.of(track, track.tracks)
     placed_people = placed_tracks if reference == "tracks" else Placed.of(track, people)
@@ -109,3 +114,12 @@ def tune_drives(
         tune_drive(d, inputs, config, truth_beside(f))
         for d, f in zip(inputs.drives, folders, strict=True)
     )
+
+
+def load_tune_drives(
+    data_dir: Path, profiles_dir: Path, segments: Segments, config: Config, camera: str
+) -> tuple[tuple[TuneDrive, ...], tuple[str, ...]]:
+    """Every extracted drive under DATA_DIR ready to score, as `csc replay` would see it
+    (the sanity check and profiles of PROFILES_DIR), and the replay's notes."""
+    inputs = load_inputs(data_dir, profiles_dir, segments, config, camera=camera)
+    return tune_drives(inputs, config, extracted_drives(data_dir)), inputs.notes

@@ -1,0 +1,205 @@
+"""`csc tune`: a driver who follows the paper's layer at a known k is given back that k."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import wasserstein_distance
+from typer.testing import CliRunner
+
+from csc.cli import app
+from csc.config import Config, from_mapping
+from csc.controller.replay import context_table, load_inputs
+from csc.controller.timeline import paper_layer, track_of
+from csc.segments import load_segments
+from csc.tune.evaluate import CENTRES_KPH, Tally, _hist
+from csc.tune.plot import pareto
+
+RING = [[151.18, -33.89], [151.2, -33.89], [151.2, -33.88], [151.18, -33.88], [151.18, -33.89]]
+K_STAR = 4.0  # between the grid's points (0.5 * 32 ** (i / 24)): the refinement must find it
+
+
+def _zones(path: Path, road: str = "shared") -> Path:
+    feature = {
+        "type": "Feature",
+        "geometry": {"type": "Polygon", "coordinates": [RING]},
+        "properties": {"road_type": road, "speed_limit_kph": 20, "name": "campus"},
+    }
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": [feature]}))
+    return path
+
+
+def _people(t: np.ndarray, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """2 s episodes of 0-4 people standing beside the path (vehicle frame), and the front
+    camera's count of them at 5 Hz."""
+    rng = np.random.default_rng(seed)
+    rows, counts = [], np.zeros(t.size, dtype=np.int64)
+    for start in np.arange(0.0, t[-1], 2.0):  # one iteration per episode
+        n = int(rng.integers(0, 5))
+        x = rng.uniform(6.0, 28.0, n)
+        y = rng.choice([-1.0, 1.0], n) * (0.9 + rng.uniform(0.2, 4.0, n))
+        on = (t >= start) & (t < start + 2.0)
+        counts[on] = n
+        rows += [(ts, xi, yi) for ts in t[on] for xi, yi in zip(x, y, strict=True)]
+    peds = pd.DataFrame(rows, columns=["t", "x", "y"]).assign(z=0.0)
+    peds["range"] = np.hypot(peds["x"], peds["y"])
+    frames = pd.DataFrame({"t": t[::2], "camera": "A0", "frame_index": np.arange(t[::2].size)})
+    return peds, frames.assign(n_persons=counts[::2])
+
+
+def _write(folder: Path, t: np.ndarray, speed_kph: np.ndarray) -> None:
+    pd.DataFrame(
+        {
+            "t": t,
+            "speed_kph": speed_kph,
+            "yaw_rate": np.zeros(t.size),
+            "lat": np.full(t.size, -33.888),
+            "lon": 151.19 + np.linspace(0, 0.001, t.size),
+        }
+    ).to_parquet(folder / "odometry.parquet")
+
+
+def law_drives(data: Path, zones: Path, k_star: float, seeds: tuple[int, ...]) -> None:
+    """Drives whose driver slows exactly as the paper's layer at K_STAR (no profiles: the
+    paper's table is the context), written as extracted tables."""
+    t = np.arange(0.0, 60.0, 0.1)
+    for seed in seeds:
+        folder = data / f"drive{seed}"
+        folder.mkdir(parents=True)
+        peds, frames = _people(t, seed)
+        peds.to_parquet(folder / "pedestrians.parquet")
+        frames.to_parquet(folder / "frames.parquet")
+        _write(folder, t, np.full(t.size, 18.0))
+    config, segments = Config(), load_segments(zones)
+    inputs = load_inputs(data, data / "no-profiles", segments, config)
+    for drive in inputs.drives:  # the driver: the controller's own final speed at k*
+        track = track_of(drive, segments, config, "A0")
+        context = context_table({}, {"shared"}, config).lookup_kph(track.road_type, track.n_2d)
+        _, final = paper_layer(track, context, k_star, config)
+        assert np.isfinite(final).all() and (final < 20.0).any()
+        _write(data / drive.name, t, final)
+
+
+def _tune(tmp: Path, data: Path, zones: Path, *extra: str) -> object:
+    args = ["tune", str(data), "--segments", str(zones), "--profiles", str(tmp / "no-profiles")]
+    return CliRunner().invoke(app, [*args, "--out", str(tmp / "tune"), *extra])
+
+
+def test_a_driver_who_follows_the_paper_layer_at_k_star_gives_back_k_star(tmp_path: Path) -> None:
+    data, zones = tmp_path / "data", _zones(tmp_path / "zones.geojson")
+    law_drives(data, zones, K_STAR, (1, 2, 3))
+    result = _tune(tmp_path, data, zones)
+    assert result.exit_code == 0, result.output
+    out = tmp_path / "tune"
+    tuned = tomllib.loads((out / "tuned.toml").read_text())
+    k = tuned["roads"]["shared"]["scale"]
+    assert abs(k - K_STAR) / K_STAR < 0.10, k
+    assert from_mapping(tuned).roads.of("shared").scale == k
+    points = pd.read_csv(out / "tune.csv")
+    # every fold (fitted on the other two drives) gives it back too, and is exact held out
+    folds = points[points["chosen"] & points["drives"].str.startswith("without")]
+    paper = folds[folds["layer"] == "paper"]
+    assert len(paper) == 3 and (abs(paper["k"] - K_STAR) / K_STAR < 0.10).all()
+    at = points[(points["layer"] == "paper") & (points["drives"] == "all")]
+    chosen = at[at["chosen"]]
+    assert len(chosen) == 1 and chosen["k"].iloc[0] == pytest.approx(k, abs=1e-3)
+    assert chosen["wasserstein_kph"].iloc[0] < 0.05 < at["wasserstein_kph"].max()
+    # no ground truth here: safety against the drives' own tracks, and the report says so
+    md = (out / "tune.md").read_text()
+    assert "the drives' own tracks, no ground truth (3 drive(s))" in md
+    assert "Held out by drive" in md and "held-out target on shared: met" in md
+    assert (out / "tune.png").stat().st_size > 20_000
+    assert "csc replay --config" in result.stdout
+    # the tuned config, as it is, drives the replay: k on the shared steps is the tuned one
+    replay_out = tmp_path / "replay"
+    args = ["replay", "--data", str(data), "--segments", str(zones), "--profiles"]
+    args += [str(tmp_path / "no-profiles"), "--out", str(replay_out), "--scale", "1"]
+    ran = CliRunner().invoke(app, [*args, "--config", str(out / "tuned.toml")])
+    assert ran.exit_code == 0, ran.output
+    tl = pd.read_parquet(replay_out / "drive1" / "timeline.parquet")
+    driver, final = tl["driver_kph"].to_numpy(), tl["final_kph"].to_numpy()
+    assert np.abs(final - driver).max() < 0.5  # k = tuned, not the --scale 1 of the sweep
+
+
+def test_a_road_type_with_too_little_data_is_skipped_and_nothing_is_an_error(
+    tmp_path: Path,
+) -> None:
+    data, zones = tmp_path / "data", _zones(tmp_path / "zones.geojson")
+    law_drives(data, zones, K_STAR, (4,))
+    result = _tune(tmp_path, data, zones)
+    assert result.exit_code == 0, result.output
+    md = (tmp_path / "tune" / "tune.md").read_text()
+    assert "One drive: nothing is held out" in md
+    assert "nothing held out" in result.stdout
+    # a minimum above the drive's 60 s: the only road type is skipped, which leaves nothing
+    cfg = tmp_path / "csc.toml"
+    cfg.write_text("[tune]\nmin_seconds = 500\n")
+    (tmp_path / "tune" / "tuned.toml").unlink()
+    result = _tune(tmp_path, data, zones, "--config", str(cfg))
+    assert result.exit_code == 1
+    assert "no road type has enough time with pedestrians" in result.output
+    assert "shared:" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "tune" / "tuned.toml").exists()
+
+
+@pytest.mark.parametrize(
+    ("toml", "message"),
+    [
+        ("[tune]\nk_min = 5\nk_max = 2\n", "[tune] k_max = 2 must be above k_min = 5"),
+        ("[tune]\npath_points = 12\n", "path_points = 12 must be a power of 2"),
+        ("[roads.shared]\nscale = -1\n", "[roads.shared] scale = -1.0 must be > 0"),
+        ("[roads.alley]\nscale = 2\n", "unknown key [roads] alley"),
+    ],
+)
+def test_bad_tune_settings_are_one_line(tmp_path: Path, toml: str, message: str) -> None:
+    data, zones = tmp_path / "data", _zones(tmp_path / "zones.geojson")
+    law_drives(data, zones, K_STAR, (5,))
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(toml)
+    result = _tune(tmp_path, data, zones, "--config", str(cfg))
+    assert result.exit_code == 1, result.output
+    assert message in result.output and "Traceback" not in result.output
+
+
+def test_drives_without_pedestrians_are_one_line(tmp_path: Path) -> None:
+    data, zones = tmp_path / "data", _zones(tmp_path / "zones.geojson")
+    folder = data / "empty"
+    folder.mkdir(parents=True)
+    t = np.arange(0.0, 20.0, 0.1)
+    _write(folder, t, np.full(t.size, 18.0))
+    pd.DataFrame({"t": t[::2], "camera": "A0", "frame_index": 0, "n_persons": 0}).to_parquet(
+        folder / "frames.parquet"
+    )
+    result = _tune(tmp_path, data, zones)
+    assert result.exit_code == 1
+    assert "no drive has steps with pedestrians in view" in result.output
+
+
+def test_the_histogram_wasserstein_distance_is_scipys_on_the_samples() -> None:
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(0, 25, 500), rng.normal(12, 3, 400).clip(0, 40)
+    tally = dataclasses.replace(
+        Tally.empty(), final_hist=_hist(a), driver_hist=_hist(b), n_present=1
+    )
+    exact = wasserstein_distance(a, b)
+    assert tally.wasserstein_kph == pytest.approx(exact, abs=0.05)  # half a 0.1 kph bin
+    assert (CENTRES_KPH[1] - CENTRES_KPH[0]) == pytest.approx(0.1)
+    assert math.isnan(Tally.empty().wasserstein_kph)
+    summed = tally + tally
+    assert summed.wasserstein_kph == pytest.approx(tally.wasserstein_kph)
+    assert summed.feasible and not dataclasses.replace(summed, n_missed=1).feasible
+    assert "1 of 0 in-path" in dataclasses.replace(summed, n_missed=1).why_infeasible()
+
+
+def test_pareto_keeps_the_points_nothing_beats() -> None:
+    x = np.array([1.0, 2.0, 3.0, 2.5, 0.5])
+    y = np.array([5.0, 3.0, 4.0, 1.0, 0.5])
+    assert pareto(x, y, higher_x=True).tolist() == [4, 3, 2]
+    assert pareto(x, y, higher_x=False).tolist() == [4]
