@@ -78,6 +78,13 @@ def write_text(path: Path, text: str, *, sync: bool = False) -> Path:
     return path
 
 
+def write_bytes(path: Path, data: bytes) -> Path:
+    """Write DATA to PATH atomically and return PATH; WriteError as above."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return path
+
+
 def write_parquet(path: Path, frame: pd.DataFrame) -> Path:
     """Write FRAME to PATH as parquet (no index) atomically and return PATH; WriteError as above."""
     with atomic_path(path) as tmp:

@@ -653,6 +653,14 @@ def figures(
         Path | None,
         typer.Option(help="bench.pedestrians' per_bin.csv: draw 3D precision/recall vs range."),
     ] = None,
+    tune: Annotated[
+        Path | None,
+        typer.Option(
+            "--tune",
+            help="csc tune's output to include (default: tune/ beside DATA).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Rebuild every figure and table of the paper's results."""
     from csc.controller.replay import check_scales
@@ -663,7 +671,7 @@ def figures(
     loaded = config_mod.discover(config)
     zones = load_segments(_segments_file(segments, data))
     front = _resolve(data, loaded, camera, mixed)
-    dirs = FigureDirs(data, profiles, replay_dir, out)
+    dirs = FigureDirs(data, profiles, replay_dir, out, tune or data.parent / "tune")
     written = build_figures(
         dirs,
         zones,
@@ -704,9 +712,8 @@ def tune(
     Writes OUT/tuned.toml (a config for csc replay --config), tune.csv, tune.md, tune.png.
     """
     from csc.segments import load_segments
-    from csc.tune.inputs import load_tune_drives
-    from csc.tune.report import target_line, write_tune
-    from csc.tune.search import tune as tune_drives
+    from csc.tune.report import target_line
+    from csc.tune.run import run_tune
 
     if data_arg is not None and data is not None and data_arg != data:
         raise CscError(f"give the data folder once: DATA {data_arg} or --data {data}, not both")
@@ -715,21 +722,9 @@ def tune(
     zones = load_segments(_segments_file(segments, folder))
     front = _resolve(folder, loaded, camera, mixed)
     say = functools.partial(typer.echo, err=True)
-    drives, notes = load_tune_drives(folder, profiles, zones, loaded.config, front)
-    for note in notes:
-        say(f"note: {note}")
-    count = 0
-
-    def progress(candidate: Any) -> None:
-        nonlocal count
-        count += 1
-        if count % 10 == 0:
-            say(
-                f"  {count} settings evaluated (last: {candidate.layer} layer, {candidate.label()})"
-            )
-
-    result = tune_drives(drives, loaded.config, progress=progress, say=say)
-    files = write_tune(result, out, pdf=pdf)
+    result, files = run_tune(
+        folder, profiles, zones, out, loaded.config, camera=front, pdf=pdf, say=say
+    )
     typer.echo(f"tuned on {len(result.drives)} drive(s), {result.n_evaluations} settings evaluated")
     for fit in result.fits:
         held = [fo.held.wasserstein_kph for fo in fit.folds if fo.held is not None]

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from csc import assets
 from csc.config import LoadedConfig
+from csc.run import RunResult
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,30 +100,60 @@ def run_demo(
     from csc.run import run_method  # noqa: PLC0415
 
     start = time.perf_counter()
-    say("1/4 assets: YOLOv3-tiny weights, cfg, class names and the person photos")
+    say("1/5 assets: YOLOv3-tiny weights, cfg, class names and the person photos")
     assets.fetch(assets.ASSETS, say=say)
     bags = out / "bags"
-    say(f"2/4 synth: {len(DRIVES)} drives of {minutes:g} min ({workers} at a time)")
+    say(f"2/5 synth: {len(DRIVES)} drives of {minutes:g} min ({workers} at a time)")
     with ProcessPoolExecutor(max_workers=workers) as pool:
         jobs = [pool.submit(_synth_one, d, bags / d.week, minutes) for d in DRIVES]
         for job in jobs:
             say("  " + job.result())
+    segments = bags / DRIVES[0].week / f"{DRIVES[0].stem}.segments.geojson"
     result = run_method(
         [bags],
-        segments=bags / DRIVES[0].week / f"{DRIVES[0].stem}.segments.geojson",
+        segments=segments,
         out=out,
         scales=DEFAULT_SCALES,
         loaded=loaded,
         workers=workers,
         say=say,
-        steps=(3, 4),
+        steps=(3, 5),
     )
+    say("5/5 tune: k and the path layer's margins fitted to the driver, per road type")
+    written = result.written + tuned_into(out, result, loaded, say)
     return DemoResult(
         bags,
         result.data,
         result.profiles,
         result.replay,
         result.figures,
-        result.written,
+        written,
         time.perf_counter() - start,
     )
+
+
+def tuned_into(
+    out: Path, run: RunResult, loaded: LoadedConfig, say: Callable[[str], None]
+) -> tuple[Path, ...]:
+    """`csc tune` on the drives RUN extracted into OUT/tune, its files included in RUN's
+    figures."""
+    from csc.figures.build import include_tune  # noqa: PLC0415
+    from csc.segments import load_segments  # noqa: PLC0415
+    from csc.settings import resolve  # noqa: PLC0415
+    from csc.tables import extracted_drives  # noqa: PLC0415
+    from csc.tune.report import target_line  # noqa: PLC0415
+    from csc.tune.run import run_tune  # noqa: PLC0415
+
+    zones = load_segments(run.data / "segments.geojson")
+    front = resolve(extracted_drives(run.data), loaded).front_camera
+    result, _ = run_tune(
+        run.data,
+        run.profiles,
+        zones,
+        out / "tune",
+        loaded.config,
+        camera=front,
+        say=lambda m: say("  " + m),
+    )
+    say(f"  {target_line(result)}")
+    return tuple(include_tune(out / "tune", run.data, run.figures))

@@ -380,3 +380,43 @@ def test_replay_drops_matches_the_sanity_check_rejects(tmp_path: Path) -> None:
     at = tl[(tl["t"] - pole_t).abs() < 0.01]
     assert at["proximity_kph"].isna().all() or (at["proximity_kph"] > braking_kph(6.0) + 1).all()
     assert (tmp_path / "profiles" / "sanity.png").stat().st_size > 10_000
+
+
+def test_a_road_types_own_settings_hold_on_its_steps_only() -> None:
+    from csc.config import PathConfig, from_mapping
+    from csc.controller.roads import path_settings, scale_per_step
+
+    roads = from_mapping(
+        {"roads": {"shared": {"scale": 4.5}, "semi-shared": {"lateral_margin_m": 0.2}}}
+    ).roads
+    road = np.array(["shared", "regular", "semi-shared", "shared", ""])
+    assert scale_per_step(road, 2.0, roads).tolist() == [4.5, 2.0, 2.0, 4.5, 2.0]
+    settings = path_settings(road, PathConfig(), roads)
+    assert len(settings) == 2
+    (base, rest), (own, on) = settings
+    assert base == PathConfig() and rest.tolist() == [True, True, False, True, True]
+    assert own.lateral_margin_m == 0.2 and own.time_margin_s == PathConfig().time_margin_s
+    assert on.tolist() == [False, False, True, False, False]
+
+
+def test_timeline_uses_a_road_types_own_k(tmp_path: Path) -> None:
+    """The person of `_drive_tables` 6 m ahead on the path (d = 0) gives the same speed at
+    any k; one 2 m beside the corridor does not: [roads.shared] scale = 8 there."""
+    from csc.config import from_mapping
+    from csc.segments import load_segments
+
+    _drive_tables(tmp_path / "d")
+    peds = pd.read_parquet(tmp_path / "d" / "pedestrians.parquet").assign(y=2.9)
+    seg = load_segments(_zones(tmp_path / "zones.geojson"))
+    odometry = pd.read_parquet(tmp_path / "d" / "odometry.parquet")
+    frames = pd.read_parquet(tmp_path / "d" / "frames.parquet")
+    drive = DriveInputs("d", odometry, frames, peds)
+    own = from_mapping({"roads": {"shared": {"scale": 8.0}}})
+    track = track_of(drive, seg, own, "A0")
+    context = paper_context(BINS).lookup_kph(track.road_type, track.n_2d)
+    tl = timeline(track, context, [1.0], own)
+    near = tl[(tl["t"] >= 10.0) & (tl["t"] < 11.95)]
+    assert near["proximity_kph"].to_numpy() == pytest.approx(braking_kph(6.0 + 8.0 * 2.0))
+    plain = timeline(track, context, [1.0], Config())
+    near1 = plain[(plain["t"] >= 10.0) & (plain["t"] < 11.95)]
+    assert near1["proximity_kph"].to_numpy() == pytest.approx(braking_kph(6.0 + 1.0 * 2.0))

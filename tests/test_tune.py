@@ -203,3 +203,48 @@ def test_pareto_keeps_the_points_nothing_beats() -> None:
     y = np.array([5.0, 3.0, 4.0, 1.0, 0.5])
     assert pareto(x, y, higher_x=True).tolist() == [4, 3, 2]
     assert pareto(x, y, higher_x=False).tolist() == [4]
+
+
+def test_a_search_space_with_no_safe_setting_is_one_line_and_writes_no_tuned_toml(
+    tmp_path: Path,
+) -> None:
+    """A person standing in the path ahead: any speed towards them needs some deceleration,
+    so with a DRAC limit of 0.001 m/s² nothing is safe."""
+    data, zones = tmp_path / "data", _zones(tmp_path / "zones.geojson")
+    folder = data / "posed"
+    folder.mkdir(parents=True)
+    t = np.arange(0.0, 20.0, 0.1)
+    car_x = 5.0 * t
+    odometry = pd.DataFrame(
+        {
+            "t": t,
+            "speed_kph": np.full(t.size, 18.0),
+            "yaw_rate": np.zeros(t.size),
+            "lat": np.full(t.size, -33.888),
+            "lon": 151.19 + np.linspace(0, 0.001, t.size),
+            "x": car_x,
+            "y": np.zeros(t.size),
+            "yaw": np.zeros(t.size),
+        }
+    )
+    odometry.to_parquet(folder / "odometry.parquet")
+    ahead = 80.0 - car_x
+    seen = (ahead > 4.0) & (ahead < 40.0)
+    peds = pd.DataFrame({"t": t[seen], "x": ahead[seen], "y": 0.0, "z": 0.0})
+    peds.assign(range=peds["x"]).to_parquet(folder / "pedestrians.parquet")
+    frames = pd.DataFrame({"t": t[::2], "camera": "A0", "frame_index": np.arange(t[::2].size)})
+    frames.assign(n_persons=seen[::2].astype(int)).to_parquet(folder / "frames.parquet")
+    cfg = tmp_path / "strict.toml"
+    cfg.write_text("[tune]\ndrac_limit_mps2 = 0.001\nmin_seconds = 1\n")
+    result = _tune(tmp_path, data, zones, "--config", str(cfg))
+    assert result.exit_code == 1, result.output
+    assert "shared: no paper-layer setting in the search space is safe" in result.output
+    assert "steps above the DRAC limit" in result.output
+    assert not (tmp_path / "tune").exists()
+    # with Archer's limit it is safe: the paper's layer brakes for the person
+    cfg.write_text("[tune]\nmin_seconds = 1\n")
+    result = _tune(tmp_path, data, zones, "--config", str(cfg))
+    assert result.exit_code == 0, result.output
+    points = pd.read_csv(tmp_path / "tune" / "tune.csv")
+    assert (points["max_drac_mps2"] > 0).all() and points["feasible"].all()
+    assert np.isfinite(points["min_ttc_s"]).all()

@@ -14,6 +14,7 @@ every drive over a sweep of scales into `replay/`, and draws into `figures/`:
 | `histogram.png` | final − driver per road type, one curve per scale |
 | `binding.png` | which layer set the final speed, per road type and scale |
 | `pedestrians_eval.png` | 3D precision and recall against range (synthetic drives only) |
+| `tune.png`, `tune.md`, `tuned.toml` | `csc tune`'s figure, table and config (if it ran) |
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from csc.profile.store import ProfileError, group_name, load_samples, profile_fo
 from csc.sanity.plot import sanity_figure
 from csc.segments import Segments
 from csc.style import save
-from csc.tables import OVERLAY, PEDESTRIANS, count_rows, extracted_drives, has_table
+from csc.tables import MANIFEST, OVERLAY, PEDESTRIANS, count_rows, extracted_drives, has_table
 
 # The paper's groupings: its "shared" figures pool shared and semi-shared stretches.
 PROFILE_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -64,6 +65,7 @@ class FigureDirs:
     profiles: Path
     replay: Path
     out: Path
+    tune: Path | None = None  # csc tune's output, included when present
 
 
 def build_figures(
@@ -147,7 +149,29 @@ def build_figures(
     overlay = best_overlay(dirs.data)
     if overlay is not None:
         written.append(_jpeg_to_png(overlay, dirs.out / "overlay.png"))
+    if dirs.tune is not None:
+        written += include_tune(dirs.tune, dirs.data, dirs.out, say=say)
     return written
+
+
+TUNE_FILES = ("tune.png", "tune.md", "tuned.toml")
+
+
+def include_tune(
+    tune_dir: Path, data: Path, out: Path, *, say: Callable[[str], None] = lambda _m: None
+) -> list[Path]:
+    """`csc tune`'s figure, table and config from TUNE_DIR copied into OUT (none there:
+    nothing); a tuning older than a drive of DATA is copied with a note to rerun it."""
+    from csc.atomic import write_bytes  # noqa: PLC0415
+
+    files = [tune_dir / name for name in TUNE_FILES]
+    if not all(f.is_file() for f in files):
+        return []
+    tuned = min(f.stat().st_mtime for f in files)
+    manifests = [d / MANIFEST for d in extracted_drives(data)]
+    if any(m.is_file() and m.stat().st_mtime > tuned for m in manifests):
+        say(f"{tune_dir} is older than the drives of {data}: rerun csc tune to update it")
+    return [write_bytes(out / f.name, f.read_bytes()) for f in files]
 
 
 def longest_run(road: np.ndarray, kind: str) -> tuple[int, int]:

@@ -24,11 +24,14 @@ def shrink(src: Path, dest: Path) -> Path:
 
 
 def main(argv: list[str]) -> int:
-    """Shrink the PNGs of folder ARGV[0] into folder ARGV[1], copy the lookup tables; returns 0."""
+    """Shrink the PNGs of folder ARGV[0] into folder ARGV[1], copy the lookup tables and the
+    tuning's table and config; returns 0."""
     src, dest = Path(argv[0]), Path(argv[1])
     for png in sorted(src.glob("*.png")):
         print(shrink(png, dest / png.name))
-    for table in sorted(src.glob("lookup_table.*")):
+    for table in [*sorted(src.glob("lookup_table.*")), src / "tune.md", src / "tuned.toml"]:
+        if not table.is_file():
+            continue
         (dest / table.name).write_bytes(table.read_bytes())
     return 0
 

@@ -20,7 +20,7 @@ from csc.controller.safety import truth_tracks
 from csc.controller.timeline import DriveInputs, Placed, Track, track_of
 from csc.segments import Segments
 from csc.settings import drive_settings
-from csc.tables import extracted_drives
+from csc.tables import extracted_drives, read_output_table
 
 F64 = npt.NDArray[np.float64]
 Bool = npt.NDArray[np.bool_]
@@ -71,8 +71,9 @@ def tune_drive(
     roads = set(np.unique(track.road_type)) - set(SKIP_ROADS)
     context = context_table(inputs.profiles, roads, config).lookup_kph(track.road_type, track.n_2d)
     if truth is not None:
-        people = truth_tracks(pd.read_parquet(truth[0]), drive.odometry.sort_values("t"))
-        events = truth_braking_events(pd.read_parquet(truth[1]))
+        scans = read_output_table(truth[0], "synthetic truth (scans)")
+        people = truth_tracks(scans, drive.odometry.sort_values("t"))
+        events = truth_braking_events(read_output_table(truth[1], "synthetic truth (frames)"))
         reference = "truth"
     else:
         people = track.tracks

@@ -1,0 +1,43 @@
+"""`csc tune` end to end: load the drives, search, write the files (what the CLI and the
+demo call)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from csc.config import Config
+from csc.segments import Segments
+from csc.tune.evaluate import Candidate
+from csc.tune.inputs import load_tune_drives
+from csc.tune.report import TuneFiles, write_tune
+from csc.tune.search import TuneResult, tune
+
+PROGRESS_EVERY = 10  # settings between progress lines
+
+
+def run_tune(
+    data: Path,
+    profiles: Path,
+    segments: Segments,
+    out: Path,
+    config: Config,
+    *,
+    camera: str,
+    pdf: bool = False,
+    say: Callable[[str], None] = lambda _m: None,
+) -> tuple[TuneResult, TuneFiles]:
+    """Tune on DATA's drives (PROFILES: the context layer, as csc replay) into OUT."""
+    drives, notes = load_tune_drives(data, profiles, segments, config, camera)
+    for note in notes:
+        say(f"note: {note}")
+    count = 0
+
+    def progress(candidate: Candidate) -> None:
+        nonlocal count
+        count += 1
+        if count % PROGRESS_EVERY == 0:
+            say(f"  {count} settings evaluated (last: {candidate.layer}, {candidate.label()})")
+
+    result = tune(drives, config, progress=progress, say=say)
+    return result, write_tune(result, out, pdf=pdf)
