@@ -157,8 +157,8 @@ def test_a_synth_drive_replayed_as_written_then_run_whole(tmp_path: Path) -> Non
     "command",
     [
         [],
-        ["inspect"], ["extract"], ["synth"], ["profile"], ["replay"], ["tune"], ["figures"], ["run"],
-        ["demo"], ["detect"], ["render"], ["export"], ["repair"], ["config", "dump"],
+        ["inspect"], ["extract"], ["synth"], ["profile"], ["replay"], ["figures"], ["run"],
+        ["tune"], ["demo"], ["detect"], ["render"], ["export"], ["repair"], ["config", "dump"],
         ["config", "check"], ["models", "fetch"],
         ["models", "list"], ["segments", "show"],
     ],
