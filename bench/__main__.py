@@ -23,6 +23,7 @@ BENCHMARKS = (
     "replay",
     "render",
     "validity",
+    "tune",
 )
 
 

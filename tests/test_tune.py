@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import tomllib
 from pathlib import Path
@@ -14,77 +13,17 @@ import pytest
 from scipy.stats import wasserstein_distance
 from typer.testing import CliRunner
 
+from bench.tune import law_drives, write_odometry, zones_file
 from csc.cli import app
-from csc.config import Config, from_mapping
-from csc.controller.replay import context_table, load_inputs
-from csc.controller.timeline import paper_layer, track_of
-from csc.segments import load_segments
+from csc.config import from_mapping
 from csc.tune.evaluate import CENTRES_KPH, Tally, _hist
 from csc.tune.plot import pareto
 
-RING = [[151.18, -33.89], [151.2, -33.89], [151.2, -33.88], [151.18, -33.88], [151.18, -33.89]]
 K_STAR = 4.0  # between the grid's points (0.5 * 32 ** (i / 24)): the refinement must find it
 
 
-def _zones(path: Path, road: str = "shared") -> Path:
-    feature = {
-        "type": "Feature",
-        "geometry": {"type": "Polygon", "coordinates": [RING]},
-        "properties": {"road_type": road, "speed_limit_kph": 20, "name": "campus"},
-    }
-    path.write_text(json.dumps({"type": "FeatureCollection", "features": [feature]}))
-    return path
-
-
-def _people(t: np.ndarray, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """2 s episodes of 0-4 people standing beside the path (vehicle frame), and the front
-    camera's count of them at 5 Hz."""
-    rng = np.random.default_rng(seed)
-    rows, counts = [], np.zeros(t.size, dtype=np.int64)
-    for start in np.arange(0.0, t[-1], 2.0):  # one iteration per episode
-        n = int(rng.integers(0, 5))
-        x = rng.uniform(6.0, 28.0, n)
-        y = rng.choice([-1.0, 1.0], n) * (0.9 + rng.uniform(0.2, 4.0, n))
-        on = (t >= start) & (t < start + 2.0)
-        counts[on] = n
-        rows += [(ts, xi, yi) for ts in t[on] for xi, yi in zip(x, y, strict=True)]
-    peds = pd.DataFrame(rows, columns=["t", "x", "y"]).assign(z=0.0)
-    peds["range"] = np.hypot(peds["x"], peds["y"])
-    frames = pd.DataFrame({"t": t[::2], "camera": "A0", "frame_index": np.arange(t[::2].size)})
-    return peds, frames.assign(n_persons=counts[::2])
-
-
-def _write(folder: Path, t: np.ndarray, speed_kph: np.ndarray) -> None:
-    pd.DataFrame(
-        {
-            "t": t,
-            "speed_kph": speed_kph,
-            "yaw_rate": np.zeros(t.size),
-            "lat": np.full(t.size, -33.888),
-            "lon": 151.19 + np.linspace(0, 0.001, t.size),
-        }
-    ).to_parquet(folder / "odometry.parquet")
-
-
-def law_drives(data: Path, zones: Path, k_star: float, seeds: tuple[int, ...]) -> None:
-    """Drives whose driver slows exactly as the paper's layer at K_STAR (no profiles: the
-    paper's table is the context), written as extracted tables."""
-    t = np.arange(0.0, 60.0, 0.1)
-    for seed in seeds:
-        folder = data / f"drive{seed}"
-        folder.mkdir(parents=True)
-        peds, frames = _people(t, seed)
-        peds.to_parquet(folder / "pedestrians.parquet")
-        frames.to_parquet(folder / "frames.parquet")
-        _write(folder, t, np.full(t.size, 18.0))
-    config, segments = Config(), load_segments(zones)
-    inputs = load_inputs(data, data / "no-profiles", segments, config)
-    for drive in inputs.drives:  # the driver: the controller's own final speed at k*
-        track = track_of(drive, segments, config, "A0")
-        context = context_table({}, {"shared"}, config).lookup_kph(track.road_type, track.n_2d)
-        _, final = paper_layer(track, context, k_star, config)
-        assert np.isfinite(final).all() and (final < 20.0).any()
-        _write(data / drive.name, t, final)
+def _zones(path: Path) -> Path:
+    return zones_file(path)
 
 
 def _tune(tmp: Path, data: Path, zones: Path, *extra: str) -> object:
@@ -173,7 +112,7 @@ def test_drives_without_pedestrians_are_one_line(tmp_path: Path) -> None:
     folder = data / "empty"
     folder.mkdir(parents=True)
     t = np.arange(0.0, 20.0, 0.1)
-    _write(folder, t, np.full(t.size, 18.0))
+    write_odometry(folder, t, np.full(t.size, 18.0))
     pd.DataFrame({"t": t[::2], "camera": "A0", "frame_index": 0, "n_persons": 0}).to_parquet(
         folder / "frames.parquet"
     )
