@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 from pathlib import Path
 
@@ -16,6 +17,8 @@ from typer.testing import CliRunner
 from bench.tune import law_drives, write_odometry, zones_file
 from csc.cli import app
 from csc.config import from_mapping
+from csc.figures.build import include_tune
+from csc.tables import MANIFEST
 from csc.tune.evaluate import CENTRES_KPH, Tally, _hist
 from csc.tune.plot import pareto
 
@@ -65,6 +68,19 @@ def test_a_driver_who_follows_the_paper_layer_at_k_star_gives_back_k_star(tmp_pa
     tl = pd.read_parquet(replay_out / "drive1" / "timeline.parquet")
     driver, final = tl["driver_kph"].to_numpy(), tl["final_kph"].to_numpy()
     assert np.abs(final - driver).max() < 0.5  # k = tuned, not the --scale 1 of the sweep
+    # csc figures includes the tuning, and says so when a drive was extracted after it
+    notes: list[str] = []
+    copied = include_tune(out, data, tmp_path / "figures", say=notes.append)
+    assert sorted(f.name for f in copied) == ["tune.md", "tune.png", "tuned.toml"]
+    assert (tmp_path / "figures" / "tuned.toml").read_bytes() == (out / "tuned.toml").read_bytes()
+    assert notes == []
+    manifest = data / "drive2" / MANIFEST
+    manifest.write_text("{}")
+    later = (out / "tune.md").stat().st_mtime + 60
+    os.utime(manifest, (later, later))
+    include_tune(out, data, tmp_path / "figures", say=notes.append)
+    assert len(notes) == 1 and "rerun csc tune" in notes[0]
+    assert include_tune(tmp_path / "nowhere", data, tmp_path / "none") == []
 
 
 def test_a_road_type_with_too_little_data_is_skipped_and_nothing_is_an_error(
