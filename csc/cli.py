@@ -819,6 +819,7 @@ def demo(
     typer.echo(f"demo done in {result.seconds / 60:.1f} min")
     typer.echo(f"  {'bags (synthetic drives + ground truth)':<40} {result.bags}")
     _print_folders(result.data, result.profiles, result.replay, result.figures)
+    typer.echo(f"  {'the controller tuned to the driver':<40} {out / 'tune'}")
 
 
 # --- playback: render and export (watching a drive) -------------------------------------------
