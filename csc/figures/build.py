@@ -154,17 +154,15 @@ def build_figures(
     return written
 
 
-TUNE_FILES = ("tune.png", "tune.md", "tuned.toml")
-
-
 def include_tune(
     tune_dir: Path, data: Path, out: Path, *, say: Callable[[str], None] = lambda _m: None
 ) -> list[Path]:
     """`csc tune`'s figure, table and config from TUNE_DIR copied into OUT (none there:
     nothing); a tuning older than a drive of DATA is copied with a note to rerun it."""
     from csc.atomic import write_bytes  # noqa: PLC0415
+    from csc.tune.report import TUNE_MD, TUNE_PNG, TUNED_TOML  # noqa: PLC0415
 
-    files = [tune_dir / name for name in TUNE_FILES]
+    files = [tune_dir / name for name in (TUNE_PNG, TUNE_MD, TUNED_TOML)]
     if not all(f.is_file() for f in files):
         return []
     tuned = min(f.stat().st_mtime for f in files)
