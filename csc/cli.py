@@ -306,6 +306,10 @@ def extract(
         str | None,
         typer.Option(help="Dask scheduler address."),
     ] = None,
+    cluster: Annotated[
+        str | None,
+        typer.Option(help="slurm: submit the workers as SLURM jobs ([cluster] settings)."),
+    ] = None,
     threads_per_drive: Annotated[
         int | None,
         typer.Option(min=1, help="torch/OpenCV/decoder threads."),
@@ -332,7 +336,15 @@ def extract(
     checked = config_mod.from_mapping({"detector": overrides}, source="command line").detector
     detector = dataclasses.replace(cfg_.detector, **{k: getattr(checked, k) for k in overrides})
     extract_cfg = dataclasses.replace(cfg_.extract, detect=cfg_.extract.detect and not no_detect)
-    cfg_ = dataclasses.replace(cfg_, detector=detector, extract=extract_cfg)
+    kind = config_mod.from_mapping(
+        {"cluster": {"kind": cluster if cluster is not None else cfg_.cluster.kind}},
+        source="--cluster",
+    ).cluster.kind
+    if kind and (scheduler or workers > 1):
+        given_ = "--scheduler" if scheduler else "--workers"
+        raise CscError(f"--cluster {kind} starts its own workers: leave out {given_}")
+    cluster_cfg = dataclasses.replace(cfg_.cluster, kind=kind)
+    cfg_ = dataclasses.replace(cfg_, detector=detector, extract=extract_cfg, cluster=cluster_cfg)
     options = ExtractOptions(
         force=force, weights=weights, cfg=cfg, threads_per_drive=threads_per_drive
     )
@@ -344,6 +356,7 @@ def extract(
         workers=workers,
         scheduler=scheduler,
         view=make_view(sys.stderr),
+        say=lambda m: typer.echo(m, err=True),
     )
     print_summary(results, sys.stdout)
     if any(r.status == FAILED for r in results):

@@ -52,7 +52,8 @@ def _unit_interval(value: float) -> str | None:
 
 def _one_of(*choices: str) -> Check:
     def check(value: str) -> str | None:
-        return None if value in choices else f"must be one of {', '.join(choices)}"
+        named = ", ".join(c or '""' for c in choices)
+        return None if value in choices else f"must be one of {named}"
 
     return check
 
@@ -621,6 +622,44 @@ class TuneConfig:
 
 
 @dataclass(frozen=True)
+class ClusterConfig:
+    """`csc extract --cluster slurm`: the SLURM jobs it submits (dask-jobqueue), one Dask
+    worker each."""
+
+    kind: str = _key(
+        "",
+        'where csc extract starts its own cluster: "" (none: --workers / --scheduler) or '
+        '"slurm" (the same as --cluster slurm)',
+        _one_of("", "slurm"),
+    )
+    jobs: int = _key(2, "SLURM jobs submitted, each one Dask worker", _positive)
+    cores: int = _key(1, "CPUs per job (--cpus-per-task)", _positive)
+    drives_per_job: int = _key(
+        1, "drives a job extracts at once; each gets cores / drives_per_job threads", _positive
+    )
+    memory: str = _key("2GB", "memory per job (--mem); about 1 GiB per drive with YOLOv3-tiny")
+    walltime: str = _key("04:00:00", "time limit per job (--time)")
+    partition: str = _key("", "the partition (--partition; empty: the cluster's default)")
+    account: str = _key("", "the account to charge (--account; empty: none)")
+    sbatch: list[str] = _key(
+        [], 'extra #SBATCH directives, e.g. ["--qos=normal", "--constraint=avx2"]'
+    )
+    preload: bool = _key(
+        True, "workers start with --preload csc.dask_preload (torch imported before a drive)"
+    )
+    python: str = _key("", "the Python of the jobs (empty: this one, which the nodes must see)")
+    interface: str = _key(
+        "", "the network interface the scheduler listens on, e.g. ib0 (empty: the default)"
+    )
+    log_dir: str = _key("", "the jobs' output files (empty: slurm-logs/ beside --out)")
+    start_timeout_s: float = _key(
+        300.0,
+        "no worker up this long after the jobs are submitted: stop, naming each job's state",
+        _positive,
+    )
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole config: one section per TOML table."""
 
@@ -635,6 +674,7 @@ class Config:
     path: PathConfig = field(default_factory=PathConfig)
     roads: RoadsConfig = field(default_factory=RoadsConfig)
     tune: TuneConfig = field(default_factory=TuneConfig)
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)
 
 
 def _section_types() -> dict[str, type[Any]]:

@@ -190,6 +190,9 @@ def print_summary(results: Sequence[DriveResult], stream: TextIO) -> None:
     console.print(summary_table(results))
     for budget in sorted({r.threads for r in results if r.threads}):
         console.print(f"threads: {budget}", soft_wrap=True)
+    jobs = [f"{r.drive} in job {r.slurm_job}" for r in results if r.slurm_job]
+    if jobs:
+        console.print(f"slurm: {'; '.join(jobs)}", soft_wrap=True)
     for r in results:
         if r.status == FAILED:
             console.print(f"failed: {r.drive}: {r.error}", soft_wrap=True)

@@ -39,6 +39,7 @@ class DriveResult:
     seconds: float = 0.0
     recovered: bool = False  # read from a bag cut short or never indexed, as far as valid
     threads: str = ""  # the thread budget it ran with (csc.extract.threads), when extracted
+    slurm_job: str = ""  # the SLURM job it was extracted in, if any
 
 
 class Sink(Protocol):

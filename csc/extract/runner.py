@@ -20,7 +20,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor
 from concurrent.futures import wait as futures_wait
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
@@ -30,7 +30,7 @@ from typing import Any, ParamSpec, TypeVar
 from csc import tables
 from csc.bags import find_drives
 from csc.bags.drive import drive_name
-from csc.config import Config, DetectorConfig
+from csc.config import ClusterConfig, Config, DetectorConfig
 from csc.errors import CscError
 from csc.extract import manifest
 from csc.extract.errors import ExtractError
@@ -44,6 +44,7 @@ from csc.extract.threads import (
     apply_budget,
     apply_torch_budget,
     dask_worker,
+    slurm_job,
     thread_budget,
 )
 
@@ -202,6 +203,7 @@ def _manifest(
         "recovered": out.recovered,
         "timings": vars(out.timings),
         "threads": {"per_drive": budget.threads, "source": budget.source},
+        "slurm_job": slurm_job() or None,
         "extracted_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
 
@@ -225,6 +227,7 @@ def _result_from(task: DriveTask, data: dict[str, Any], status: str) -> DriveRes
         seconds=float(data.get("timings", {}).get("total_s", 0.0)),
         recovered=bool(data.get("recovered")),
         threads=budget.describe() if status == DONE and budget else "",
+        slurm_job=str(data.get("slurm_job") or "") if status == DONE else "",
     )
 
 
@@ -352,6 +355,7 @@ class _Channel:
 
     sink: Sink
     drain: Callable[[], list[Any]]
+    health: Callable[[], str | None] = lambda: None  # why no drive can finish any more
 
 
 def _drain_queue(q: Any) -> list[Any]:
@@ -427,8 +431,56 @@ def _dask(address: str) -> Iterator[tuple[Executor, _Channel]]:
         yield client.get_executor(pure=False), _Channel(DaskSink(name), lambda: dq.get(batch=True))
 
 
-def _executor(workers: int, scheduler: str | None) -> Any:
+@contextmanager
+def _slurm(
+    cfg: ClusterConfig, out: Path, say: Callable[[str], None]
+) -> Iterator[tuple[Executor, _Channel]]:
+    from csc.extract.slurm import slurm_cluster  # noqa: PLC0415  (only for --cluster slurm)
+
+    with slurm_cluster(cfg, out, say=say) as jobs, _dask(jobs.address) as (executor, channel):
+        channel.health = jobs.health
+        yield executor, channel
+
+
+def _executor(
+    workers: int,
+    scheduler: str | None,
+    cluster: ClusterConfig,
+    out: Path,
+    say: Callable[[str], None],
+) -> Any:
+    if cluster.kind == "slurm":
+        return _slurm(cluster, out, say)
     return _dask(scheduler) if scheduler else _local(workers)
+
+
+HEALTH_EVERY_S = 5.0
+
+
+def _collect(
+    futures: dict[Future[DriveResult], DriveTask], channel: _Channel
+) -> Iterator[tuple[DriveTask, DriveResult]]:
+    """Each task with its result as it finishes; when the channel's health says no drive
+    can finish any more (every SLURM job ended), the tasks left fail with that reason."""
+    pending, checked = set(futures), time.monotonic()
+    while pending:
+        done, pending = futures_wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+        for future in done:
+            try:
+                yield futures[future], future.result()
+            except Exception as err:  # a worker process or Dask worker died
+                yield futures[future], _failed(futures[future], err)
+        if pending and time.monotonic() - checked >= HEALTH_EVERY_S:
+            checked = time.monotonic()
+            why = channel.health()
+            if why is not None:
+                for future in pending:
+                    task = futures[future]
+                    yield (
+                        task,
+                        DriveResult(drive_name(task.path), str(task.path), FAILED, error=why),
+                    )
+                return
 
 
 class _Poller(threading.Thread):
@@ -510,6 +562,7 @@ def extract(
     workers: int = 1,
     scheduler: str | None = None,
     view: View | None = None,
+    say: Callable[[str], None] = log.info,
 ) -> list[DriveResult]:
     """Extract every drive under `paths` into `out/<drive>/`; one result per drive, in order.
 
@@ -524,19 +577,15 @@ def extract(
     if view is not None:
         view.begin(len(tasks))
     try:
-        with _executor(min(workers, len(tasks)), scheduler) as (executor, channel):
+        executor_ = _executor(min(workers, len(tasks)), scheduler, config.cluster, out, say)
+        with executor_ as (executor, channel):
             poller = _Poller(channel, view)
             poller.start()
             try:
                 futures = {
                     executor.submit(run_drive, replace(t, sink=channel.sink)): t for t in tasks
                 }
-                for future in as_completed(futures):
-                    task = futures[future]
-                    try:
-                        result = future.result()
-                    except Exception as err:  # a worker process or Dask worker died
-                        result = _failed(task, err)
+                for task, result in _collect(futures, channel):
                     poller.poll()
                     results[task.path] = result
                     if view is not None:

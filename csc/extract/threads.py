@@ -7,7 +7,8 @@ fight for them. A drive task sizes the three pools from the resources it was giv
 * `--threads-per-drive N`, where given;
 * on a Dask worker, the cores of its machine shared out among the worker threads the
   scheduler knows on that machine (`dask worker --nworkers 2 --nthreads 1` on 2 cores:
-  1 each);
+  1 each); on a Dask worker in a SLURM job (`--cluster slurm`), the job's CPUs over the
+  worker's threads;
 * in a local `--workers N` pool, the CPU the worker is pinned to (1);
 * in a single-process run, the cores the process may run on.
 
@@ -109,13 +110,32 @@ def _machine_cpus() -> tuple[int, ...]:
     return _FIRST_AFFINITY[0]
 
 
+def slurm_job() -> str:
+    """The SLURM job this process runs in ('' outside one)."""
+    return os.environ.get("SLURM_JOB_ID", "")
+
+
+def _slurm_budget(job: str, worker_threads: int) -> ThreadBudget:
+    """A Dask worker in SLURM job JOB: the job's CPUs over the worker's threads. SLURM has
+    bound the job to its CPUs (task/affinity or cgroups) or says how many it has."""
+    bound = len(_machine_cpus())
+    given = os.environ.get("SLURM_CPUS_ON_NODE", "")
+    cpus = min(bound, int(given)) if given.isdigit() and int(given) > 0 else bound
+    per = max(1, cpus // worker_threads)
+    cpu_noun = "CPU" if cpus == 1 else "CPUs"
+    noun = "thread" if worker_threads == 1 else "threads"
+    return ThreadBudget(per, f"slurm job {job}: {cpus} {cpu_noun}, {worker_threads} worker {noun}")
+
+
 def _dask_budget(worker: Any) -> ThreadBudget:
     """The machine's cores over the worker threads the scheduler has on that machine; each
     worker pinned to its own share of the CPUs (in the order of the workers' addresses)."""
+    mine = max(int(worker.state.nthreads), 1)
+    if slurm_job():  # the job's CPUs are this worker's alone, whatever else runs on the node
+        return _slurm_budget(slurm_job(), mine)
     cpus = _machine_cpus()
     cores = len(cpus)
     host = worker.address.rsplit(":", 1)[0]
-    mine = max(int(worker.state.nthreads), 1)
     try:
         workers = worker.client.scheduler_info()["workers"]
         on_host = sorted(
