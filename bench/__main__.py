@@ -17,6 +17,7 @@ BENCHMARKS = (
     "extract",
     "realistic",
     "cluster",
+    "slurm",
     "fusion",
     "pedestrians",
     "profile",

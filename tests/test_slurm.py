@@ -1,6 +1,7 @@
-"""`csc extract --cluster slurm` on a real one-node SLURM of this machine (bench.slurm:
-munge, slurmctld, slurmd): the tables equal a local extraction's, a job cancelled mid-drive
-is survived, a job that never starts is one line, a bag the node cannot see is one line.
+"""`csc extract --cluster slurm` on a real one-node SLURM of this machine
+(bench.local_slurm: munge, slurmctld, slurmd): the tables equal a local extraction's, a
+job cancelled mid-drive is survived, a job that never starts is one line, a bag the node
+cannot see is one line.
 
 Without Debian's slurm-wlm and munge, or without root, the SLURM tests skip saying why
 (`.ci/run` installs them where apt works); the parsing and the runner's health check are
@@ -22,7 +23,7 @@ from typing import Any
 import pandas as pd
 import pytest
 
-from bench.slurm import SHORT_PARTITION, LocalSlurm
+from bench.local_slurm import SHORT_PARTITION, LocalSlurm
 from csc.config import ClusterConfig, Config
 from csc.extract import manifest
 from csc.extract.report import FAILED, DriveResult
@@ -103,15 +104,25 @@ def slurm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalSlurm]:
         cluster.stop()
 
 
-@pytest.fixture(scope="module")
-def drives(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Two 3-second synthetic USyd drives with pedestrians in view, in two weeks."""
-    root = tmp_path_factory.mktemp("bags")
+def _drives(root: Path, seconds: float) -> Path:
+    """Two synthetic USyd drives of SECONDS with pedestrians in view, in two weeks."""
     for k in range(2):
         stem = f"2018-03-{22 + k:02d}-10-00-00_Dataset_year"
-        synthesize(root / f"Week{k + 1}", minutes=0.05, seed=3 + k,
+        synthesize(root / f"Week{k + 1}", minutes=seconds / 60, seed=3 + k,
                    params=SynthParams(stem=stem, start_m=180.0 + 40 * k))  # fmt: skip
     return root
+
+
+@pytest.fixture(scope="module")
+def drives(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _drives(tmp_path_factory.mktemp("bags"), 3.0)
+
+
+@pytest.fixture(scope="module")
+def long_drives(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Long enough that a drive cancelled at its start cannot finish in the seconds SLURM
+    gives the job's processes to end (KillWait, the nanny's own close)."""
+    return _drives(tmp_path_factory.mktemp("long"), 10.0)
 
 
 def _config(folder: Path, **cluster: Any) -> Path:
@@ -211,10 +222,10 @@ def _cancel_mid_drive(slurm: LocalSlurm, run: subprocess.Popen[str], folder: Pat
 
 @pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc to find the job")
 def test_a_job_cancelled_mid_drive_has_its_drive_redone_by_the_other_job(
-    slurm: LocalSlurm, drives: Path, tmp_path: Path
+    slurm: LocalSlurm, long_drives: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "data"
-    args = ["extract", str(drives), "--out", str(out), "--cluster", "slurm"]
+    args = ["extract", str(long_drives), "--out", str(out), "--cluster", "slurm"]
     args += ["--config", str(_config(tmp_path, jobs=2, cores=1))]
     run = subprocess.Popen(
         [sys.executable, "-m", "csc", *args], cwd=ROOT, env=slurm.env,
@@ -238,10 +249,10 @@ def test_a_job_cancelled_mid_drive_has_its_drive_redone_by_the_other_job(
 
 @pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc to find the job")
 def test_when_the_only_job_is_cancelled_its_drive_fails_naming_the_job(
-    slurm: LocalSlurm, drives: Path, tmp_path: Path
+    slurm: LocalSlurm, long_drives: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "data"
-    week = drives / "Week1"
+    week = long_drives / "Week1"
     args = ["extract", str(week), "--out", str(out), "--cluster", "slurm"]
     args += ["--config", str(_config(tmp_path, jobs=1, cores=1))]
     run = subprocess.Popen(

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import shlex
 import shutil
 import subprocess
 import sys
@@ -125,7 +126,9 @@ def _job_kwargs(cfg: ClusterConfig, log_dir: Path) -> dict[str, Any]:
         "memory": cfg.memory,
         "walltime": cfg.walltime,
         "job_name": JOB_NAME,
-        "python": cfg.python or sys.executable,
+        # exec: the worker's nanny replaces the job's shell, so SLURM's signals (scancel,
+        # pre-emption, the walltime) reach it and its worker stays in the job's processes
+        "python": f"exec {shlex.quote(cfg.python or sys.executable)}",
         "log_directory": str(log_dir),
         "worker_extra_args": extra,
         "job_extra_directives": directives,
