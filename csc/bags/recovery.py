@@ -111,3 +111,62 @@ def in_span(
             return
         if start_ns is None or t_ns >= start_ns:
             yield message
+
+
+@dataclass(frozen=True)
+class VideoRecovery:
+    """What a camera's video beside a USyd bag lacks of the frames its frame_info names.
+
+    `missing` frames are not in the tables, by reason (csc.bags.video.REASONS: damaged,
+    after damage up to the next IDR, past the end of a video cut short, unlocated after
+    damage that hides how many frames it spans); `missing_counters` are their frame_info
+    counters as inclusive ranges; `missing_from_s` is the frame time of the first frame
+    past the end (or unlocated): from then on the camera is missing. None: it never is.
+    """
+
+    camera: str
+    video: str
+    frames_named: int
+    frames_kept: int
+    missing: dict[str, int]
+    missing_counters: tuple[tuple[int, int], ...]
+    missing_from_s: float | None
+
+    @property
+    def n_missing(self) -> int:
+        """Frames frame_info names that are not in the tables."""
+        return sum(self.missing.values())
+
+    def line(self) -> str:
+        """The one line `csc inspect` and the manifest's notes give for it."""
+        why = ", ".join(f"{n} {reason}" for reason, n in self.missing.items() if n)
+        text = (
+            f"video {self.camera} recovered: {self.frames_kept} of {self.frames_named} frames, "
+            f"{self.n_missing} missing ({why})"
+        )
+        if self.missing_from_s is not None:
+            text += f"; the camera is missing from t = {self.missing_from_s:.3f} s"
+        return text
+
+    def as_dict(self) -> dict[str, object]:
+        """For the manifest."""
+        return {
+            "video": self.video,
+            "frames_named": self.frames_named,
+            "frames_kept": self.frames_kept,
+            "frames_missing": self.n_missing,
+            "missing": dict(self.missing),
+            "missing_counters": [list(r) for r in self.missing_counters],
+            "missing_from_s": self.missing_from_s,
+        }
+
+
+def counter_ranges(counters: Iterable[int]) -> tuple[tuple[int, int], ...]:
+    """Sorted COUNTERS as inclusive (first, last) ranges of consecutive values."""
+    out: list[tuple[int, int]] = []
+    for c in sorted(set(counters)):
+        if out and c == out[-1][1] + 1:
+            out[-1] = (out[-1][0], c)
+        else:
+            out.append((c, c))
+    return tuple(out)

@@ -11,13 +11,19 @@ bias is `header.stamp - camera_timestamp`; if it exceeds `[reader] camera_time_b
 (0.5 s) in magnitude every frame's time is `camera_timestamp + bias`, otherwise the
 camera clock is already ROS time and `camera_timestamp` is used as it is. A frame with
 `camera_timestamp == 0` keeps its header stamp.
+
+A video cut short or damaged costs its frames, not the drive (csc.bags.video): the frames
+frame_info names that the video lacks are counted by reason and counter, and the drive's
+`video_recovery` says so (a note, the manifest's `recovered` entry). A video of which no
+frame frame_info names decodes at all, though it holds bytes, is refused.
 """
 
 from __future__ import annotations
 
 import glob
 import re
-from collections.abc import Collection
+from collections import Counter
+from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +31,10 @@ from csc.bags.convert import stamp_s
 from csc.bags.drive import CameraSource, Handler, RosbagDrive, drive_name
 from csc.bags.image import VideoFramePayload
 from csc.bags.records import ImageRecord, Record, Role
-from csc.bags.video import VideoCursor
+from csc.bags.recovery import VideoRecovery, counter_ranges
+from csc.bags.video import PAST_END, REASONS, UNLOCATED, VideoCursor
 from csc.config import Config
+from csc.errors import VideoError
 
 
 def find_videos(bag: Path, suffix: str = ".h264") -> dict[str, Path]:
@@ -54,6 +62,11 @@ class _FrameInfoHandler:
         self.drive, self.cam, self.cursor = drive, cam, cursor
         self.threshold_s = drive.config.reader.camera_time_bias_s
         self.bias_s: float | None = None
+        self.named = 0  # frames frame_info named (once each)
+        self.kept = 0
+        self.missing: Counter[str] = Counter()
+        self.missing_counters: list[int] = []
+        self.missing_from_s: float | None = None
 
     def frame_time_s(self, msg: Any) -> float:
         header_s = stamp_s(msg.header.stamp)
@@ -71,9 +84,15 @@ class _FrameInfoHandler:
         if decoded is None:
             self.drive.stats.skip(self.cam.image_topic, "repeated or backward frame_counter")
             return ()
+        self.named += 1
         if decoded.frame is None:
-            self.drive.stats.skip(self.cam.image_topic, decoded.error or "undecodable frame")
+            reason = decoded.error or REASONS[0]
+            self.missing[reason] += 1
+            self.missing_counters.append(counter)
+            if reason in (PAST_END, UNLOCATED) and self.missing_from_s is None:
+                self.missing_from_s = self.frame_time_s(msg)
             return ()
+        self.kept += 1
         return (
             ImageRecord(
                 t_s=t_s,
@@ -95,6 +114,7 @@ class UsydDrive(RosbagDrive):
     ) -> None:
         self.videos = find_videos(path, config.reader.video_suffix)
         self._cursors: list[VideoCursor] = []
+        self._video_handlers: list[_FrameInfoHandler] = []
         super().__init__(path, config, required=required)
         self.layout = "usyd"
 
@@ -110,8 +130,47 @@ class UsydDrive(RosbagDrive):
         handlers = super()._camera_handlers(cam)
         cursor = VideoCursor(cam.video_path)
         self._cursors.append(cursor)
-        handlers[cam.image_topic] = _FrameInfoHandler(self, cam, cursor)
+        handler = _FrameInfoHandler(self, cam, cursor)
+        self._video_handlers.append(handler)
+        handlers[cam.image_topic] = handler
         return handlers
+
+    def records(
+        self, *, start_s: float | None = None, end_s: float | None = None
+    ) -> Iterator[Record]:
+        """The bag's records (RosbagDrive.records); once read, what each video lacks is in
+        `video_recovery` and the notes. VideoError for a video of bytes of which no frame
+        frame_info names decodes."""
+        self._video_handlers = []
+        yield from super().records(start_s=start_s, end_s=end_s)
+        for handler in self._video_handlers:
+            cursor = handler.cursor
+            if handler.named and not handler.kept and cursor.file_bytes:
+                raise VideoError(
+                    f"{cursor.path}: no frame of the video decodes ({handler.named} frames "
+                    "named by frame_info, all damaged or missing); re-copy the file"
+                )
+        for recovery in self.video_recovery():
+            self.stats.notes.append(recovery.line())
+
+    def video_recovery(self) -> list[VideoRecovery]:
+        """What each camera's video lacked of the frames frame_info named, in the last
+        `records()` pass; only the cameras that lacked some."""
+        out = []
+        for h in self._video_handlers:
+            if h.missing:
+                out.append(
+                    VideoRecovery(
+                        camera=h.cam.camera,
+                        video=h.cursor.path.name,
+                        frames_named=h.named,
+                        frames_kept=h.kept,
+                        missing={r: h.missing[r] for r in REASONS if h.missing[r]},
+                        missing_counters=counter_ranges(h.missing_counters),
+                        missing_from_s=h.missing_from_s,
+                    )
+                )
+        return out
 
     def close(self) -> None:
         """Close the camera videos, then the bag."""

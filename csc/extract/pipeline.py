@@ -124,14 +124,21 @@ class DriveOutput:
     messages: dict[str, int]
     tables: dict[str, int]
     timings: Timings
-    # what a recovery scan read of a bag cut short or never indexed; None: all of it
-    recovered: dict[str, float | int] | None = None
+    # what a recovery scan read of a bag cut short or never indexed, and what the videos
+    # beside a USyd bag lacked (`videos`); None: all of it
+    recovered: dict[str, Any] | None = None
 
 
-def _recovered(drive: Any) -> dict[str, float | int] | None:
-    """The manifest's `recovered` entry: what a recovery scan read (None: the whole bag)."""
+def _recovered(drive: Any) -> dict[str, Any] | None:
+    """The manifest's `recovered` entry: what a recovery scan read of the bag, and under
+    `videos` what each camera's video lacked (None: the whole bag, every frame)."""
     recovery = getattr(drive, "recovery", None)
-    return None if recovery is None else dict(recovery.as_dict())
+    out: dict[str, Any] = {} if recovery is None else dict(recovery.as_dict())
+    videos = getattr(drive, "video_recovery", None)
+    lacking = videos() if callable(videos) else []
+    if lacking:
+        out["videos"] = {v.camera: v.as_dict() for v in lacking}
+    return out or None
 
 
 def auto_reduce(width: int, height: int, input_size: int, *, letterbox: bool) -> int:
