@@ -84,6 +84,8 @@ class Built:
     frames: list[int] | None = None
     # USyd: frame k must show grey level(k) (the fake detector finds k % 3 persons)
     aligned: bool = False
+    # USyd: frames frame_info names; the manifest must account for those not kept
+    named: int | None = None
     notes: list[str] = field(default_factory=list)
 
 
@@ -453,15 +455,24 @@ def video(folder: Path) -> Path:
 
 
 def usyd_reference(folder: Path, bag: Path, counters: list[int], n_video: int) -> Built:
-    """Frames the sequential cursor hands out: increasing counters below the video's length."""
+    """Frames the sequential cursor hands out: increasing counters below the video's length
+    (those past its end are missing: the drive is recovered, not refused)."""
     frames, last = [], -1
     for c in counters:
-        if c >= n_video:
-            break  # the video ends: csc refuses the drive (VideoError)
         if c > last:
-            frames.append(c)
+            if c < n_video:
+                frames.append(c)
             last = c
-    return Built(bag, frames=frames, aligned=True)
+    return Built(bag, frames=frames, aligned=True, named=_named(counters))
+
+
+def _named(counters: list[int]) -> int:
+    """Frames a sequential read sees named: the counters that rise above all before them."""
+    n, last = 0, -1
+    for c in counters:
+        if c > last:
+            n, last = n + 1, c
+    return n
 
 
 @family("ros1", "mcap")
@@ -488,14 +499,20 @@ def f_usyd_short_video(folder: Path, storage: str, rng: random.Random) -> Built:
 
 @family("ros1", "mcap")
 def f_usyd_damaged_video(folder: Path, storage: str, rng: random.Random) -> Built:
+    """Cut or flipped anywhere: the frames kept are the intact drive's frames with those
+    counters (the fake detector's counts follow the grey level), the others are missing."""
     n = rng.randint(3, 9)
     bag = write_usyd_drive(folder, n_frames=n, storage=storage)
     data = video(folder).read_bytes()
     if rng.random() < 0.5:
-        video(folder).write_bytes(data[: rng.randrange(len(data))])
+        cut = rng.randrange(len(data))
+        video(folder).write_bytes(data[:cut])
+        note = f"video cut at {cut}/{len(data)}"
     else:
-        video(folder).write_bytes(flip(data, rng.randrange(len(data)), rng.choice([1, 8, 64]), rng))
-    return Built(bag)
+        at, size = rng.randrange(len(data)), rng.choice([1, 8, 64])
+        video(folder).write_bytes(flip(data, at, size, rng))
+        note = f"video flipped at {at} ({size} B of {len(data)})"
+    return Built(bag, aligned=True, named=n, notes=[note])
 
 
 @family("ros1", "mcap")
@@ -597,6 +614,11 @@ def check_tables(built: Built, folder: Path, detect: bool) -> str | None:
             return "a frame index repeats"
     if built.frames is not None and frames["frame_index"].tolist() != built.frames:
         return f"frames {frames['frame_index'].tolist()}, expected {built.frames}"
+    if built.named is not None:
+        videos = (manifest.get("recovered") or {}).get("videos", {})
+        missing = sum(v["frames_missing"] for v in videos.values())
+        if len(frames) + missing != built.named:
+            return f"{len(frames)} frames kept and {missing} missing of {built.named} named"
     if built.aligned and detect:
         want = [k % 10 % 3 for k in frames["frame_index"]]  # level() repeats every 10
         if frames["n_persons"].tolist() != want:
@@ -736,6 +758,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds per case")
     parser.add_argument("--only", type=int, action="append", help="run only case N")
+    parser.add_argument(
+        "--family", action="append", choices=sorted(FAMILIES), help="run only this family's cases"
+    )
     parser.add_argument("--log", type=Path, help="append the workers' stderr here")
     parser.add_argument("-v", "--verbose", action="store_true", help="print every verdict")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -744,6 +769,7 @@ def main(argv: list[str] | None = None) -> int:
         _worker()
         return 0
     todo = [case(i, args.seed) for i in args.only] if args.only else cases(args.cases, args.seed)
+    todo = [c for c in todo if not args.family or c.family in args.family]
     pool = Pool(args.log)
     verdicts: dict[Case, Verdict] = {}
     start = time.monotonic()

@@ -313,19 +313,14 @@ def test_file_that_is_not_a_bag(tmp_path: Path) -> None:
 
 # -- USyd layout: frame_info + video -----------------------------------------------------------
 @pytest.mark.timeout(30)
-def test_video_shorter_than_frame_info(tmp_path: Path) -> None:
+def test_video_shorter_than_frame_info_is_recovered(tmp_path: Path) -> None:
     path = write_usyd_drive(tmp_path, n_frames=12, video_frames=8)
-    frames: list[int] = []
-    pattern = (
-        rf"{re.escape(str(tmp_path / VIDEO))}: video has 8 frames but frame_info refers to "
-        r"frame 8; .*re-copy"
-    )
-    with open_drive(path, Config()) as drive, pytest.raises(VideoError, match=pattern) as info:
-        for record in drive.records():
-            if isinstance(record, ImageRecord):
-                frames.append(record.frame_index)
-    assert frames == list(range(8))  # every frame the video has came out first
-    assert_one_line(info.value)
+    with open_drive(path, Config()) as drive:
+        frames = [r.frame_index for r in drive.records() if isinstance(r, ImageRecord)]
+        (lack,) = drive.video_recovery()
+    assert frames == list(range(8))  # every frame the video has
+    assert lack.missing == {"past the end": 4} and lack.missing_counters == ((8, 11),)
+    assert lack.missing_from_s is not None and lack.frames_kept == 8
 
 
 @pytest.mark.timeout(30)
@@ -355,19 +350,28 @@ def test_frame_info_without_video_names_the_expected_file(tmp_path: Path) -> Non
 @pytest.mark.parametrize(
     "garbage",
     [
-        b"",
         b"this is not a video\n" * 200,
         bytes(range(256)) * 64,
         b"\x00\x00\x00\x01\x65" + random.Random(1).randbytes(4000),  # a start code, then noise
     ],
-    ids=["empty", "text", "bytes", "start-code-noise"],
+    ids=["text", "bytes", "start-code-noise"],
 )
 def test_garbage_video_is_a_video_error(tmp_path: Path, garbage: bytes) -> None:
     path = write_usyd_drive(tmp_path, n_frames=4)
     video = tmp_path / VIDEO
     video.write_bytes(garbage)
-    with pytest.raises(VideoError, match=rf"{re.escape(str(video))}: .*re-copy"):
+    with pytest.raises(VideoError, match=rf"{re.escape(str(video))}: .*re-copy") as info:
         read_all(path)
+    assert_one_line(info.value)
+
+
+def test_empty_video_is_a_camera_missing_from_the_start(tmp_path: Path) -> None:
+    path = write_usyd_drive(tmp_path, n_frames=4)
+    (tmp_path / VIDEO).write_bytes(b"")
+    with open_drive(path, Config()) as drive:
+        assert not [r for r in drive.records() if isinstance(r, ImageRecord)]
+        (lack,) = drive.video_recovery()
+    assert lack.missing == {"past the end": 4} and lack.missing_from_s is not None
 
 
 @pytest.mark.timeout(30)

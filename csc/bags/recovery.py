@@ -120,8 +120,10 @@ class VideoRecovery:
     `missing` frames are not in the tables, by reason (csc.bags.video.REASONS: damaged,
     after damage up to the next IDR, past the end of a video cut short, unlocated after
     damage that hides how many frames it spans); `missing_counters` are their frame_info
-    counters as inclusive ranges; `missing_from_s` is the frame time of the first frame
-    past the end (or unlocated): from then on the camera is missing. None: it never is.
+    counters as inclusive ranges; `missing_from_s` is the frame time of the first of the
+    missing frames that run to the last one frame_info names (past the end of a video cut
+    short, or lost to damage after which no frame decodes): from then on the camera is
+    missing. None: the last frame is there.
     """
 
     camera: str

@@ -32,7 +32,7 @@ from csc.bags.drive import CameraSource, Handler, RosbagDrive, drive_name
 from csc.bags.image import VideoFramePayload
 from csc.bags.records import ImageRecord, Record, Role
 from csc.bags.recovery import VideoRecovery, counter_ranges
-from csc.bags.video import PAST_END, REASONS, UNLOCATED, VideoCursor
+from csc.bags.video import REASONS, VideoCursor
 from csc.config import Config
 from csc.errors import VideoError
 
@@ -66,7 +66,7 @@ class _FrameInfoHandler:
         self.kept = 0
         self.missing: Counter[str] = Counter()
         self.missing_counters: list[int] = []
-        self.missing_from_s: float | None = None
+        self.missing_from_s: float | None = None  # the trailing run of missing frames' start
 
     def frame_time_s(self, msg: Any) -> float:
         header_s = stamp_s(msg.header.stamp)
@@ -89,10 +89,11 @@ class _FrameInfoHandler:
             reason = decoded.error or REASONS[0]
             self.missing[reason] += 1
             self.missing_counters.append(counter)
-            if reason in (PAST_END, UNLOCATED) and self.missing_from_s is None:
+            if self.missing_from_s is None:  # the first of a run of missing frames
                 self.missing_from_s = self.frame_time_s(msg)
             return ()
         self.kept += 1
+        self.missing_from_s = None
         return (
             ImageRecord(
                 t_s=t_s,

@@ -1,0 +1,217 @@
+"""A USyd video cut short or damaged costs its frames, not the drive; matching stays exact.
+
+The video of a synthetic USyd drive (24 frames, an IDR every 6, SPS / PPS before each)
+is cut and damaged at many offsets: inside a frame, between frames (on a start code), in
+the SPS, at a P frame's start and at an IDR's. Each time every frame csc keeps must be
+the intact video's frame with that counter, pixel for pixel (decoded by PyAV's own
+demuxer), the others must be reported missing, and no frame may carry a wrong counter.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+import pytest
+
+from csc.bags import open_drive
+from csc.bags.annexb import IDR, SLICE, SPS, access_units, nal_units
+from csc.bags.records import ImageRecord
+from csc.bags.video import DAMAGED, PAST_END, REFERENCE_LOST, VideoCursor
+from csc.config import Config
+from csc.errors import VideoError
+from tests.factory import level, write_usyd_drive
+
+N_FRAMES, GOP = 24, 6
+STEM = "2018-03-08-14-30-00_Dataset_year"
+
+
+def encode(path: Path, n: int = N_FRAMES, gop: int = GOP) -> None:
+    """Flat grey frames with a moving bright block, an IDR every GOP frames (libx264)."""
+    with av.open(str(path), mode="w", format="h264") as container:
+        stream = container.add_stream("libx264", rate=Fraction(10))
+        stream.width, stream.height, stream.pix_fmt = 64, 48, "yuv420p"
+        stream.gop_size = gop
+        stream.options = {"preset": "ultrafast", "tune": "zerolatency", "sc_threshold": "0"}
+        for k in range(n):
+            image = np.full((48, 64, 3), level(k), np.uint8)
+            image[(3 * k) % 40 : (3 * k) % 40 + 8, 4 + k : 20 + k] = 230
+            frame = av.VideoFrame.from_ndarray(image, format="bgr24")
+            frame.pts = k
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode(None):
+            container.mux(packet)
+
+
+def pixels(path: Path) -> list[np.ndarray]:
+    """Every frame of an intact video, decoded by PyAV's own demuxer (the reference)."""
+    with av.open(str(path)) as container:
+        return [f.to_ndarray(format="bgr24") for f in container.decode(video=0)]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Byte offsets of the intact video's NAL units, by kind."""
+
+    size: int
+    sps: list[int]
+    idr: list[int]
+    p: list[int]
+
+
+def layout(path: Path) -> Layout:
+    with path.open("rb") as handle:
+        nals = [(o, n[0] & 31) for o, n in nal_units(handle) if o >= 0]
+    return Layout(
+        path.stat().st_size,
+        [o for o, t in nals if t == SPS],
+        [o for o, t in nals if t == IDR],
+        [o for o, t in nals if t == SLICE],
+    )
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, bytes, list[np.ndarray]]:
+    folder = tmp_path_factory.mktemp("usyd")
+    bag = write_usyd_drive(folder, n_frames=N_FRAMES)
+    video = folder / f"{STEM}-A0.h264"
+    encode(video)
+    return bag, video.read_bytes(), pixels(video)
+
+
+def read(bag: Path) -> tuple[dict[int, np.ndarray], list[dict[str, object]]]:
+    """Frame counter → decoded pixels of the frames csc keeps, and its video recovery."""
+    with open_drive(bag, Config()) as usyd:
+        kept = {r.frame_index: r.decode() for r in usyd.records() if isinstance(r, ImageRecord)}
+        return kept, [v.as_dict() for v in usyd.video_recovery()]
+
+
+def check(kept: dict[int, np.ndarray], lacks: list[dict[str, object]], ref: list[np.ndarray]):
+    for counter, image in kept.items():  # the right frame, pixel for pixel
+        assert np.array_equal(image, ref[counter]), f"frame {counter} is not the intact one"
+    missing = sum(int(v["frames_missing"]) for v in lacks)  # type: ignore[call-overload]
+    assert len(kept) + missing == N_FRAMES
+    ranges = [r for v in lacks for r in v["missing_counters"]]  # type: ignore[attr-defined]
+    gone = {c for a, b in ranges for c in range(a, b + 1)}
+    assert gone.isdisjoint(kept) and gone | set(kept) == set(range(N_FRAMES))
+
+
+def damage(data: bytes, at: int, size: int, seed: int) -> bytes:
+    rng = random.Random(seed)
+    out = bytearray(data)
+    for i in range(at, min(at + size, len(out))):
+        out[i] ^= rng.randrange(1, 256)
+    return bytes(out)
+
+
+def places(lay: Layout) -> dict[str, list[int]]:
+    """Where to damage: in the SPS, at IDRs and P frames, inside frames, on start codes."""
+    starts = sorted(lay.idr + lay.p)
+    return {
+        "sps": [o + 5 for o in lay.sps[1:3]],
+        "idr start": lay.idr[1:3],
+        "inside idr": [o + 40 for o in lay.idr[1:3]],
+        "p start": [lay.p[2], lay.p[9], lay.p[-1]],
+        "inside p": [(a + b) // 2 for a, b in zip(starts[3:17:4], starts[4:18:4], strict=True)],
+        "between frames": [o - 1 for o in starts[5:20:5]],
+    }
+
+
+@pytest.mark.timeout(60)
+def test_damaged_video_keeps_exact_frames(drive: tuple[Path, bytes, list[np.ndarray]]) -> None:
+    bag, data, ref = drive
+    video = bag.parent / f"{STEM}-A0.h264"
+    lay = layout(video)
+    assert len(lay.idr) == N_FRAMES // GOP and len(lay.sps) == N_FRAMES // GOP
+    resynced = 0
+    try:
+        for where, offsets in places(lay).items():
+            for at in offsets:
+                for size in (16, 64):
+                    video.write_bytes(damage(data, at, size, at))
+                    kept, lacks = read(bag)
+                    check(kept, lacks, ref)
+                    assert lacks, f"{where} at {at}: nothing reported missing"
+                    first_missing = min(r[0] for v in lacks for r in v["missing_counters"])
+                    resynced += any(c > first_missing for c in kept)
+    finally:
+        video.write_bytes(data)
+    # decoding resumed at the next IDR wherever the count to it can be checked (19 of 32
+    # here: not after damage in the last GOP, nor where it may hide a frame before an IDR
+    # that the GOP length seen so far cannot confirm: then the rest is unlocated)
+    assert resynced >= 16
+
+
+@pytest.mark.timeout(60)
+def test_cut_video_keeps_the_frames_before_the_cut(
+    drive: tuple[Path, bytes, list[np.ndarray]],
+) -> None:
+    bag, data, ref = drive
+    video = bag.parent / f"{STEM}-A0.h264"
+    lay = layout(video)
+    starts = sorted(lay.idr + lay.p)
+    try:
+        for cut in [*starts[1::3], *(s + 7 for s in starts[2::3]), len(data) - 3]:
+            video.write_bytes(data[:cut])
+            kept, lacks = read(bag)
+            check(kept, lacks, ref)
+            assert sorted(kept) == list(range(len(kept)))  # a prefix
+            (lack,) = lacks
+            assert lack["missing_from_s"] is not None
+            assert set(lack["missing"]) <= {PAST_END, DAMAGED}  # type: ignore[arg-type]
+    finally:
+        video.write_bytes(data)
+
+
+def test_frame_num_locates_frames_after_a_lost_start_code(tmp_path: Path) -> None:
+    """A start code destroyed merges two frames into one NAL unit: counting access units
+    would shift every later frame by one; frame_num puts them back."""
+    video = tmp_path / "v.h264"
+    encode(video)
+    data, ref = video.read_bytes(), pixels(video)
+    lay = layout(video)
+    at = lay.p[1] + 2  # the `01` of frame 2's start code
+    video.write_bytes(data[:at] + b"\x07" + data[at + 1 :])
+    with video.open("rb") as handle:
+        assert len(list(access_units(nal_units(handle)))) == N_FRAMES - 1
+    cursor = VideoCursor(video)
+    try:
+        got = {k: cursor.seek(k) for k in range(N_FRAMES)}
+    finally:
+        cursor.close()
+    for k, decoded in got.items():
+        assert decoded is not None
+        if decoded.frame is not None:
+            assert np.array_equal(decoded.frame.to_ndarray(format="bgr24"), ref[k])
+    assert got[2].error == DAMAGED and got[3].error == REFERENCE_LOST
+    assert all(got[k].frame is not None for k in range(GOP, N_FRAMES))
+
+
+def test_extract_marks_a_cut_video_recovered(tmp_path: Path) -> None:
+    from csc.extract import extract_drives
+    from csc.tables import MANIFEST
+
+    bag = write_usyd_drive(tmp_path / "bags", n_frames=10, video_frames=6)
+    (result,) = extract_drives([bag], out=tmp_path / "data", config=Config())
+    assert result.status == "done" and result.recovered, result.error
+    manifest = json.loads((tmp_path / "data" / result.drive / MANIFEST).read_text())
+    (lack,) = manifest["recovered"]["videos"].values()
+    assert lack["frames_missing"] == 4 and lack["missing"] == {PAST_END: 4}
+    assert lack["missing_counters"] == [[6, 9]] and lack["missing_from_s"] > 0
+    assert any(n.startswith("video A0 recovered: 6 of 10 frames") for n in manifest["notes"])
+
+
+def test_video_with_no_decodable_frame_is_refused_in_one_line(tmp_path: Path) -> None:
+    bag = write_usyd_drive(tmp_path, n_frames=4)
+    video = tmp_path / f"{STEM}-A0.h264"
+    video.write_bytes(video.read_bytes()[:40])  # inside the first frame
+    with open_drive(bag, Config()) as usyd, pytest.raises(VideoError) as info:
+        list(usyd.records())
+    text = str(info.value)
+    assert text.startswith(f"{video}: no frame of the video decodes") and "\n" not in text
