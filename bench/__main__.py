@@ -12,6 +12,7 @@ import sys
 # In pipeline order; a module is skipped (with a line saying so) until it exists.
 BENCHMARKS = (
     "reader",
+    "video",
     "synth",
     "detect",
     "extract",

@@ -494,7 +494,7 @@ def profile(
     pdf: Annotated[bool, typer.Option(help="Also write the figure as PDF.")] = False,
 ) -> None:
     """Build the context layer's speed profile of a road type."""
-    from csc.profile.store import load_samples, profile_for, write_profile
+    from csc.profile.store import camera_gaps, load_samples, profile_for, write_profile
     from csc.sanity import SANITY_JSON, SANITY_PNG, all_matches, sanity_check
     from csc.segments import load_segments
 
@@ -506,6 +506,8 @@ def profile(
     prof = profile_for(samples, road, loaded.config, data)
     files = write_profile(prof, out, pdf=pdf)
     typer.echo(f"profile {prof.road_type}: {samples['drive'].nunique()} drive(s)")
+    for line in camera_gaps(data, front):
+        typer.echo(f"  note: {line}")
     typer.echo(f"  {'density':<8} {'n':>7} {'mean_kph':>9} {'std_kph':>8}  95% CI")
     for row in prof.table.itertuples():
         flag = "  (few samples)" if row.low_samples else ""

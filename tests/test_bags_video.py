@@ -195,6 +195,7 @@ def test_frame_num_locates_frames_after_a_lost_start_code(tmp_path: Path) -> Non
 
 def test_extract_marks_a_cut_video_recovered(tmp_path: Path) -> None:
     from csc.extract import extract_drives
+    from csc.profile.store import camera_gaps
     from csc.tables import MANIFEST
 
     bag = write_usyd_drive(tmp_path / "bags", n_frames=10, video_frames=6)
@@ -205,6 +206,8 @@ def test_extract_marks_a_cut_video_recovered(tmp_path: Path) -> None:
     assert lack["frames_missing"] == 4 and lack["missing"] == {PAST_END: 4}
     assert lack["missing_counters"] == [[6, 9]] and lack["missing_from_s"] > 0
     assert any(n.startswith("video A0 recovered: 6 of 10 frames") for n in manifest["notes"])
+    (gap,) = camera_gaps(tmp_path / "data", "A0")  # what `csc profile` says of it
+    assert gap.startswith(f"{result.drive}: camera A0 lacks 4 of its frames, missing from t = ")
 
 
 def test_video_with_no_decodable_frame_is_refused_in_one_line(tmp_path: Path) -> None:

@@ -12,6 +12,7 @@ import pandas as pd
 from csc.atomic import write_csv, write_parquet
 from csc.config import Config
 from csc.errors import CscError
+from csc.extract.manifest import read
 from csc.profile.plot import profile_figure
 from csc.profile.samples import DriveSamples, sample_arrays, samples_frame
 from csc.profile.table import Profile, build_profile
@@ -62,6 +63,22 @@ def load_samples(data_dir: Path, segments: Segments | None, camera: str) -> pd.D
             f"(cameras in their frames tables: {listed}); pass --camera NAME"
         )
     return samples_frame([f.name for f in folders], parts)
+
+
+def camera_gaps(data_dir: Path, camera: str) -> list[str]:
+    """One line per extracted drive whose video of CAMERA lacked frames (the manifest's
+    `recovered.videos`): the profile uses the frames that are there."""
+    lines = []
+    for folder in extracted_drives(data_dir):
+        videos = ((read(folder) or {}).get("recovered") or {}).get("videos") or {}
+        lack = videos.get(camera)
+        if not isinstance(lack, dict):
+            continue
+        line = f"{folder.name}: camera {camera} lacks {lack['frames_missing']} of its frames"
+        if lack.get("missing_from_s") is not None:
+            line += f", missing from t = {lack['missing_from_s']:.3f} s"
+        lines.append(line + "; the profile uses the frames that are there")
+    return lines
 
 
 def group_name(roads: Sequence[str]) -> str:
