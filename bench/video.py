@@ -38,7 +38,9 @@ def write_video(path: Path, frames: int, width: int = 640, height: int = 400) ->
         stream.gop_size = GOP
         stream.options = {"preset": "ultrafast", "tune": "zerolatency", "sc_threshold": "0"}
         for k in range(frames):
-            image = np.ascontiguousarray(texture[:, 4 * k % width : 4 * k % width + width])
+            image = np.ascontiguousarray(
+                texture[:, 4 * k % width : 4 * k % width + width], np.uint8
+            )
             frame = av.VideoFrame.from_ndarray(image, format="bgr24")
             frame.pts = k
             for packet in stream.encode(frame):
