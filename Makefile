@@ -7,7 +7,7 @@ SRC    := csc tests bench
 # The CPU torch pin. With your own (CUDA) torch already in .venv: make setup CONSTRAINTS=
 CONSTRAINTS ?= -c constraints.txt
 
-.PHONY: setup test lint bench demo figures figures-data readme-figures fuzz clean
+.PHONY: setup test lint bench mutate demo figures figures-data readme-figures fuzz clean
 
 setup: $(STAMP)
 
@@ -30,6 +30,11 @@ lint: setup
 bench: setup
 	$(BIN)/python -m bench
 
+# Mutation testing of the pure core, a kill rate per module (about 20 minutes on 2 cores;
+# docs/mutation.md). One module: .venv/bin/python -m bench.mutate csc/sanity/fit.py
+mutate: setup
+	$(BIN)/python -m bench.mutate
+
 demo: setup
 	$(BIN)/csc demo --out demo
 
@@ -51,4 +56,4 @@ fuzz: setup
 	$(BIN)/python -m tests.fuzz --cases 600
 
 clean:
-	rm -rf $(VENV) .bench .pytest_cache .mypy_cache .ruff_cache demo figures
+	rm -rf $(VENV) .bench .mutate .pytest_cache .mypy_cache .ruff_cache demo figures
