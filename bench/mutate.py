@@ -48,7 +48,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "csc/controller/path.py": ("tests/test_controller.py", "tests/test_path_layer.py"),
     "csc/controller/context.py": ("tests/test_controller.py",),
     "csc/controller/legal.py": ("tests/test_controller.py",),
-    "csc/controller/metrics.py": ("tests/test_controller.py",),
+    "csc/controller/metrics.py": ("tests/test_metrics_laws.py",),
     "csc/controller/conflict.py": ("tests/test_path_layer.py",),
     "csc/controller/roads.py": ("tests/test_controller.py",),
     "csc/controller/events.py": ("tests/test_events.py",),
@@ -57,12 +57,23 @@ MODULES: dict[str, tuple[str, ...]] = {
     "csc/controller/timeline.py": ("tests/test_controller.py", "tests/test_path_layer.py"),
     "csc/profile/binning.py": ("tests/test_profile.py", "tests/test_controller.py"),
     "csc/profile/table.py": ("tests/test_profile.py",),
-    "csc/sanity/fit.py": ("tests/test_fusion_classify.py",),
+    "csc/sanity/fit.py": ("tests/test_fusion_classify.py", "tests/test_sanity_fit_laws.py"),
     "csc/timejoin.py": ("tests/test_profile.py",),
     "csc/tables.py::_kind,_usable,_check_schema,validate": ("tests/test_tables_schema.py",),
     "csc/detect/decode.py": ("tests/test_detect.py",),
     "csc/fusion/classify.py": ("tests/test_fusion_classify.py",),
 }
+
+# Tests that are not fast unit tests (end-to-end replays on tables, CLI runs: a second or
+# more each, and every mutant they cover would run them): left out of every run.
+SLOW = (
+    "tests/test_controller.py::test_replay_end_to_end_on_tables",
+    "tests/test_controller.py::test_replay_cli_prints_both_layers",
+    "tests/test_controller.py::test_replay_cli_errors",
+    "tests/test_controller.py::test_replay_drops_matches_the_sanity_check_rejects",
+    "tests/test_profile.py::test_cli_profile_and_segments_show",
+    "tests/test_profile.py::test_profile_files_from_extracted_drives",
+)
 
 # what a run needs besides csc/ (mutmut copies tests/ and pyproject.toml itself)
 ALSO_COPY = ("bench", "profiles", "docs", "notebooks", "README.md", "Makefile", "constraints.txt")
@@ -151,6 +162,13 @@ def run_name(tests: Sequence[str]) -> str:
     return "+".join(Path(t.split("::")[0]).stem.removeprefix("test_") for t in tests)
 
 
+def selection(tests: Sequence[str]) -> list[str]:
+    """pytest's arguments for a run's tests: the mapped ones, less the slow ones."""
+    files = {t.split("::")[0] for t in tests}
+    slow = [s for s in SLOW if s.split("::")[0] in files]
+    return [*tests, *(a for s in slow for a in ("--deselect", s))]
+
+
 def _toml_list(items: Iterable[str]) -> str:
     return "[" + ", ".join(json.dumps(i) for i in items) + "]"
 
@@ -172,7 +190,7 @@ def prepare(folder: Path, scopes: Sequence[Scope], tests: Sequence[str]) -> None
 source_paths = ["csc"]
 also_copy = {_toml_list(ALSO_COPY)}
 only_mutate = {_toml_list(sorted({s.path for s in scopes}))}
-pytest_add_cli_args_test_selection = {_toml_list(tests)}
+pytest_add_cli_args_test_selection = {_toml_list(selection(tests))}
 pytest_add_cli_args = ["-p", "no:cacheprovider", "-q"]
 """
     text = Path("pyproject.toml").read_text()
