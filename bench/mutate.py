@@ -36,16 +36,24 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(".mutate")
+ROOT = Path(os.environ.get("CSC_MUTATE_DIR", ".mutate"))  # the runs' copies and results
 EQUIVALENT = Path(__file__).with_name("mutants_equivalent.toml")
 TARGET_RATE = 0.90
 
 # module -> the unit tests that cover it (files or node ids); the one mapping.
 # A module given as "path::f1,f2" is mutated in those functions only.
 MODULES: dict[str, tuple[str, ...]] = {
-    "csc/controller/proximity.py": ("tests/test_controller.py", "tests/test_path_layer.py"),
-    "csc/controller/final.py": ("tests/test_controller.py",),
-    "csc/controller/path.py": ("tests/test_controller.py", "tests/test_path_layer.py"),
+    "csc/controller/proximity.py": (
+        "tests/test_controller.py",
+        "tests/test_controller_laws.py",
+        "tests/test_path_layer.py",
+    ),
+    "csc/controller/final.py": ("tests/test_controller.py", "tests/test_controller_laws.py"),
+    "csc/controller/path.py": (
+        "tests/test_controller.py",
+        "tests/test_controller_laws.py",
+        "tests/test_path_layer.py",
+    ),
     "csc/controller/context.py": ("tests/test_controller.py",),
     "csc/controller/legal.py": ("tests/test_controller.py",),
     "csc/controller/metrics.py": ("tests/test_metrics_laws.py",),
