@@ -11,6 +11,7 @@ from csc.controller.metrics import METRIC_COLUMNS, replay_metrics
 NAN = np.nan
 # (road_type, scale, final_kph, driver_kph, binding)
 STEPS = [
+    ("semi-shared", 5.0, 20.0, 10.0, "context"),  # +10: first seen, yet sorted into place
     ("shared", 3.0, 10.0, 12.0, "context"),  # -2
     ("shared", 3.0, 15.0, 12.0, "legal"),  # +3
     ("shared", 3.0, 12.0, 12.0, "proximity"),  # 0: as fast as the driver, not slower
@@ -35,6 +36,7 @@ def test_metrics_per_road_type_and_scale_with_all_pooled() -> None:
         ("all", 3.0),
         ("all", 5.0),
         ("regular", 3.0),
+        ("semi-shared", 5.0),  # a road type with steps at one scale only
         ("shared", 3.0),
         ("shared", 5.0),
     ]
@@ -59,16 +61,21 @@ def test_metrics_per_road_type_and_scale_with_all_pooled() -> None:
     f = rows.loc[("shared", 5.0)]
     assert (f["n_steps"], f["mean_diff_kph"], f["share_conservative"]) == (1, -3.0, 1.0)
     assert f["share_proximity"] == 1.0
-    assert rows.loc[("all", 5.0)]["mean_abs_diff_kph"] == 3.0
+    b = rows.loc[("all", 5.0)]
+    assert (b["n_steps"], b["mean_diff_kph"], b["mean_abs_diff_kph"]) == (2, 3.5, 6.5)
+    assert (b["share_context"], b["share_proximity"]) == (0.5, 0.5)
+    assert rows.loc[("semi-shared", 5.0)]["mean_diff_kph"] == 10.0
 
 
 def test_a_layer_that_never_binds_has_a_zero_share() -> None:
-    m = replay_metrics(timeline([("regular", 3.0, 20.0, 16.0, "legal")] * 2), "d", 0.1)
-    assert m["road_type"].tolist() == ["all", "regular"]
-    assert m["share_legal"].tolist() == [1.0, 1.0]
-    assert m["share_context"].tolist() == [0.0, 0.0]
-    assert m["share_proximity"].tolist() == [0.0, 0.0]
-    assert m["duration_s"].tolist() == pytest.approx([0.2, 0.2])
+    steps = [("regular", 3.0, 20.0, 16.0, "legal")] * 2 + [("shared", 3.0, 10.0, 16.0, "legal")]
+    m = replay_metrics(timeline(steps), "d", 0.1)
+    assert m["road_type"].tolist() == ["all", "regular", "shared"]
+    assert m["mean_diff_kph"].tolist() == pytest.approx([2 / 3, 4.0, -6.0])
+    assert m["share_legal"].tolist() == [1.0, 1.0, 1.0]
+    assert m["share_context"].tolist() == [0.0, 0.0, 0.0]
+    assert m["share_proximity"].tolist() == [0.0, 0.0, 0.0]
+    assert m["duration_s"].tolist() == pytest.approx([0.3, 0.2, 0.1])
 
 
 def test_a_timeline_with_nothing_to_compare_has_no_rows() -> None:
