@@ -56,6 +56,7 @@ USABLE = [
     ("camera", pa.array(["A0", "A1"]).dictionary_encode()),  # a categorical
 ]
 UNUSABLE = [
+    ("t", pa.array(["0.0", "0.1"]), "string", "double"),  # the schema's first column
     ("speed_kph", pa.array(["1.5", "2.5"]), "string", "double"),  # a string for a float
     ("speed_kph", pa.array([True, False]), "bool", "double"),
     ("n_persons", pa.array([1.5, 2.5]), "double", "int32"),  # a float for an integer
@@ -68,6 +69,12 @@ UNUSABLE = [
 
 def _table_for(column: str) -> str:
     return FRAMES if column in ("n_persons", "camera") else ODOMETRY
+
+
+def test_text_columns_come_as_categoricals(tmp_path: Path) -> None:
+    path = write(tmp_path, FRAMES, table_of(FRAMES))
+    frame = read_table(path, ("t", "camera"))
+    assert frame["camera"].dtype == "category" and frame["camera"].tolist() == ["A0", "A1"]
 
 
 @pytest.mark.parametrize(("column", "array"), USABLE)
@@ -88,7 +95,7 @@ def test_a_column_of_another_family_is_one_line_naming_it(
     path = write(tmp_path, name, table_of(name, **{column: array}))
     with pytest.raises(DataError, match=rf"column {column} is {re.escape(got)}.*says {want}"):
         read_table(path, ("t", column))
-    read_table(path, ("t",))  # a column not read is not checked
+    read_table(path, ("speed_kph",) if column == "t" else ("t",))  # a column not read: unchecked
 
 
 def test_columns_outside_the_schema_and_tables_without_one_are_not_checked(
@@ -96,6 +103,13 @@ def test_columns_outside_the_schema_and_tables_without_one_are_not_checked(
 ) -> None:
     path = write(tmp_path, ODOMETRY, table_of(ODOMETRY, note=pa.array(["a", "b"])))
     assert list(read_table(path, ("t", "note")).columns) == ["t", "note"]
+    bad = write(
+        tmp_path / "bad",
+        ODOMETRY,
+        table_of(ODOMETRY, note=pa.array(["a", "b"]), speed_kph=pa.array(["1", "2"])),
+    )
+    with pytest.raises(DataError, match="column speed_kph is string"):  # checked after note
+        read_table(bad, ("note", "speed_kph"))
     other = write(tmp_path, "other.parquet", pa.table({"t": ["not", "a float"]}))
     assert read_table(other, ("t",))["t"].tolist() == ["not", "a float"]
 
