@@ -90,6 +90,20 @@ def test_when_no_drive_can_finish_the_drives_left_fail_with_the_reason(
     assert time.monotonic() - start < 10
 
 
+def test_cluster_slurm_with_workers_or_a_scheduler_is_one_line(tmp_path: Path) -> None:
+    for extra in (["--workers", "2"], ["--scheduler", "tcp://127.0.0.1:8786"]):
+        ran = csc(None, "extract", str(tmp_path), "--cluster", "slurm", *extra, timeout_s=60)
+        assert ran.returncode == 1
+        assert ran.stderr.strip() == (
+            f"csc: error: --cluster slurm starts its own workers: leave out {extra[0]}"
+        )
+    ran = csc(None, "extract", str(tmp_path), "--cluster", "pbs", timeout_s=60)
+    assert ran.returncode == 1
+    assert ran.stderr.strip() == (
+        'csc: error: --cluster: [cluster] kind = "pbs" must be one of "", slurm'
+    )
+
+
 # -- on a real SLURM -----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def slurm(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalSlurm]:
