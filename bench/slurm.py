@@ -12,7 +12,9 @@ Each run's start-up (seconds from the first sbatch to the first drive's start: t
 queued and started, the worker's imports and connection) is reported apart from the
 extraction (from the first drive's start to the last drive's end). Target: two jobs
 >= 1.5x one job on the extraction (the median of the rounds' ratios; the shared host's
-speed drifts between runs). Skipped, saying why, without slurm-wlm, munge or root.
+speed drifts between runs), printed beside the machine's own ceiling (bench.cluster's: two
+pinned one-thread `csc extract` processes against one; no scheduler can beat it). Skipped,
+saying why, without slurm-wlm, munge or root.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.cluster import bags
+from bench.cluster import bags, machine_ceiling
 from bench.local_slurm import LocalSlurm, local_slurm
 from csc.config import ClusterConfig, Config
 from csc.extract import ProgressEvent, extract_drives
@@ -98,6 +100,9 @@ def main(argv: Sequence[str]) -> int:
                 f"2 jobs {two:.1f} s (start-up {up2:.1f} s; jobs {jobs2}): {one / two:.2f}x"
             )
     median = float(np.median(ratios))
+    if len(os.sched_getaffinity(0)) >= 2:
+        ceiling = machine_ceiling(drives)
+        print(f"  2 jobs / 1 job: {median / ceiling:.2f} of the machine's ceiling ({ceiling:.2f}x)")
     status = "PASS" if median >= TARGET else "FAIL"
     print(
         f"  {status}  2 one-CPU jobs / 1 one-CPU job, the extraction: {median:.2f}x "
