@@ -22,7 +22,7 @@ import pytest
 from csc.bags import open_drive
 from csc.bags.annexb import IDR, SLICE, SPS, access_units, nal_units
 from csc.bags.records import ImageRecord
-from csc.bags.video import DAMAGED, PAST_END, REFERENCE_LOST, VideoCursor
+from csc.bags.video import DAMAGED, PAST_END, PROBE_UNITS, REFERENCE_LOST, VideoCursor
 from csc.config import Config
 from csc.errors import VideoError
 from tests.factory import level, write_usyd_drive
@@ -31,13 +31,17 @@ N_FRAMES, GOP = 24, 6
 STEM = "2018-03-08-14-30-00_Dataset_year"
 
 
-def encode(path: Path, n: int = N_FRAMES, gop: int = GOP) -> None:
-    """Flat grey frames with a moving bright block, an IDR every GOP frames (libx264)."""
+def encode(path: Path, n: int = N_FRAMES, gop: int = GOP, bframes: int = 0) -> None:
+    """Flat grey frames with a moving bright block, an IDR every GOP frames (libx264);
+    BFRAMES > 0: that many B-frames between the P frames (decoding order ≠ display order)."""
+    options: dict[str, str] = {"preset": "ultrafast", "tune": "zerolatency", "sc_threshold": "0"}
+    if bframes:
+        options = {"preset": "ultrafast", "x264-params": f"bframes={bframes}:b-adapt=0:scenecut=0"}
     with av.open(str(path), mode="w", format="h264") as container:
         stream = container.add_stream("libx264", rate=Fraction(10))
         stream.width, stream.height, stream.pix_fmt = 64, 48, "yuv420p"
         stream.gop_size = gop
-        stream.options = {"preset": "ultrafast", "tune": "zerolatency", "sc_threshold": "0"}
+        stream.options = options
         for k in range(n):
             image = np.full((48, 64, 3), level(k), np.uint8)
             image[(3 * k) % 40 : (3 * k) % 40 + 8, 4 + k : 20 + k] = 230
@@ -218,3 +222,58 @@ def test_video_with_no_decodable_frame_is_refused_in_one_line(tmp_path: Path) ->
         list(usyd.records())
     text = str(info.value)
     assert text.startswith(f"{video}: no frame of the video decodes") and "\n" not in text
+
+
+def b_frame_drive(folder: Path, n: int = 14) -> tuple[Path, Path, bytes]:
+    """A USyd drive whose video has B-frames (libx264, 2 between P frames, pyramid)."""
+    bag = write_usyd_drive(folder, n_frames=n)
+    video = folder / f"{STEM}-A0.h264"
+    encode(video, n=n, gop=GOP, bframes=2)
+    with video.open("rb") as handle:
+        types = {u.header.slice_type % 5 for u in access_units(nal_units(handle)) if u.header}
+    assert 1 in types  # B slices: the stream is reordered
+    return bag, video, video.read_bytes()
+
+
+def test_video_with_b_frames_gives_pyav_sequential_frames(tmp_path: Path) -> None:
+    """Frame k of a video with B-frames is PyAV's k-th decoded frame (display order)."""
+    bag, video, _ = b_frame_drive(tmp_path)
+    ref = pixels(video)
+    assert len(ref) == 14
+    with open_drive(bag, Config()) as usyd:
+        kept = {r.frame_index: r.decode() for r in usyd.records() if isinstance(r, ImageRecord)}
+        assert not usyd.video_recovery()
+        notes = list(usyd.stats.notes)
+    assert sorted(kept) == list(range(14))
+    for counter, image in kept.items():
+        assert np.array_equal(image, ref[counter]), f"frame {counter} is not PyAV's"
+    assert any(n.startswith("video A0 has B-frames: read sequentially") for n in notes)
+
+
+def test_video_with_b_frames_cut_short_is_refused_in_one_line(tmp_path: Path) -> None:
+    bag, video, data = b_frame_drive(tmp_path)
+    video.write_bytes(data[: len(data) // 2])
+    with open_drive(bag, Config()) as usyd, pytest.raises(VideoError) as info:
+        list(usyd.records())
+    text = str(info.value)
+    assert text.startswith(f"{video}: ") and "B-frames" in text and "\n" not in text
+
+
+def test_b_frames_found_late_switch_to_sequential_decoding(tmp_path: Path) -> None:
+    """B-frames past the first PROBE_UNITS access units (an IP stream, then one with
+    B-frames): the frames before and after are PyAV's, none under a wrong index."""
+    first, second, video = tmp_path / "ip.h264", tmp_path / "b.h264", tmp_path / "v.h264"
+    encode(first, n=PROBE_UNITS + 8)
+    encode(second, n=14, bframes=2)
+    video.write_bytes(first.read_bytes() + second.read_bytes())
+    ref = pixels(video)
+    cursor = VideoCursor(video)
+    try:
+        assert not cursor.reordered
+        got = [cursor.seek(k) for k in range(len(ref))]
+        assert cursor.reordered
+    finally:
+        cursor.close()
+    for k, decoded in enumerate(got):
+        assert decoded is not None and decoded.frame is not None, k
+        assert np.array_equal(decoded.frame.to_ndarray(format="bgr24"), ref[k]), k

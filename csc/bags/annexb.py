@@ -2,9 +2,12 @@
 without decoding, so that frames after damage keep their index.
 
 A USyd camera video is a raw Annex-B stream: NAL units behind `00 00 01` start codes, one
-access unit (picture: optional SPS / PPS / SEI, then one or more slices) per camera frame,
-in display order (IP only, no B-frames, as the cars' encoders and libx264's `zerolatency`
-write them). Frame k of the video is its k-th access unit.
+access unit (picture: optional SPS / PPS / SEI, then one or more slices) per camera frame.
+In a stream without B-frames (IP only, as libx264's `zerolatency` writes it) the access
+units come in display order: frame k of the video is its k-th access unit. A stream with
+B-frames is decoded in another order than it is shown; `locate` says so (`Reordered`) as
+soon as it finds B slices in two intact access units, and stops there: such a video is
+read by plain sequential decoding (csc.bags.video), without recovery.
 
 Damage (a bad block, flipped bytes, a cut) can destroy start codes and headers, so that
 counting access units alone would shift every later frame by one. Each slice header
@@ -97,6 +100,7 @@ class Sps:
     frame_mbs_only: bool
     separate_colour_plane: bool
     mbs: int  # macroblocks per picture
+    poc_type: int = 0  # pic_order_cnt_type; 2: pictures are shown in decoding order
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,7 +157,7 @@ def parse_sps(rbsp: bytes) -> tuple[int, Sps]:
     if sps_id > 31 or log2_max_frame_num > 16:
         raise BitstreamError("SPS out of range")
     mbs = width_mbs * height_units * (1 if frame_mbs_only else 2)
-    return sps_id, Sps(log2_max_frame_num, frame_mbs_only, separate, mbs)
+    return sps_id, Sps(log2_max_frame_num, frame_mbs_only, separate, mbs, poc_type)
 
 
 def parse_pps(rbsp: bytes) -> tuple[int, int]:
@@ -185,8 +189,8 @@ def parse_slice(
     idr_pic_id = bits.ue() if idr else 0
     if idr and (slice_type % 5 not in (2, 4) or ref_idc == 0 or frame_num != 0):
         raise BitstreamError("IDR slice that is not an I slice")
-    if slice_type % 5 == 1:
-        raise BitstreamError("B slice: csc reads IP-only streams")
+    if slice_type % 5 == 1 and seq.poc_type == 2:
+        raise BitstreamError("B slice in a stream shown in decoding order")
     return SliceHeader(
         first_mb,
         slice_type,
@@ -251,6 +255,7 @@ class AccessUnit:
     header: SliceHeader | None
     damaged: bool
     damaged_before: bool = False  # damage came before its first slice (it may be a picture)
+    bframe: bool = False  # a slice of it is a B slice (the stream may be reordered)
 
     def packet(self) -> bytes:
         """Its bytes as the decoder takes them: each NAL behind a start code."""
@@ -272,12 +277,18 @@ class _Builder:
         self.last_mb = -1
         self.damaged = False
         self.damaged_before = False
+        self.bframe = False
 
     def _emit(self, offset: int) -> AccessUnit | None:
         unit = None
         if self.nals or self.damaged:
             unit = AccessUnit(
-                self.offset, tuple(self.nals), self.header, self.damaged, self.damaged_before
+                self.offset,
+                tuple(self.nals),
+                self.header,
+                self.damaged,
+                self.damaged_before,
+                self.bframe,
             )
         self._reset(offset)
         return unit
@@ -308,6 +319,7 @@ class _Builder:
                 return None
             if self._starts_picture(sh):
                 out = self._emit(offset)
+            self.bframe |= sh.slice_type % 5 == 1
             if self.header is None:
                 self.header = sh
                 self.damaged |= sh.first_mb != 0  # its first slice is gone
@@ -370,6 +382,14 @@ class Located:
 
 
 @dataclass(frozen=True, slots=True)
+class Reordered:
+    """The stream has B-frames (B slices in two intact access units, the second at file
+    `offset`): frames are not in decoding order, so no frame is located by this module."""
+
+    offset: int
+
+
+@dataclass(frozen=True, slots=True)
 class LockLost:
     """From frame `index` on, no frame can be located: damage hides how many it spans."""
 
@@ -386,6 +406,7 @@ class Locator:
         self.suspect = False  # damage since the last located picture: the count is unsure
         self.chain_ok = False  # every picture since the last IDR parsed intact
         self.non_reference = False  # a non-reference picture was seen: frame_num cannot count
+        self.b_units = 0  # intact access units with a B slice seen
 
     def _idr(self, unit: AccessUnit) -> Located:
         index = self.last_index + 1
@@ -411,9 +432,15 @@ class Locator:
         self.chain_ok = self.chain_ok and not unit.damaged
         return Located(index, unit, self.chain_ok, lost)
 
-    def push(self, unit: AccessUnit) -> Located | LockLost | None:
-        """Where UNIT is; None for a unit without a slice (the count after it is unsure)."""
+    def push(self, unit: AccessUnit) -> Located | LockLost | Reordered | None:
+        """Where UNIT is; None for a unit without a slice (the count after it is unsure);
+        Reordered at the second intact unit with a B slice (one alone may be damage)."""
         sh = unit.header
+        if unit.bframe and not unit.damaged:
+            self.b_units += 1
+            if self.b_units >= 2:
+                return Reordered(unit.offset)
+            sh = None  # taken for damage, as long as it is the only one
         if sh is None:
             self.suspect = True
             return None
@@ -422,18 +449,19 @@ class Locator:
         return self._idr(unit) if sh.idr else self._picture(unit, sh)
 
 
-def locate(units: Iterator[AccessUnit]) -> Iterator[Located | LockLost]:
-    """Each access unit's frame index, in order, until the first LockLost (the last item)."""
+def locate(units: Iterator[AccessUnit]) -> Iterator[Located | LockLost | Reordered]:
+    """Each access unit's frame index, in order, until the first LockLost or Reordered
+    (the last item)."""
     locator = Locator()
     for unit in units:
         where = locator.push(unit)
         if where is not None:
             yield where
-        if isinstance(where, LockLost):
+        if isinstance(where, LockLost | Reordered):
             return
 
 
-def open_units(path: Path) -> Iterator[Located | LockLost]:
+def open_units(path: Path) -> Iterator[Located | LockLost | Reordered]:
     """The located access units of the video at PATH, streamed (OSError if unreadable)."""
     with path.open("rb") as handle:
         yield from locate(access_units(nal_units(handle)))

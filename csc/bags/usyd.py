@@ -15,7 +15,9 @@ camera clock is already ROS time and `camera_timestamp` is used as it is. A fram
 A video cut short or damaged costs its frames, not the drive (csc.bags.video): the frames
 frame_info names that the video lacks are counted by reason and counter, and the drive's
 `video_recovery` says so (a note, the manifest's `recovered` entry). A video of which no
-frame frame_info names decodes at all, though it holds bytes, is refused.
+frame frame_info names decodes at all, though it holds bytes, is refused. A video with
+B-frames is read sequentially, without recovery: a note says so, and a damaged frame or a
+cut refuses it.
 """
 
 from __future__ import annotations
@@ -150,6 +152,12 @@ class UsydDrive(RosbagDrive):
                 raise VideoError(
                     f"{cursor.path}: no frame of the video decodes ({handler.named} frames "
                     "named by frame_info, all damaged or missing); re-copy the file"
+                )
+        for handler in self._video_handlers:
+            if handler.cursor.reordered:
+                self.stats.notes.append(
+                    f"video {handler.cam.camera} has B-frames: read sequentially, without "
+                    "recovery (a damaged frame or a cut refuses the video)"
                 )
         for recovery in self.video_recovery():
             self.stats.notes.append(recovery.line())

@@ -10,22 +10,30 @@ out is known by its index whatever was lost before it.
 Damage costs frames, not the video: a frame that does not decode (or decodes with errors
 concealed), and every frame after it up to the next IDR (they refer back to it), is
 missing; decoding resynchronises at the next IDR. A frame past the end of a video cut
-short is missing too. Each missing frame has a reason (`Missing`); the cursor never hands
-out a frame under a wrong index, and gives up locating (the rest is `UNLOCATED`) rather
-than guess.
+short is missing too. Each missing frame has a reason (one of `REASONS`); the cursor never
+hands out a frame under a wrong index, and gives up locating (the rest is `UNLOCATED`)
+rather than guess.
+
+A stream with B-frames is shown in another order than it is decoded, so its access units
+do not count its frames. The cursor looks at the first `PROBE_UNITS` access units before
+it decodes any; where they have B slices (or where B slices turn up later), it reads the
+video as csc did before recovery: PyAV's demuxer and decoder from the start, frame k is
+the k-th frame out (display order), and a frame that does not decode or frame_info naming
+a frame past the end refuses the video in one line (`reordered` says so).
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
+from itertools import islice
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import av
 
-from csc.bags.annexb import Located, LockLost, access_units, locate, nal_units
+from csc.bags.annexb import Located, LockLost, Reordered, access_units, locate, nal_units
 from csc.errors import VideoError
 
 # why a frame frame_info names is not handed out
@@ -36,6 +44,8 @@ UNLOCATED = "unlocated"  # after damage that hides how many frames it spans
 REASONS = (DAMAGED, REFERENCE_LOST, PAST_END, UNLOCATED)
 
 DECODER_OPTIONS = {"err_detect": "aggressive"}  # flag a slice with bytes after its end
+PROBE_UNITS = 32  # access units looked at for B slices before the first is decoded
+NO_RECOVERY = "the video has B-frames, so csc cannot recover its frames: re-copy the file"
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +97,64 @@ class _Gop:
         self.last = index
 
 
+class _Sequential:
+    """A video with B-frames, read as csc did before recovery: PyAV's demuxer and decoder
+    from the start, frame k the k-th frame out; a frame that does not decode is VideoError."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        try:
+            self._container: Any = av.open(str(path), mode="r")
+        except (av.FFmpegError, OSError) as err:
+            raise VideoError(f"{path}: cannot open video ({err}); re-copy the file") from None
+        if not self._container.streams.video:
+            self._container.close()
+            raise VideoError(f"{path}: holds no video stream")
+        stream = self._container.streams.video[0]
+        stream.thread_type = "AUTO"
+        stream.codec_context.options = dict(DECODER_OPTIONS)
+        if _DECODER_THREADS[0]:
+            stream.codec_context.thread_count = _DECODER_THREADS[0]
+        self.count = 0  # frames decoded
+        self._frames = self._decode(stream)
+
+    def _damaged(self, why: object) -> VideoError:
+        return VideoError(f"{self.path}: frame {self.count} is damaged ({why}); {NO_RECOVERY}")
+
+    def _decode(self, stream: Any) -> Generator[Any, None, None]:
+        packets = self._container.demux(stream)
+        while True:
+            try:
+                packet = next(packets)
+            except StopIteration:
+                return
+            except av.FFmpegError as err:
+                raise self._damaged(err) from None
+            try:
+                frames = packet.decode()
+            except (av.FFmpegError, ValueError) as err:
+                raise self._damaged(err) from None
+            for frame in frames:
+                if frame.is_corrupt:
+                    raise self._damaged("decoded with errors")
+                yield frame
+
+    def frame(self, index: int) -> Any:
+        """Frame INDEX (above every index asked before)."""
+        for frame in self._frames:
+            self.count += 1
+            if self.count - 1 == index:
+                return frame
+        raise VideoError(
+            f"{self.path}: video has {self.count} frames but frame_info refers to frame "
+            f"{index}; it is cut short, and {NO_RECOVERY}"
+        )
+
+    def close(self) -> None:
+        self._frames.close()
+        self._container.close()
+
+
 class VideoCursor:
     """Hands out frames of one video by index, decoding forward only."""
 
@@ -99,7 +167,11 @@ class VideoCursor:
             raise VideoError(
                 f"{path}: cannot read video ({err.strerror or err}); re-copy the file"
             ) from None
-        self._units: Iterator[Located | LockLost] = locate(access_units(nal_units(self._handle)))
+        self._units: Iterator[Located | LockLost | Reordered] = locate(
+            access_units(nal_units(self._handle))
+        )
+        self._sequential: _Sequential | None = None
+        self.reordered = False  # the video has B-frames: read by _Sequential, no recovery
         self._codec = _decoder()
         self._pending: deque[Located] = deque()  # sent to the decoder, not yet out
         self._ready: dict[int, DecodedFrame] = {}
@@ -112,6 +184,18 @@ class VideoCursor:
         self.end: int | None = None  # frames located in the video, once its end is reached
         self.frames_decoded = 0  # frames that came out of the decoder clean and were usable
         self.located = 0  # access units given an index
+        self._ahead = deque(islice(self._units, PROBE_UNITS))
+        if self._ahead and isinstance(self._ahead[-1], Reordered):
+            self._reorder()
+
+    def _reorder(self) -> None:
+        """From now on read the video sequentially (it has B-frames)."""
+        self.reordered = True
+        self._ahead.clear()
+        self._pending.clear()
+        self._ready.clear()
+        self._handle.close()
+        self._sequential = _Sequential(self.path)
 
     # -- the pipeline ---------------------------------------------------------------------
     def _store(self, decoded: DecodedFrame) -> None:
@@ -168,9 +252,12 @@ class VideoCursor:
 
     def _step(self) -> bool:
         """Locate, send and judge the next access unit; False at the end of the video."""
-        if self.end is not None:
+        if self.end is not None or self._sequential is not None:
             return False
-        item = next(self._units, None)
+        item = self._ahead.popleft() if self._ahead else next(self._units, None)
+        if isinstance(item, Reordered):
+            self._reorder()
+            return False
         if item is None or isinstance(item, LockLost):
             self._decode(None)
             while self._pending:
@@ -197,6 +284,10 @@ class VideoCursor:
             del self._ready[k]
         while index not in self._ready and self._step():
             pass
+        if self._sequential is not None:
+            frame = self._sequential.frame(index)
+            self.frames_decoded += 1
+            return DecodedFrame(index, frame)
         decoded = self._ready.pop(index, None)
         if decoded is not None:
             return decoded
@@ -212,4 +303,7 @@ class VideoCursor:
         """Stop decoding and close the video file."""
         self._ready.clear()
         self._pending.clear()
+        self._ahead.clear()
         self._handle.close()
+        if self._sequential is not None:
+            self._sequential.close()
