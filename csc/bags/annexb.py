@@ -18,8 +18,10 @@ Where neither can tell (damage right before an IDR, where the count cannot be ch
 against the group-of-pictures length seen so far, or a `frame_num` that goes back without
 an IDR), the rest of the stream is left unlocated: csc never guesses a frame's index.
 
-Reading is streamed in blocks (start codes found with numpy), so memory stays at one
-block and one access unit whatever the file's size.
+Reading is streamed in blocks (start codes found with numpy: emulation prevention keeps
+`00 00 01` out of a NAL's payload), so memory stays at one block and one access unit
+whatever the file's size. Each NAL's bytes are copied once out of the block, and once
+more into the decoder's packet.
 """
 
 from __future__ import annotations
@@ -204,6 +206,15 @@ def parse_slice(
 
 
 # -- NAL units, streamed --------------------------------------------------------------------
+def start_codes(data: bytes | bytearray, lo: int = 0) -> list[int]:
+    """Offsets of the `00 00 01` start codes in DATA from LO on: the `01` bytes (one in 256
+    of a payload's), kept where two zeros come before them."""
+    a = np.frombuffer(data, np.uint8)  # a view: gone when this returns (DATA may grow)
+    ones = np.flatnonzero(a[lo + 2 :] == 1) + (lo + 2)
+    ones = ones[(a[ones - 1] == 0) & (a[ones - 2] == 0)]
+    return (ones - 2).tolist()  # type: ignore[no-any-return]
+
+
 def nal_units(handle: BinaryIO, block_bytes: int = BLOCK_BYTES) -> Iterator[tuple[int, bytes]]:
     """(file offset of its start code, bytes after the start code) of every NAL unit.
 
@@ -218,18 +229,18 @@ def nal_units(handle: BinaryIO, block_bytes: int = BLOCK_BYTES) -> Iterator[tupl
         if block:
             lo = max(0, len(buffer) - 2)  # a start code may straddle the blocks
             buffer += block
-            a = np.frombuffer(buffer, np.uint8)[lo:]
-            hits = (np.flatnonzero((a[:-2] == 0) & (a[1:-1] == 0) & (a[2:] == 1)) + lo).tolist()
-            del a  # the buffer is resized below: no view may stay
+            hits = start_codes(buffer, lo)
         else:
             hits = [len(buffer)]  # the end closes the last unit
+        view = memoryview(buffer)  # slices of it are copied once, into bytes
         for hit in hits:
             if current is None:
                 if hit > 0:
-                    yield -1, bytes(buffer[:hit])
+                    yield -1, bytes(view[:hit])
             else:
-                yield base + current, bytes(buffer[current + 3 : hit])
+                yield base + current, bytes(view[current + 3 : hit])
             current = hit
+        view.release()  # the buffer is resized below: no view may stay
         if not block:
             return
         keep = current if current is not None else max(0, len(buffer) - 2)
@@ -259,7 +270,9 @@ class AccessUnit:
 
     def packet(self) -> bytes:
         """Its bytes as the decoder takes them: each NAL behind a start code."""
-        return b"".join(START + nal for nal in self.nals)
+        parts = [START] * (2 * len(self.nals))
+        parts[1::2] = self.nals
+        return b"".join(parts)
 
 
 class _Builder:
