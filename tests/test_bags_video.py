@@ -1,16 +1,21 @@
 """A USyd video cut short or damaged costs its frames, not the drive; matching stays exact.
 
-The video of a synthetic USyd drive (24 frames, an IDR every 6, SPS / PPS before each)
-is cut and damaged at many offsets: inside a frame, between frames (on a start code), in
-the SPS, at a P frame's start and at an IDR's. Each time every frame csc keeps must be
-the intact video's frame with that counter, pixel for pixel (decoded by PyAV's own
-demuxer), the others must be reported missing, and no frame may carry a wrong counter.
+The video of a synthetic USyd drive (24 frames of 64x48, an IDR every 6, SPS / PPS before
+each; encoded and decoded once for the module) is cut and damaged at many offsets: inside
+a frame, between frames (on a start code), in the SPS, at a P frame's start and at an
+IDR's. Each time every frame csc's VideoCursor hands out must be the intact video's frame
+with that index, pixel for pixel (decoded by PyAV's own demuxer), the others must be
+reported missing with a reason, and no frame may carry a wrong index; one damage and one
+cut go through the whole drive too (frame_info's counters, `video_recovery`). A video
+with B-frames is read by PyAV's plain sequential decode: the same frames as PyAV's own.
 """
 
 from __future__ import annotations
 
-import json
 import random
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -22,7 +27,14 @@ import pytest
 from csc.bags import open_drive
 from csc.bags.annexb import IDR, SLICE, SPS, access_units, nal_units
 from csc.bags.records import ImageRecord
-from csc.bags.video import DAMAGED, PAST_END, PROBE_UNITS, REFERENCE_LOST, VideoCursor
+from csc.bags.video import (
+    DAMAGED,
+    PAST_END,
+    PROBE_UNITS,
+    REASONS,
+    REFERENCE_LOST,
+    VideoCursor,
+)
 from csc.config import Config
 from csc.errors import VideoError
 from tests.factory import level, write_usyd_drive
@@ -127,59 +139,111 @@ def places(lay: Layout) -> dict[str, list[int]]:
     }
 
 
-@pytest.mark.timeout(60)
-def test_damaged_video_keeps_exact_frames(drive: tuple[Path, bytes, list[np.ndarray]]) -> None:
-    bag, data, ref = drive
-    video = bag.parent / f"{STEM}-A0.h264"
-    lay = layout(video)
-    assert len(lay.idr) == N_FRAMES // GOP and len(lay.sps) == N_FRAMES // GOP
-    resynced = 0
+def cursor_read(video: Path) -> tuple[dict[int, np.ndarray], dict[int, str]]:
+    """Frame index → pixels of the frames VideoCursor hands out, and → reason of the
+    others, asking for every frame in turn (as frame_info does in an intact drive)."""
+    kept: dict[int, np.ndarray] = {}
+    missing: dict[int, str] = {}
+    cursor = VideoCursor(video)
     try:
-        for where, offsets in places(lay).items():
-            for at in offsets:
-                for size in (16, 64):
-                    video.write_bytes(damage(data, at, size, at))
-                    kept, lacks = read(bag)
-                    check(kept, lacks, ref)
-                    assert lacks, f"{where} at {at}: nothing reported missing"
-                    first_missing = min(r[0] for v in lacks for r in v["missing_counters"])
-                    resynced += any(c > first_missing for c in kept)
+        for k in range(N_FRAMES):
+            decoded = cursor.seek(k)
+            assert decoded is not None and decoded.index == k
+            if decoded.frame is None:
+                assert decoded.error in REASONS
+                missing[k] = decoded.error
+            else:
+                kept[k] = decoded.frame.to_ndarray(format="bgr24")
     finally:
-        video.write_bytes(data)
+        cursor.close()
+    return kept, missing
+
+
+def check_cursor(kept: dict[int, np.ndarray], ref: list[np.ndarray]) -> None:
+    for k, image in kept.items():  # the right frame, pixel for pixel
+        assert np.array_equal(image, ref[k]), f"frame {k} is not the intact one"
+
+
+@pytest.mark.timeout(60)
+def test_damaged_video_keeps_exact_frames(
+    drive: tuple[Path, bytes, list[np.ndarray]], tmp_path: Path
+) -> None:
+    """Every damage place and size through VideoCursor; one of them through the drive."""
+    bag, data, ref = drive
+    lay = layout(bag.parent / f"{STEM}-A0.h264")
+    assert len(lay.idr) == N_FRAMES // GOP and len(lay.sps) == N_FRAMES // GOP
+    video = tmp_path / "damaged.h264"
+    resynced = 0
+    for where, offsets in places(lay).items():
+        for at in offsets:
+            for size in (16, 64):
+                video.write_bytes(damage(data, at, size, at))
+                kept, missing = cursor_read(video)
+                check_cursor(kept, ref)
+                assert missing, f"{where} at {at}: nothing reported missing"
+                resynced += any(k > min(missing) for k in kept)
     # decoding resumed at the next IDR wherever the count to it can be checked (19 of 32
     # here: not after damage in the last GOP, nor where it may hide a frame before an IDR
     # that the GOP length seen so far cannot confirm: then the rest is unlocated)
     assert resynced >= 16
+    at = places(lay)["inside p"][0]  # the drive: frame_info's counters, video_recovery
+    with on_drive(bag, damage(data, at, 64, at)):
+        kept_drive, lacks = read(bag)
+    check(kept_drive, lacks, ref)
+    assert lacks and sorted(kept_drive) == sorted(cursor_read_bytes(damage(data, at, 64, at)))
 
 
 @pytest.mark.timeout(60)
 def test_cut_video_keeps_the_frames_before_the_cut(
-    drive: tuple[Path, bytes, list[np.ndarray]],
+    drive: tuple[Path, bytes, list[np.ndarray]], tmp_path: Path
 ) -> None:
+    """Many cut offsets through VideoCursor (at and inside frames); one through the drive."""
     bag, data, ref = drive
-    video = bag.parent / f"{STEM}-A0.h264"
-    lay = layout(video)
+    lay = layout(bag.parent / f"{STEM}-A0.h264")
     starts = sorted(lay.idr + lay.p)
+    video = tmp_path / "cut.h264"
+    for cut in [*starts[1::3], *(s + 7 for s in starts[2::3]), len(data) - 3]:
+        video.write_bytes(data[:cut])
+        kept, missing = cursor_read(video)
+        check_cursor(kept, ref)
+        assert sorted(kept) == list(range(len(kept)))  # a prefix
+        assert missing and set(missing.values()) <= {PAST_END, DAMAGED}
+    with on_drive(bag, data[: starts[10] + 7]):
+        kept_drive, lacks = read(bag)
+    check(kept_drive, lacks, ref)
+    assert sorted(kept_drive) == list(range(len(kept_drive)))
+    (lack,) = lacks
+    assert lack["missing_from_s"] is not None
+    assert set(lack["missing"]) <= {PAST_END, DAMAGED}  # type: ignore[arg-type]
+
+
+@contextmanager
+def on_drive(bag: Path, data: bytes) -> Iterator[None]:
+    """The drive's video holds DATA for a while."""
+    video = bag.parent / f"{STEM}-A0.h264"
+    intact = video.read_bytes()
+    video.write_bytes(data)
     try:
-        for cut in [*starts[1::3], *(s + 7 for s in starts[2::3]), len(data) - 3]:
-            video.write_bytes(data[:cut])
-            kept, lacks = read(bag)
-            check(kept, lacks, ref)
-            assert sorted(kept) == list(range(len(kept)))  # a prefix
-            (lack,) = lacks
-            assert lack["missing_from_s"] is not None
-            assert set(lack["missing"]) <= {PAST_END, DAMAGED}  # type: ignore[arg-type]
+        yield
     finally:
+        video.write_bytes(intact)
+
+
+def cursor_read_bytes(data: bytes) -> dict[int, np.ndarray]:
+    with tempfile.TemporaryDirectory() as tmp:
+        video = Path(tmp) / "v.h264"
         video.write_bytes(data)
+        return cursor_read(video)[0]
 
 
-def test_frame_num_locates_frames_after_a_lost_start_code(tmp_path: Path) -> None:
+def test_frame_num_locates_frames_after_a_lost_start_code(
+    drive: tuple[Path, bytes, list[np.ndarray]], tmp_path: Path
+) -> None:
     """A start code destroyed merges two frames into one NAL unit: counting access units
     would shift every later frame by one; frame_num puts them back."""
+    bag, data, ref = drive
+    lay = layout(bag.parent / f"{STEM}-A0.h264")
     video = tmp_path / "v.h264"
-    encode(video)
-    data, ref = video.read_bytes(), pixels(video)
-    lay = layout(video)
     at = lay.p[1] + 2  # the `01` of frame 2's start code
     video.write_bytes(data[:at] + b"\x07" + data[at + 1 :])
     with video.open("rb") as handle:
@@ -195,23 +259,6 @@ def test_frame_num_locates_frames_after_a_lost_start_code(tmp_path: Path) -> Non
             assert np.array_equal(decoded.frame.to_ndarray(format="bgr24"), ref[k])
     assert got[2].error == DAMAGED and got[3].error == REFERENCE_LOST
     assert all(got[k].frame is not None for k in range(GOP, N_FRAMES))
-
-
-def test_extract_marks_a_cut_video_recovered(tmp_path: Path) -> None:
-    from csc.extract import extract_drives
-    from csc.profile.store import camera_gaps
-    from csc.tables import MANIFEST
-
-    bag = write_usyd_drive(tmp_path / "bags", n_frames=10, video_frames=6)
-    (result,) = extract_drives([bag], out=tmp_path / "data", config=Config())
-    assert result.status == "done" and result.recovered, result.error
-    manifest = json.loads((tmp_path / "data" / result.drive / MANIFEST).read_text())
-    (lack,) = manifest["recovered"]["videos"].values()
-    assert lack["frames_missing"] == 4 and lack["missing"] == {PAST_END: 4}
-    assert lack["missing_counters"] == [[6, 9]] and lack["missing_from_s"] > 0
-    assert any(n.startswith("video A0 recovered: 6 of 10 frames") for n in manifest["notes"])
-    (gap,) = camera_gaps(tmp_path / "data", "A0")  # what `csc profile` says of it
-    assert gap.startswith(f"{result.drive}: camera A0 lacks 4 of its frames, missing from t = ")
 
 
 def test_video_with_no_decodable_frame_is_refused_in_one_line(tmp_path: Path) -> None:

@@ -286,3 +286,26 @@ def test_cli_profile_and_segments_show(tmp_path: Path) -> None:
     bad = runner.invoke(app, [*args])
     assert bad.exit_code == 1 and "not valid GeoJSON" in bad.stderr
     assert "Traceback" not in bad.output
+
+
+def test_extract_marks_a_cut_video_recovered(tmp_path: Path) -> None:
+    """A USyd video cut short: the drive is extracted, the manifest marks the video
+    recovered (in tests/test_bags_video.py, which reads such videos, this import of the
+    extraction and profile stack would triple its time)."""
+    from csc.config import from_mapping
+    from csc.extract import extract_drives
+    from csc.profile.store import camera_gaps
+    from csc.tables import MANIFEST
+    from tests.factory import write_usyd_drive
+
+    bag = write_usyd_drive(tmp_path / "bags", n_frames=10, video_frames=6)
+    config = from_mapping({"extract": {"detect": False}})  # the frames are still decoded
+    (result,) = extract_drives([bag], out=tmp_path / "data", config=config)
+    assert result.status == "done" and result.recovered, result.error
+    manifest = json.loads((tmp_path / "data" / result.drive / MANIFEST).read_text())
+    (lack,) = manifest["recovered"]["videos"].values()
+    assert lack["frames_missing"] == 4 and lack["missing"] == {"past the end": 4}
+    assert lack["missing_counters"] == [[6, 9]] and lack["missing_from_s"] > 0
+    assert any(n.startswith("video A0 recovered: 6 of 10 frames") for n in manifest["notes"])
+    (gap,) = camera_gaps(tmp_path / "data", "A0")  # what `csc profile` says of it
+    assert gap.startswith(f"{result.drive}: camera A0 lacks 4 of its frames, missing from t = ")
