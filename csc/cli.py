@@ -142,6 +142,9 @@ def _inspect_drive(path: Path, cfg: config_mod.Config) -> None:
             typer.echo(f"  camera {cam.camera}: {cam.kind} {source} info={cam.info_topic}")
         for note in drive.stats.notes:
             typer.echo(f"  note: {note}")
+        survey = getattr(drive, "survey_videos", None)
+        for line in survey() if survey is not None else []:
+            typer.echo(f"  note: {line}")
 
 
 @app.command()

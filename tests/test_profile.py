@@ -292,6 +292,9 @@ def test_extract_marks_a_cut_video_recovered(tmp_path: Path) -> None:
     """A USyd video cut short: the drive is extracted, the manifest marks the video
     recovered (in tests/test_bags_video.py, which reads such videos, this import of the
     extraction and profile stack would triple its time)."""
+    from typer.testing import CliRunner
+
+    from csc.cli import app
     from csc.config import from_mapping
     from csc.extract import extract_drives
     from csc.profile.store import camera_gaps
@@ -309,3 +312,11 @@ def test_extract_marks_a_cut_video_recovered(tmp_path: Path) -> None:
     assert any(n.startswith("video A0 recovered: 6 of 10 frames") for n in manifest["notes"])
     (gap,) = camera_gaps(tmp_path / "data", "A0")  # what `csc profile` says of it
     assert gap.startswith(f"{result.drive}: camera A0 lacks 4 of its frames, missing from t = ")
+    # `csc inspect` says the same before any extraction, counting the video's frames
+    shown = CliRunner().invoke(app, ["inspect", str(bag)])
+    assert shown.exit_code == 0, shown.output
+    noted = next(n for n in manifest["notes"] if n.startswith("video A0 recovered"))
+    assert f"  note: {noted} (by frame count, without decoding)" in shown.stdout
+    intact = write_usyd_drive(tmp_path / "intact", n_frames=10, video_frames=10)
+    shown = CliRunner().invoke(app, ["inspect", str(intact)])
+    assert shown.exit_code == 0 and "video A0" not in shown.stdout

@@ -34,7 +34,7 @@ from csc.bags.drive import CameraSource, Handler, RosbagDrive, drive_name
 from csc.bags.image import VideoFramePayload
 from csc.bags.records import ImageRecord, Record, Role
 from csc.bags.recovery import VideoRecovery, counter_ranges
-from csc.bags.video import REASONS, VideoCursor
+from csc.bags.video import PAST_END, REASONS, VideoCursor, survey_video
 from csc.config import Config
 from csc.errors import VideoError
 
@@ -57,20 +57,16 @@ def detect(path: Path, config: Config) -> bool:
     return bool(find_videos(path, config.reader.video_suffix))
 
 
-class _FrameInfoHandler:
-    """frame_info → the matching decoded video frame, with the camera-clock correction."""
+class CameraClock:
+    """A frame_info's frame time: the camera clock, corrected by its bias against the
+    header stamps when that is over THRESHOLD_S (the first frame's bias)."""
 
-    def __init__(self, drive: UsydDrive, cam: CameraSource, cursor: VideoCursor) -> None:
-        self.drive, self.cam, self.cursor = drive, cam, cursor
-        self.threshold_s = drive.config.reader.camera_time_bias_s
+    def __init__(self, threshold_s: float) -> None:
+        self.threshold_s = threshold_s
         self.bias_s: float | None = None
-        self.named = 0  # frames frame_info named (once each)
-        self.kept = 0
-        self.missing: Counter[str] = Counter()
-        self.missing_counters: list[int] = []
-        self.missing_from_s: float | None = None  # the trailing run of missing frames' start
 
     def frame_time_s(self, msg: Any) -> float:
+        """MSG's frame time (s)."""
         header_s = stamp_s(msg.header.stamp)
         camera_us = int(msg.camera_timestamp)
         if camera_us == 0:
@@ -79,6 +75,19 @@ class _FrameInfoHandler:
         if self.bias_s is None:
             self.bias_s = header_s - camera_s
         return camera_s + self.bias_s if abs(self.bias_s) > self.threshold_s else camera_s
+
+
+class _FrameInfoHandler:
+    """frame_info → the matching decoded video frame, with the camera-clock correction."""
+
+    def __init__(self, drive: UsydDrive, cam: CameraSource, cursor: VideoCursor) -> None:
+        self.drive, self.cam, self.cursor = drive, cam, cursor
+        self.clock = CameraClock(drive.config.reader.camera_time_bias_s)
+        self.named = 0  # frames frame_info named (once each)
+        self.kept = 0
+        self.missing: Counter[str] = Counter()
+        self.missing_counters: list[int] = []
+        self.missing_from_s: float | None = None  # the trailing run of missing frames' start
 
     def __call__(self, msg: Any, t_s: float) -> tuple[Record, ...]:
         counter = int(msg.frame_counter)
@@ -92,14 +101,14 @@ class _FrameInfoHandler:
             self.missing[reason] += 1
             self.missing_counters.append(counter)
             if self.missing_from_s is None:  # the first of a run of missing frames
-                self.missing_from_s = self.frame_time_s(msg)
+                self.missing_from_s = self.clock.frame_time_s(msg)
             return ()
         self.kept += 1
         self.missing_from_s = None
         return (
             ImageRecord(
                 t_s=t_s,
-                stamp_s=self.frame_time_s(msg),
+                stamp_s=self.clock.frame_time_s(msg),
                 topic=self.cam.image_topic,
                 camera=self.cam.camera,
                 frame_id=msg.header.frame_id,
@@ -180,6 +189,45 @@ class UsydDrive(RosbagDrive):
                     )
                 )
         return out
+
+    def survey_videos(self) -> list[str]:
+        """`csc inspect`'s lines on the camera videos, without decoding them: each video's
+        frames against the frame_info counters that name them; a video cut short gives
+        the frames missing past its end and the time from which the camera is missing, as
+        `VideoRecovery.line` (damage inside is found by decoding: `csc extract`)."""
+        lines = []
+        for cam in self.plan.cameras:
+            if cam.kind != "video" or cam.video_path is None:
+                continue
+            survey = survey_video(cam.video_path)
+            times: dict[int, float] = {}
+            clock = CameraClock(self.config.reader.camera_time_bias_s)
+            for _, msgtype, _, data in self._source.messages([cam.image_topic]):
+                try:
+                    msg = self._source.deserialize(data, msgtype)
+                    times.setdefault(int(msg.frame_counter), clock.frame_time_s(msg))
+                except Exception:  # a damaged message: the full read skips it too
+                    continue
+            past = sorted(c for c in times if c >= survey.frames)
+            if past:
+                recovery = VideoRecovery(
+                    camera=cam.camera,
+                    video=cam.video_path.name,
+                    frames_named=len(times),
+                    frames_kept=len(times) - len(past),
+                    missing={PAST_END: len(past)},
+                    missing_counters=counter_ranges(past),
+                    missing_from_s=times[past[0]] if past[-1] == max(times) else None,
+                )
+                lines.append(recovery.line() + " (by frame count, without decoding)")
+            if survey.reordered:
+                lines.append(f"video {cam.camera} has B-frames: read without recovery")
+            elif not survey.intact:
+                lines.append(
+                    f"video {cam.camera} is damaged: csc extract keeps the frames that decode "
+                    "and reports the others"
+                )
+        return lines
 
     def close(self) -> None:
         """Close the camera videos, then the bag."""

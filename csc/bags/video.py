@@ -33,7 +33,15 @@ from typing import Any, BinaryIO
 
 import av
 
-from csc.bags.annexb import Located, LockLost, Reordered, access_units, locate, nal_units
+from csc.bags.annexb import (
+    Located,
+    LockLost,
+    Reordered,
+    access_units,
+    locate,
+    nal_units,
+    open_units,
+)
 from csc.errors import VideoError
 
 # why a frame frame_info names is not handed out
@@ -307,3 +315,39 @@ class VideoCursor:
         self._handle.close()
         if self._sequential is not None:
             self._sequential.close()
+
+
+@dataclass(frozen=True, slots=True)
+class VideoSurvey:
+    """What a video holds, found without decoding it (`survey_video`).
+
+    `frames`: the frames located from its start (by count, and by frame_num across damage);
+    `intact`: no damage was seen in its bytes (a damaged frame can still parse: only
+    decoding tells); `reordered`: it has B-frames (then `frames` counts access units)."""
+
+    frames: int
+    intact: bool
+    reordered: bool
+
+
+def survey_video(path: Path) -> VideoSurvey:
+    """Count the frames of the Annex-B video at PATH without decoding (`csc inspect`);
+    VideoError if it cannot be read."""
+    frames, intact, reordered, units = 0, True, False, 0
+    try:
+        for item in open_units(path):
+            if isinstance(item, Located):
+                frames = item.index + 1
+                intact = intact and item.usable and not item.lost_before and not item.unsure
+            elif isinstance(item, LockLost):
+                intact = False
+                break
+            else:
+                reordered = True
+                break
+        if reordered:
+            with path.open("rb") as handle:
+                units = sum(1 for _ in access_units(nal_units(handle)))
+    except OSError as err:
+        raise VideoError(f"{path}: cannot read the video ({err.strerror or err})") from None
+    return VideoSurvey(units if reordered else frames, intact, reordered)
