@@ -460,7 +460,8 @@ stage reads through (`csc.tables.read_table` checks the columns it reads against
 Besides the tables, each drive folder holds `overlay.jpg` (the frame with the most 3D
 matches, the projected points of each matched cluster over its box) and `manifest.json`
 (csc version, inputs with size, mtime and hashes, config, detector, layout, time span,
-counts incl. skipped records and why, rows per table, timings). `manifest.json` is
+counts incl. skipped records and why, rows per table, timings, the thread budget, and
+`slurm_job`: the SLURM job it was extracted in, or null). `manifest.json` is
 written last: a folder without it (or with `.csc-incomplete`) is redone by `csc extract`.
 
 `profiles/` (`csc profile`), `replay/` (`csc replay`) and `figures/` (`csc figures`) are

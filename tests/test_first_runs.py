@@ -128,8 +128,13 @@ def test_make_figures_before_make_demo(tmp_path: Path) -> None:
     )
     assert done.returncode == 2
     assert done.stdout == ""
+    line = next(  # the line of the check in the Makefile
+        k
+        for k, text in enumerate((ROOT / "Makefile").read_text().splitlines(), start=1)
+        if "no extracted drives in $(DATA)" in text
+    )
     assert done.stderr == (
-        "Makefile:43: *** make figures: no extracted drives in demo/data: run make demo "
+        f"Makefile:{line}: *** make figures: no extracted drives in demo/data: run make demo "
         "first, or pass DATA=<the folder of csc extract --out>.  Stop.\n"
     )
 
