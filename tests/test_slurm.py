@@ -222,6 +222,14 @@ def _job_holding(lock: Path) -> str | None:
     return None
 
 
+def _start(slurm: LocalSlurm, args: list[str]) -> subprocess.Popen[str]:
+    """`csc ARGS` started against SLURM, its output piped."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "csc", *args], cwd=ROOT, env=slurm.env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
 def _cancel_mid_drive(slurm: LocalSlurm, run: subprocess.Popen[str], folder: Path) -> str:
     lock = (folder / ".csc-extract.lock").resolve()
     deadline, job = time.monotonic() + 300, None
@@ -241,10 +249,7 @@ def test_a_job_cancelled_mid_drive_has_its_drive_redone_by_the_other_job(
     out = tmp_path / "data"
     args = ["extract", str(long_drives), "--out", str(out), "--cluster", "slurm"]
     args += ["--config", str(_config(tmp_path, jobs=2, cores=1))]
-    run = subprocess.Popen(
-        [sys.executable, "-m", "csc", *args], cwd=ROOT, env=slurm.env,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    run = _start(slurm, args)
     first = out / "2018-03-22-10-00-00_Dataset_year"
     cancelled = _cancel_mid_drive(slurm, run, first)
     _stdout, stderr = run.communicate(timeout=600)
@@ -269,10 +274,7 @@ def test_when_the_only_job_is_cancelled_its_drive_fails_naming_the_job(
     week = long_drives / "Week1"
     args = ["extract", str(week), "--out", str(out), "--cluster", "slurm"]
     args += ["--config", str(_config(tmp_path, jobs=1, cores=1))]
-    run = subprocess.Popen(
-        [sys.executable, "-m", "csc", *args], cwd=ROOT, env=slurm.env,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    run = _start(slurm, args)
     job = _cancel_mid_drive(slurm, run, out / "2018-03-22-10-00-00_Dataset_year")
     stdout, _ = run.communicate(timeout=120)
     assert run.returncode == 1
