@@ -99,3 +99,21 @@ def test_limit_decrease_known_answers(
 ) -> None:
     out = limit_decrease(np.array(speed), 1.0, decel, jerk)
     assert out == pytest.approx(np.array(want), nan_ok=True)
+
+
+@pytest.mark.parametrize(
+    ("speed", "step", "decel", "jerk", "want"),
+    [
+        # falls gentler than the limits are left as they are (1.8 kph in 1 s: 0.5 m/s²)
+        ([36.0, 34.2, 33.0], 1.0, 1.0, 1.0, [36.0, 34.2, 33.0]),
+        # the limits are per second, not per step: 0.5 s steps fall half as far
+        ([36.0, 0.0, 0.0], 0.5, 1.0, 0.0, [36.0, 34.2, 32.4]),
+        # 1 m/s³ over 0.5 s steps: the deceleration grows 0.5 m/s² a step
+        ([36.0, 0.0, 0.0], 0.5, 0.0, 1.0, [36.0, 35.1, 33.3]),
+    ],
+)
+def test_limit_decrease_gentle_falls_and_other_step_lengths(
+    speed: list[float], step: float, decel: float, jerk: float, want: list[float]
+) -> None:
+    out = limit_decrease(np.array(speed), step, decel, jerk)
+    assert out == pytest.approx(np.array(want))
