@@ -63,7 +63,11 @@ MODULES: dict[str, tuple[str, ...]] = {
     "csc/controller/safety.py": ("tests/test_path_layer.py",),
     "csc/controller/route.py": ("tests/test_path_layer.py",),
     "csc/controller/timeline.py": ("tests/test_controller.py", "tests/test_path_layer.py"),
-    "csc/profile/binning.py": ("tests/test_profile.py", "tests/test_controller.py"),
+    "csc/profile/binning.py": (
+        "tests/test_profile.py",
+        "tests/test_controller.py",
+        "tests/test_binning_laws.py",
+    ),
     "csc/profile/table.py": ("tests/test_profile.py",),
     "csc/sanity/fit.py": ("tests/test_fusion_classify.py", "tests/test_sanity_fit_laws.py"),
     "csc/timejoin.py": ("tests/test_profile.py",),
