@@ -57,7 +57,9 @@ def join_series(
     non-finite time, or a non-finite value in any column of the series, is ignored for that
     series. A time gets a value only between two of the series' fixes at most `max_gap_s`
     apart (or exactly at one); before the first fix, after the last and inside longer gaps
-    it is NaN. Series that keep every fix share one search of the fix times.
+    it is NaN. Fixes may come in any order (fixes at the same time keep their order in the
+    table: at that time and just after it, the last of them counts). Series that keep every fix
+    share one search of the fix times.
     """
     t_s = np.asarray(t_s, dtype=np.float64)
     ft_all = np.asarray(fix_t_s, dtype=np.float64)
