@@ -57,7 +57,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "csc/controller/context.py": ("tests/test_controller.py", "tests/test_context_laws.py"),
     "csc/controller/legal.py": ("tests/test_controller.py", "tests/test_context_laws.py"),
     "csc/controller/metrics.py": ("tests/test_metrics_laws.py",),
-    "csc/controller/conflict.py": ("tests/test_path_layer.py",),
+    "csc/controller/conflict.py": ("tests/test_path_layer.py", "tests/test_conflict_laws.py"),
     "csc/controller/roads.py": ("tests/test_controller.py",),
     "csc/controller/events.py": ("tests/test_events.py",),
     "csc/controller/safety.py": ("tests/test_path_layer.py",),
@@ -72,7 +72,11 @@ MODULES: dict[str, tuple[str, ...]] = {
     "csc/sanity/fit.py": ("tests/test_fusion_classify.py", "tests/test_sanity_fit_laws.py"),
     "csc/timejoin.py": ("tests/test_profile.py", "tests/test_profile_laws.py"),
     "csc/tables.py::_kind,_usable,_check_schema,validate": ("tests/test_tables_schema.py",),
-    "csc/detect/decode.py": ("tests/test_detect.py",),
+    # test_detect.py's other tests run the model (seconds each): only its NMS test here
+    "csc/detect/decode.py": (
+        "tests/test_detect.py::test_nms_drops_overlaps_keeps_order",
+        "tests/test_decode_laws.py",
+    ),
     "csc/fusion/classify.py": ("tests/test_fusion_classify.py",),
 }
 

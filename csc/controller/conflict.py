@@ -30,10 +30,10 @@ drive's own future route (csc.controller.route):
    (csc.controller.proximity) to the point along the path where the conflict starts, and
    the speed at which the car reaches that point only after the person has left the
    corridor (plus `time_margin_s`; none if they stay in it). Not in conflict but beside
-   the car's side by less than `lateral_margin_m`, ahead of its bumper within
-   `max_range_m`: a lateral slow-down from `slow_min_kph` at the car's side to
-   `slow_max_kph` at the margin, as `obstacle_slow_down` interpolates. Otherwise the
-   person does not slow the car.
+   the car's side (by more than 0 and at most `lateral_margin_m`), ahead of its bumper
+   within `max_range_m`: a lateral slow-down from `slow_min_kph` just beside the car's
+   side to `slow_max_kph` at the margin, as `obstacle_slow_down` interpolates. Otherwise
+   the person does not slow the car.
 
 Everything is vectorised over (step, track) pairs; the one loop is over the intervals'
 bounds, not over people or steps.
