@@ -76,3 +76,31 @@ def test_nms_a_box_dropped_drops_nothing() -> None:
     scores = np.array([0.9, 0.8, 0.7], np.float32)
     assert nms(boxes, scores, iou_threshold=0.2).tolist() == [0, 2]
     assert nms(boxes[:1], scores[:1], iou_threshold=0.1).tolist() == [0]
+
+
+def test_decode_head_runs_on_the_inputs_device() -> None:
+    # every tensor it makes follows the input's device (here torch's shape-only device)
+    spec = YoloSpec(anchors=((10.0, 14.0), (23.0, 27.0)), classes=2, scale_x_y=1.0)
+    raw = torch.zeros(1, 2 * 7, 2, 3, device="meta")
+    out = decode_head(raw, spec, net_height=64, net_width=96)
+    assert out.device.type == "meta" and out.shape == (1, 12, 7)
+
+
+def test_iou_of_boxes_away_from_the_origin_and_smaller_than_a_pixel() -> None:
+    a = np.array([[10, 20, 12, 20.5], [3, 3, 3.5, 3.5], [7, 7, 7, 8]], np.float32)
+    b = np.array([[11, 20, 13, 20.5], [3.25, 3, 3.75, 3.5], [7, 7, 8, 7]], np.float32)
+    # 2 x 0.5 boxes overlapping by 1 x 0.5: 0.5 / 1.5; half-pixel boxes by a quarter
+    # pixel: 0.125 / 0.375; two boxes of no area: no overlap (0, not NaN)
+    assert np.diag(iou_matrix(a, b)).tolist() == pytest.approx([1 / 3, 1 / 3, 0.0])
+
+
+def test_nms_of_two_boxes_and_of_equal_scores() -> None:
+    two = np.array([[0, 0, 2, 1], [0, 0, 1.9, 1]], np.float32)
+    assert nms(two, np.array([0.5, 0.9], np.float32), iou_threshold=0.5).tolist() == [1]
+    # 40 disjoint boxes, scores in three levels: best first, equal scores in input order
+    rng = np.random.default_rng(0)
+    scores = rng.choice(np.array([0.5, 0.7, 0.9], np.float32), 40)
+    x = np.arange(40, dtype=np.float32) * 10
+    boxes = np.column_stack([x, np.zeros(40), x + 5, np.full(40, 5)]).astype(np.float32)
+    want = sorted(range(40), key=lambda i: (-scores[i], i))
+    assert nms(boxes, scores, iou_threshold=0.5).tolist() == want
