@@ -77,7 +77,7 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/test_detect.py::test_nms_drops_overlaps_keeps_order",
         "tests/test_decode_laws.py",
     ),
-    "csc/fusion/classify.py": ("tests/test_fusion_classify.py",),
+    "csc/fusion/classify.py": ("tests/test_fusion_classify.py", "tests/test_classify_laws.py"),
 }
 
 # Tests that are not fast unit tests (end-to-end replays on tables, CLI runs: a second or
