@@ -59,7 +59,7 @@ MODULES: dict[str, tuple[str, ...]] = {
     "csc/controller/metrics.py": ("tests/test_metrics_laws.py",),
     "csc/controller/conflict.py": ("tests/test_path_layer.py", "tests/test_conflict_laws.py"),
     "csc/controller/roads.py": ("tests/test_controller.py",),
-    "csc/controller/events.py": ("tests/test_events.py",),
+    "csc/controller/events.py": ("tests/test_events.py", "tests/test_events_laws.py"),
     "csc/controller/safety.py": ("tests/test_path_layer.py",),
     "csc/controller/route.py": ("tests/test_path_layer.py",),
     "csc/controller/timeline.py": ("tests/test_controller.py", "tests/test_path_layer.py"),
