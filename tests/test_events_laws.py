@@ -48,6 +48,13 @@ def test_speed_events_known_answer_with_merging_and_a_short_run() -> None:
     assert ev["n_frames"].tolist() == [8, 4]  # decelerating frames only
 
 
+def test_speed_events_merge_each_run_with_the_one_before() -> None:
+    # 1.1-1.4, 2.1-2.4 and 2.9-3.2: 0.7 s and 0.5 s apart (but 1.5 s after the first)
+    t, kph, road = _drive([(1.0, 1.5), (2.0, 2.5), (2.8, 3.3)])
+    ev = speed_braking_events(t, kph, road, decel_mps2=2.0, min_s=0.35)
+    assert ev["n_frames"].tolist() == [12]
+
+
 def test_speed_events_two_runs_merge_into_one() -> None:
     t, kph, road = _drive([(1.0, 1.5), (2.0, 2.5)])
     ev = speed_braking_events(t, kph, road, decel_mps2=2.0, min_s=0.35)
@@ -113,6 +120,8 @@ def test_truth_runs_merge_when_less_than_merge_s_apart() -> None:
     person = [10.0] * 3 + [30.0] * 3 + [10.0] * 2
     two = truth_braking_events(_frames(person, [20.0] * 8, [1] * 8))
     assert two["t_start"].tolist() == [T0, T0 + 1.5]
+    never = truth_braking_events(_frames([30.0, 30.0], [20.0, 20.0], [1, 1]))
+    assert never.empty and list(never.columns) == list(EVENT_COLUMNS)
 
 
 def test_slowing_is_below_the_context_speed_else_the_legal_limit() -> None:
@@ -146,17 +155,18 @@ def test_an_event_is_for_a_person_in_the_path_within_a_second_of_its_start() -> 
     t = track.t
     people = pd.concat(
         [
-            _truth(t, np.full(n, 25.0), np.zeros(n), person=0),  # standing in the path
-            _truth(t, np.full(n, 25.0), np.full(n, 10.0), person=8),  # 10 m aside
+            _truth(t, np.full(n, 25.0), np.zeros(n), person=5),  # standing in the path
+            _truth(t, np.full(n, 25.0), np.full(n, 10.0), person=0),  # 10 m aside
             _truth(t[20:], np.full(10, 25.0), np.zeros(10), person=9),  # from 2.0 s on
             _truth(t[:11], np.full(11, 25.0), np.zeros(11), person=10),  # until 1.0 s
         ],
         ignore_index=True,
     )
     events = pd.DataFrame(
-        {"t_start": [0.5, 0.5, 0.5, 0.5, 1.0, 1.0, 1.1], "person_id": [0, 8, -1, 9, 9, 10, 10]}
+        {"t_start": [0.5, 0.5, 0.5, 0.5, 1.0, 1.0, 1.1], "person_id": [5, 0, -1, 9, 9, 10, 10]}
     )
     got = in_path_events(events, track, people, np.full(n, 5.0 * MPS_TO_KPH), Config())
     assert got.dtype == np.bool_
     assert got.tolist() == [True, False, True, False, True, True, False]
-    assert in_path_events(events[:0], track, people, np.zeros(n), Config()).tolist() == []
+    none = in_path_events(events[:0], track, people, np.zeros(n), Config())
+    assert none.dtype == np.bool_ and none.size == 0
