@@ -60,7 +60,11 @@ MODULES: dict[str, tuple[str, ...]] = {
     "csc/controller/conflict.py": ("tests/test_path_layer.py", "tests/test_conflict_laws.py"),
     "csc/controller/roads.py": ("tests/test_controller.py",),
     "csc/controller/events.py": ("tests/test_events.py", "tests/test_events_laws.py"),
-    "csc/controller/safety.py": ("tests/test_path_layer.py",),
+    "csc/controller/safety.py": (
+        "tests/test_path_layer.py",
+        "tests/test_safety_laws.py",
+        "tests/test_events_laws.py",
+    ),
     "csc/controller/route.py": ("tests/test_path_layer.py",),
     "csc/controller/timeline.py": ("tests/test_controller.py", "tests/test_path_layer.py"),
     "csc/profile/binning.py": (
