@@ -12,6 +12,7 @@ import numpy.typing as npt
 import pandas as pd
 import pytest
 
+from csc.config import PathConfig
 from csc.controller.conflict import (
     Judged,
     People,
@@ -45,7 +46,7 @@ def judge_on(
     vel_std: float = 0.0,
     within: bool = True,
     track_id: npt.ArrayLike | None = None,
-    cfg: dataclasses.dataclass = CFG,  # type: ignore[valid-type]
+    cfg: PathConfig = CFG,
 ) -> Judged:
     """People placed directly on a straight path along +x (s along, l to the left); each
     pair its own track unless TRACK_ID says otherwise."""
