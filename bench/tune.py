@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from csc.config import Config
+from csc.config import Config, discover
 from csc.controller.replay import context_table, load_inputs
 from csc.controller.timeline import paper_layer, track_of
 from csc.segments import load_segments
@@ -109,8 +109,6 @@ def law_drives(
 
 def timed_tune(data: Path, profiles: Path, out: Path) -> tuple[TuneResult, float]:
     """`csc tune` on DATA end to end (as the command runs it) and its wall time (s)."""
-    from csc.config import discover  # noqa: PLC0415
-
     loaded = discover(None, environ={}, cwd=out.parent)
     start = time.perf_counter()
     zones = load_segments(data / "segments.geojson")

@@ -17,7 +17,6 @@ import random
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -25,6 +24,7 @@ import cv2
 import numpy as np
 
 from csc.bags.video import VideoCursor
+from csc.bags.writer import H264Writer
 
 GOP = 12
 
@@ -33,22 +33,12 @@ def write_video(path: Path, frames: int, width: int = 640, height: int = 400) ->
     """A moving smooth texture, an IDR (with SPS / PPS) every GOP frames, no scene cuts."""
     rng = np.random.default_rng(0)
     small = rng.integers(0, 255, (height // 16, width // 8, 3), dtype=np.uint8)
-    texture = cv2.resize(small, (width * 2, height), interpolation=cv2.INTER_CUBIC)
-    with av.open(str(path), mode="w", format="h264") as container:
-        stream = container.add_stream("libx264", rate=Fraction(10))
-        stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
-        stream.gop_size = GOP
-        stream.options = {"preset": "ultrafast", "tune": "zerolatency", "sc_threshold": "0"}
+    texture = np.asarray(
+        cv2.resize(small, (width * 2, height), interpolation=cv2.INTER_CUBIC), np.uint8
+    )
+    with H264Writer(path, width=width, height=height, fps=10, gop=GOP) as video:
         for k in range(frames):
-            image = np.ascontiguousarray(
-                texture[:, 4 * k % width : 4 * k % width + width], np.uint8
-            )
-            frame = av.VideoFrame.from_ndarray(image, format="bgr24")
-            frame.pts = k
-            for packet in stream.encode(frame):
-                container.mux(packet)
-        for packet in stream.encode(None):
-            container.mux(packet)
+            video.write(texture[:, 4 * k % width : 4 * k % width + width])
 
 
 def read_csc(path: Path, frames: int) -> int:

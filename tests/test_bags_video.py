@@ -17,7 +17,6 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -35,6 +34,7 @@ from csc.bags.video import (
     REFERENCE_LOST,
     VideoCursor,
 )
+from csc.bags.writer import H264Writer
 from csc.config import Config
 from csc.errors import VideoError
 from tests.factory import level, write_usyd_drive
@@ -46,23 +46,11 @@ STEM = "2018-03-08-14-30-00_Dataset_year"
 def encode(path: Path, n: int = N_FRAMES, gop: int = GOP, bframes: int = 0) -> None:
     """Flat grey frames with a moving bright block, an IDR every GOP frames (libx264);
     BFRAMES > 0: that many B-frames between the P frames (decoding order ≠ display order)."""
-    options: dict[str, str] = {"preset": "ultrafast", "tune": "zerolatency", "sc_threshold": "0"}
-    if bframes:
-        options = {"preset": "ultrafast", "x264-params": f"bframes={bframes}:b-adapt=0:scenecut=0"}
-    with av.open(str(path), mode="w", format="h264") as container:
-        stream = container.add_stream("libx264", rate=Fraction(10))
-        stream.width, stream.height, stream.pix_fmt = 64, 48, "yuv420p"
-        stream.gop_size = gop
-        stream.options = options
+    with H264Writer(path, width=64, height=48, fps=10, gop=gop, bframes=bframes) as video:
         for k in range(n):
             image = np.full((48, 64, 3), level(k), np.uint8)
             image[(3 * k) % 40 : (3 * k) % 40 + 8, 4 + k : 20 + k] = 230
-            frame = av.VideoFrame.from_ndarray(image, format="bgr24")
-            frame.pts = k
-            for packet in stream.encode(frame):
-                container.mux(packet)
-        for packet in stream.encode(None):
-            container.mux(packet)
+            video.write(image)
 
 
 def pixels(path: Path) -> list[np.ndarray]:

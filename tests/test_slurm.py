@@ -28,20 +28,16 @@ from csc.config import ClusterConfig, Config
 from csc.extract import manifest
 from csc.extract.report import FAILED, DriveResult
 from csc.extract.runner import DriveTask, ExtractOptions, _Channel, _collect, run_drive
-from csc.extract.slurm import JobState, parse_scontrol, slurm_cluster
+from csc.extract.slurm import JobState, parse_squeue, slurm_cluster
 from csc.extract.threads import _slurm_budget
 from csc.synth import SynthParams, synthesize
 from csc.tables import INCOMPLETE, MANIFEST, PEDESTRIANS, validate
 
 ROOT = Path(__file__).resolve().parents[1]
-SCONTROL_LINE = (
-    "JobId=12 JobName=csc-extract UserId=root(0) JobState=PENDING Reason=Resources "
-    "Dependency=(null) Partition=csc TimeLimit=04:00:00"
-)
 
 
-def test_scontrol_lines_give_each_job_its_state_and_reason() -> None:
-    states = parse_scontrol(SCONTROL_LINE + "\nJobId=13 JobState=TIMEOUT Reason=TimeLimit\n")
+def test_squeue_lines_give_each_job_its_state_and_reason() -> None:
+    states = parse_squeue("12|PENDING|Resources\n13|TIMEOUT|TimeLimit\n")
     assert states["12"] == JobState("12", "PENDING", "Resources") and not states["12"].ended
     assert states["13"].ended
     assert states["12"].describe() == (

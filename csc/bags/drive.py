@@ -325,10 +325,7 @@ class RosbagDrive:
         except BagError:
             raise
         except Exception as err:  # corrupt chunk, truncated file, bad compression
-            raise BagError(
-                f"{self.path}: corrupt or truncated bag ({_one_line(err, named=True)}); "
-                "re-copy the file or leave this drive out"
-            ) from None
+            raise corrupt_bag(self.path, err) from None
 
     def close(self) -> None:
         """Close the bag file."""
@@ -380,6 +377,14 @@ def _one_line(err: Exception, *, named: bool = False, limit: int = 200) -> str:
     if not text:
         return type(err).__name__
     return f"{type(err).__name__}: {text}" if named else text
+
+
+def corrupt_bag(path: Path, err: Exception) -> BagError:
+    """The one-line error of a bag whose messages cannot be read on (ERR, from the reader)."""
+    return BagError(
+        f"{path}: corrupt or truncated bag ({_one_line(err, named=True)}); "
+        "re-copy the file or leave this drive out"
+    )
 
 
 def _open_error(path: Path, err: Exception) -> str:

@@ -25,12 +25,12 @@ from __future__ import annotations
 import glob
 import re
 from collections import Counter
-from collections.abc import Collection, Iterator
+from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from csc.bags.convert import stamp_s
-from csc.bags.drive import CameraSource, Handler, RosbagDrive, drive_name
+from csc.bags.drive import CameraSource, Handler, RosbagDrive, corrupt_bag, drive_name
 from csc.bags.image import VideoFramePayload
 from csc.bags.records import ImageRecord, Record, Role
 from csc.bags.recovery import VideoRecovery, counter_ranges
@@ -192,32 +192,27 @@ class UsydDrive(RosbagDrive):
 
     def survey_videos(self) -> list[str]:
         """`csc inspect`'s lines on the camera videos, without decoding them: each video's
-        frames against the frame_info counters that name them; a video cut short gives
-        the frames missing past its end and the time from which the camera is missing, as
-        `VideoRecovery.line` (damage inside is found by decoding: `csc extract`)."""
+        frames against the frame_info counters that name them (one pass over the bag for
+        every camera); a video cut short gives the frames missing past its end and the
+        time from which the camera is missing, as `VideoRecovery.line` (damage inside is
+        found by decoding: `csc extract`)."""
+        cams = {c.image_topic: c for c in self.plan.cameras if c.kind == "video" and c.video_path}
+        times = self._frame_times(cams)
         lines = []
-        for cam in self.plan.cameras:
-            if cam.kind != "video" or cam.video_path is None:
-                continue
+        for topic, cam in cams.items():
+            assert cam.video_path is not None
             survey = survey_video(cam.video_path)
-            times: dict[int, float] = {}
-            clock = CameraClock(self.config.reader.camera_time_bias_s)
-            for _, msgtype, _, data in self._source.messages([cam.image_topic]):
-                try:
-                    msg = self._source.deserialize(data, msgtype)
-                    times.setdefault(int(msg.frame_counter), clock.frame_time_s(msg))
-                except Exception:  # a damaged message: the full read skips it too
-                    continue
-            past = sorted(c for c in times if c >= survey.frames)
-            if past:
+            named = times[topic]
+            past = sorted(c for c in named if c >= survey.frames)
+            if past:  # every counter from the first past the end is missing: to the end
                 recovery = VideoRecovery(
                     camera=cam.camera,
                     video=cam.video_path.name,
-                    frames_named=len(times),
-                    frames_kept=len(times) - len(past),
+                    frames_named=len(named),
+                    frames_kept=len(named) - len(past),
                     missing={PAST_END: len(past)},
                     missing_counters=counter_ranges(past),
-                    missing_from_s=times[past[0]] if past[-1] == max(times) else None,
+                    missing_from_s=named[past[0]],
                 )
                 lines.append(recovery.line() + " (by frame count, without decoding)")
             if survey.reordered:
@@ -228,6 +223,25 @@ class UsydDrive(RosbagDrive):
                     "and reports the others"
                 )
         return lines
+
+    def _frame_times(self, cams: Mapping[str, CameraSource]) -> dict[str, dict[int, float]]:
+        """Per frame_info topic of CAMS, each counter's frame time, in one pass; BagError
+        for a bag that cannot be read (a damaged message is skipped, as the full read does)."""
+        times: dict[str, dict[int, float]] = {topic: {} for topic in cams}
+        clocks = {t: CameraClock(self.config.reader.camera_time_bias_s) for t in cams}
+        if not cams:
+            return times
+        try:
+            for topic, msgtype, _, data in self._source.messages(list(cams)):
+                try:
+                    msg = self._source.deserialize(data, msgtype)
+                    counter = int(msg.frame_counter)
+                    times[topic].setdefault(counter, clocks[topic].frame_time_s(msg))
+                except Exception:  # a damaged message: skipped, as the full read does
+                    continue
+        except Exception as err:  # corrupt chunk, truncated file, bad compression
+            raise corrupt_bag(self.path, err) from None
+        return times
 
     def close(self) -> None:
         """Close the camera videos, then the bag."""

@@ -323,8 +323,13 @@ class H264Writer:
         fps: float = 30.0,
         preset: str = "ultrafast",
         bit_rate: int = 0,
+        gop: int | None = None,
+        bframes: int = 0,
     ) -> None:
-        """PRESET: libx264's; BIT_RATE (bit/s): a target rate (0: libx264's constant quality)."""
+        """PRESET: libx264's; BIT_RATE (bit/s): a target rate (0: libx264's constant quality);
+        GOP: an IDR exactly every GOP frames (no scene-cut IDRs; None: libx264's choice);
+        BFRAMES: that many B-frames between P frames (decoding order is then not display
+        order; 0, the cars' cameras' zero-latency stream: none)."""
         self.path = path
         self._container = av.open(str(path), mode="w", format="h264")
         codec = "libx264" if "libx264" in av.codecs_available else "h264"
@@ -334,7 +339,14 @@ class H264Writer:
         self._stream.width, self._stream.height = width, height
         self._stream.pix_fmt = "yuv420p"
         if codec == "libx264":
-            self._stream.options = {"preset": preset, "tune": "zerolatency"}
+            options: dict[str, object] = {"preset": preset, "tune": "zerolatency"}
+            if bframes:  # zerolatency means no B-frames
+                options = {"preset": preset, "x264-params": f"bframes={bframes}:b-adapt=0"}
+            if gop:
+                options["sc_threshold"] = "0"
+            self._stream.options = options
+        if gop:
+            self._stream.gop_size = gop
         if bit_rate:
             self._stream.bit_rate = bit_rate
         self.frames = 0

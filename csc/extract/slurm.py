@@ -19,6 +19,7 @@ Faults:
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import logging
 import shlex
@@ -59,7 +60,7 @@ HINTS = {
 
 @dataclass(frozen=True)
 class JobState:
-    """What SLURM says of one job (`scontrol show job`)."""
+    """What SLURM says of one job (`squeue`)."""
 
     job_id: str
     state: str  # PENDING, RUNNING, COMPLETED, CANCELLED, TIMEOUT, ...
@@ -83,34 +84,42 @@ def _client_program(name: str) -> str:
     if found is None:
         raise ExtractError(
             f"--cluster slurm: no `{name}` on this machine; run csc extract on a login node "
-            "of the SLURM cluster (with sbatch, squeue and scontrol on the PATH)"
+            "of the SLURM cluster (with sbatch, squeue and scancel on the PATH)"
         )
     return found
 
 
-def parse_scontrol(text: str) -> dict[str, JobState]:
-    """The jobs of `scontrol show job -o` output TEXT (one line a job), by id."""
+SQUEUE_FORMAT = "%i|%T|%r"  # id, state, reason
+
+
+def parse_squeue(text: str) -> dict[str, JobState]:
+    """The jobs of `squeue -h -o "%i|%T|%r"` output TEXT (one line a job), by id."""
     states = {}
     for line in text.splitlines():
-        fields = dict(f.split("=", 1) for f in line.split() if "=" in f)
-        if "JobId" in fields:
-            state = fields.get("JobState", "UNKNOWN")
-            states[fields["JobId"]] = JobState(fields["JobId"], state, fields.get("Reason", ""))
+        job_id, state, reason = ([*line.strip().split("|", 2), "", ""])[:3]
+        if job_id:
+            states[job_id] = JobState(job_id, state or "UNKNOWN", reason)
     return states
 
 
 def job_states(job_ids: Sequence[str]) -> dict[str, JobState]:
-    """SLURM's view of JOB_IDS; a job it no longer knows counts as ended (`COMPLETED`)."""
-    states: dict[str, JobState] = {}
-    scontrol = _client_program("scontrol")
-    for job_id in job_ids:
-        done = subprocess.run(
-            [scontrol, "show", "job", "-o", job_id],
-            capture_output=True, text=True, timeout=30, check=False,
-        )  # fmt: skip
-        found = parse_scontrol(done.stdout).get(job_id)
-        states[job_id] = found or JobState(job_id, "COMPLETED", "no longer known to SLURM")
-    return states
+    """SLURM's view of JOB_IDS, from one `squeue` (ended jobs too, while SLURM keeps them);
+    a job it no longer knows counts as ended (`COMPLETED`)."""
+    if not job_ids:
+        return {}
+    done = subprocess.run(
+        [_client_program("squeue"), "-h", "--states=all", "-j", ",".join(job_ids),
+         "-o", SQUEUE_FORMAT],
+        capture_output=True, text=True, timeout=30, check=False,
+    )  # fmt: skip
+    found = parse_squeue(done.stdout) if done.returncode == 0 else {}
+    gone = JobState("", "COMPLETED", "no longer known to SLURM")
+    return {j: found.get(j) or dataclasses.replace(gone, job_id=j) for j in job_ids}
+
+
+def submitted(cluster: Any) -> list[str]:
+    """The ids of the jobs the SLURMCluster CLUSTER has submitted so far."""
+    return [str(j.job_id) for j in cluster.workers.values() if j.job_id]
 
 
 def _job_kwargs(cfg: ClusterConfig, log_dir: Path) -> dict[str, Any]:
@@ -169,7 +178,7 @@ class SlurmJobs:
 
     def job_ids(self) -> list[str]:
         """The ids of every job the cluster has submitted."""
-        return [str(j.job_id) for j in self.cluster.workers.values() if j.job_id]
+        return submitted(self.cluster)
 
     def health(self) -> str | None:
         """None while a job is queued or running; once every job has ended, why."""
@@ -193,11 +202,11 @@ def _wait_for_worker(
     while time.monotonic() < deadline:
         if client.scheduler_info()["workers"]:
             return
-        ids = [str(j.job_id) for j in cluster.workers.values() if j.job_id]
+        ids = submitted(cluster)
         if ids and not said:
             say(f"slurm: submitted job(s) {', '.join(ids)}; waiting for a worker")
             said = True
-        states = job_states(ids) if ids else {}
+        states = job_states(ids)
         if states and all(s.ended for s in states.values()):
             jobs = "; ".join(s.describe() for s in states.values())
             raise ExtractError(
@@ -205,8 +214,8 @@ def _wait_for_worker(
                 f"their output is in {log_dir}"
             )
         time.sleep(1.0)
-    ids = [str(j.job_id) for j in cluster.workers.values() if j.job_id]
-    jobs = "; ".join(s.describe() for s in job_states(ids).values()) or "none was queued"
+    jobs = "; ".join(s.describe() for s in job_states(submitted(cluster)).values())
+    jobs = jobs or "none was queued"
     raise ExtractError(
         f"--cluster slurm: no worker started within {cfg.start_timeout_s:g} s ({jobs}); "
         "the jobs are cancelled ([cluster] start_timeout_s waits longer)"
@@ -218,7 +227,7 @@ def slurm_cluster(
     cfg: ClusterConfig, out: Path, *, say: Callable[[str], None] = lambda _m: None
 ) -> Iterator[SlurmJobs]:
     """Submit CFG's jobs, wait for the first worker, yield them; cancel them on exit."""
-    for program in ("sbatch", "squeue", "scontrol", "scancel"):
+    for program in ("sbatch", "squeue", "scancel"):
         _client_program(program)
     try:
         jobqueue: Any = importlib.import_module("dask_jobqueue")
