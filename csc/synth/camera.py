@@ -248,10 +248,15 @@ class Camera:
         pole_kind: I64,
         people: People,
         sprites: tuple[Sprite, ...],
+        drawn: list[DrawnPerson] | None = None,
     ) -> tuple[U8, list[DrawnPerson]]:
-        """One frame (BGR) and the people drawn in it (clipped boxes: the pixels drawn)."""
+        """One frame (BGR) and the people drawn in it (clipped boxes: the pixels drawn).
+
+        DRAWN: `place_people`'s answer for this pose, if already known.
+        """
         image = self.background(pose, walls, poles, pole_kind)
-        drawn = self.place_people(pose, people, walls)
+        if drawn is None:
+            drawn = self.place_people(pose, people, walls)
         h, w = image.shape[:2]
         out = []
         for person in reversed(drawn):

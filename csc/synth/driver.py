@@ -33,6 +33,7 @@ PAPER_TABLE_KPH: dict[RoadType, tuple[float, float, float, float]] = {
     RoadType.REGULAR: (20.0, 19.7, 18.2, 18.8),
 }
 DENSITY_EDGES = (0, 3, 6, 9)  # lower edges: 0-2, 3-5, 6-8, 9+
+SETTLED_KPH = 0.5  # the driver is settled within this of its uncapped command
 
 
 @dataclass(frozen=True)
@@ -99,12 +100,17 @@ def person_limit_mps(gap_m: float, params: DriverParams) -> float:
 
 @dataclass(frozen=True)
 class DriverState:
-    """The driver after one step: speed (m/s), people counted, table and aimed-at speeds (km/h)."""
+    """The driver after one step: speed (m/s), people counted, table and aimed-at speeds (km/h).
+
+    `settled`: nothing ahead caps the command, and the speed is within `SETTLED_KPH` of it
+    (the table's speed plus the drift): the driver drives the table, not a transition.
+    """
 
     speed_mps: float
     n_counted: int  # the people the target is for
     target_kph: float  # the table's speed for the road and the count
     command_kph: float  # what the driver aims at: target + drift, capped by the road ahead
+    settled: bool = False
 
 
 class Driver:
@@ -137,4 +143,5 @@ class Driver:
         accel = (command - self.speed_mps) / tau
         accel = min(max(accel, -p.max_decel_mps2), p.max_accel_mps2)
         self.speed_mps = max(0.0, self.speed_mps + accel * dt_s)
-        return DriverState(self.speed_mps, n_visible, target, command * MPS_TO_KPH)
+        settled = limit_mps >= cruise and abs(self.speed_mps - cruise) * MPS_TO_KPH <= SETTLED_KPH
+        return DriverState(self.speed_mps, n_visible, target, command * MPS_TO_KPH, settled)

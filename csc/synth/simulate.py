@@ -1,9 +1,10 @@
 """`synthesize`: drive the campus loop and write the bag, the video and the ground truth.
 
-The simulation steps at the odometry rate (50 Hz). Every fifth step (10 Hz) the people
-move, the lidar sweeps, the camera takes a frame and the GPS reports; the driver sees
-the count of people the frame shows. Messages are written as they are made (a short
-heap puts them in bag-time order), so memory does not grow with the drive's length.
+`csc.synth.motion` steps the car, the driver and the crowd at the odometry rate (50 Hz).
+At each of its camera frames (10 Hz) this module renders the frame, sweeps the lidar and
+reports the GPS; every step gives an odometry message. Messages are written as they are
+made (a short heap puts them in bag-time order), so memory does not grow with the drive's
+length.
 """
 
 from __future__ import annotations
@@ -33,23 +34,19 @@ from csc.bags.records import (
 )
 from csc.bags.writer import STORAGES, BagWriter, H264Writer, bag_path
 from csc.errors import CscError
-from csc.synth.camera import Camera
-from csc.synth.driver import Driver, DriverParams, feature_limit_mps, person_limit_mps, table_kph
+from csc.synth.camera import DrawnPerson
+from csc.synth.driver import DriverParams
 from csc.synth.geo import ORIGIN_ALT_M, to_lat_lon
 from csc.synth.lidar import MAX_RANGE_M, Lidar
-from csc.synth.pedestrians import Crowd
-from csc.synth.raycast import near
+from csc.synth.motion import ODOM_HZ, T0_S, Motion, Tick, frame_truth
+from csc.synth.pedestrians import People
 from csc.synth.rig import BASE_FRAME, Rig, default_rig
-from csc.synth.sprites import load_sprites
+from csc.synth.sprites import Sprite, load_sprites
 from csc.synth.truth import TruthWriter, write_segments
-from csc.synth.world import build_world, campus_route
-from csc.units import MPS_TO_KPH
 
 log = logging.getLogger(__name__)
 
 LAYOUTS = ("usyd", "topics")
-T0_S = 1_526_531_517.0  # 2018-05-17 04:31:57 UTC: 14:31:57 in Sydney, a USyd dataset week
-ODOM_HZ = 50
 CAMERA_BOOT_S = 5123.25  # the camera clock counts from its boot, as on the car
 TOPIC_ODOM = "/zio/odometry/rear"
 TOPIC_GPS = "/ublox_gps/fix"
@@ -82,16 +79,6 @@ class SynthParams:
     speed_noise_mps: float = 0.02
     stem: str | None = None  # default: the USyd name of T0, "2018-05-17-14-31-57_Dataset_year"
     driver: DriverParams = field(default_factory=DriverParams)
-
-
-@dataclass(frozen=True, slots=True)
-class Caps:
-    """What caps the driver's command at one frame (inf: no cap; person_id -1: nobody)."""
-
-    person_id: int
-    gap_m: float  # path distance from base_link to the nearest person in the corridor
-    person_mps: float  # the speed the braking distance to that person allows
-    feature_mps: float  # ... that the turns and bumps ahead allow
 
 
 @dataclass(frozen=True)
@@ -265,28 +252,23 @@ def _run(
     params: SynthParams,
     progress: Callable[[float], None] | None,
 ) -> tuple[int, int]:
-    route = campus_route()
-    world = build_world(route)
-    write_segments(segments, route)
     rig = default_rig(params.width, params.height)
-    camera = Camera(rig, world, reduce=params.reduce)
+    motion = Motion(
+        seed=seed,
+        start_m=params.start_m,
+        camera_hz=params.camera_hz,
+        driver=params.driver,
+        density_scale=params.density_scale,
+        rig=rig,
+        reduce=params.reduce,
+    )
+    write_segments(segments, motion.route)
     lidar = Lidar(rig)
     sprites = load_sprites()
     rng = np.random.default_rng([seed, 0])
-    crowd = Crowd(route, seed=seed, start_s_m=params.start_m, density_scale=params.density_scale)
-    s_m = params.start_m
-    start_road = route.stretch_at(s_m).road_type
-    v0 = min(
-        table_kph(start_road, 0) / MPS_TO_KPH, feature_limit_mps(route, s_m, 0.0, params.driver)
-    )
-    driver = Driver(params.driver, np.random.default_rng([seed, 3]), v0)
-    dt = 1.0 / ODOM_HZ
     n_steps = round(minutes * 60 * ODOM_HZ)
-    per_frame = round(ODOM_HZ / params.camera_hz)
     gps_bias = np.zeros(2)
-    n_visible, limit_mps = 0, math.inf
-    frame_k = scan_k = 0
-    state = driver.step(0.0, road=start_road, n_visible=0)
+    frame_k = 0
     with BagWriter(bag, storage=storage) as writer, TruthWriter(stem) as truth:
         h264 = (
             H264Writer(video, width=params.width, height=params.height, fps=params.camera_hz)
@@ -303,136 +285,117 @@ def _run(
 
             queue = _Ordered(emit)
             writer.write_tf_static(TOPIC_TF, _static_transforms(rig), t_s=T0_S)
-            for step in range(n_steps):
-                t = T0_S + 0.01 + step * dt
-                x, y, yaw = (float(v) for v in route.pose(s_m))
-                pose = (x, y, yaw)
-                road = route.stretch_at(s_m).road_type
-                if step % per_frame == 0:
-                    crowd.step(
-                        per_frame * dt if step else 0.0, s_car_m=s_m, speed_mps=state.speed_mps
-                    )
-                    people = crowd.people()
-                    origin = np.array([x, y, 0.0], dtype=np.float32)
-                    walls, poles = near(origin, world.walls, world.poles, MAX_RANGE_M + 10)
-                    pole_kind = world.pole_kind[
-                        np.hypot(world.poles.x - x, world.poles.y - y) < MAX_RANGE_M + 10
-                    ]
-                    image, drawn = camera.render(
-                        pose,
-                        walls=walls,
-                        poles=poles,
-                        pole_kind=pole_kind,
-                        people=people,
-                        sprites=sprites,
-                    )
-                    n_visible = params.driver.counted(r.range_m for r in drawn)
-                    scan = lidar.scan(
-                        world=world,
-                        walls=walls,
-                        poles=poles,
-                        pole_kind=pole_kind,
-                        people=people.cylinders(),
-                        pose=pose,
-                        rng=rng,
-                    )
-                    gap_id, gap = crowd.nearest_ahead(s_m, params.driver.corridor_half_width_m)
-                    caps = Caps(
-                        gap_id,
-                        gap,
-                        person_limit_mps(gap, params.driver),
-                        feature_limit_mps(route, s_m, state.speed_mps, params.driver),
-                    )
-                    limit_mps = min(caps.person_mps, caps.feature_mps)
-                    state = driver.step(dt, road=road, n_visible=n_visible, limit_mps=limit_mps)
-                    lat, lon = to_lat_lon(x, y)
-                    _frame_out(
+            for tick in motion.ticks(minutes):
+                if tick.frame is not None:
+                    gps_bias = _sensors_out(
                         queue=queue,
                         h264=h264,
                         truth=truth,
-                        image=image,
-                        drawn=drawn,
-                        people=people,
-                        t=t,
-                        k=frame_k,
+                        motion=motion,
+                        tick=tick,
+                        lidar=lidar,
+                        sprites=sprites,
+                        rng=rng,
                         layout=layout,
                         params=params,
-                        rig=rig,
-                        route=route,
-                        s_m=s_m,
-                        pose=pose,
-                        state=state,
-                        caps=caps,
-                        lat=float(lat),
-                        lon=float(lon),
-                    )
-                    _scan_out(
-                        queue=queue,
-                        truth=truth,
-                        scan=scan,
-                        people=people,
-                        t=t,
-                        k=scan_k,
-                        x=x,
-                        y=y,
-                        yaw=yaw,
-                        rig=rig,
-                    )
-                    if frame_k % int(params.camera_hz) == 0:
-                        queue.push(t + LATENCY_S["info"], _camera_info(rig, t))
-                    gps_bias = _gps_out(
-                        queue=queue, rng=rng, t=t, x=x, y=y, bias=gps_bias, params=params
+                        gps_bias=gps_bias,
                     )
                     frame_k += 1
-                    scan_k += 1
-                else:
-                    state = driver.step(dt, road=road, n_visible=n_visible, limit_mps=limit_mps)
-                yaw_rate = state.speed_mps * route.curvature(s_m)
                 queue.push(
-                    t + LATENCY_S["odom"],
-                    _odometry(
-                        t=t,
-                        pose=pose,
-                        speed_mps=state.speed_mps,
-                        yaw_rate=yaw_rate,
-                        rng=rng,
-                        params=params,
-                    ),
+                    tick.t + LATENCY_S["odom"],
+                    _odometry(tick=tick, rng=rng, params=params),
                 )
-                s_m += state.speed_mps * dt
-                queue.release(t)
-                if progress is not None and step % ODOM_HZ == 0:
-                    progress(step / n_steps)
+                queue.release(tick.t)
+                if progress is not None and tick.step % ODOM_HZ == 0:
+                    progress(tick.step / n_steps)
             queue.drain()
         finally:
             if h264 is not None:
                 h264.close()
     if progress is not None:
         progress(1.0)
-    return frame_k, scan_k
+    return frame_k, frame_k
 
 
-def _odometry(
+def _sensors_out(
     *,
-    t: float,
-    pose: tuple[float, float, float],
-    speed_mps: float,
-    yaw_rate: float,
+    queue: _Ordered,
+    h264: H264Writer | None,
+    truth: TruthWriter,
+    motion: Motion,
+    tick: Tick,
+    lidar: Lidar,
+    sprites: tuple[Sprite, ...],
     rng: np.random.Generator,
+    layout: str,
     params: SynthParams,
-) -> OdometryRecord:
-    x, y, yaw = pose
+    gps_bias: np.ndarray,
+) -> np.ndarray:
+    """The camera frame, the lidar scan, the camera info and the GPS fix of a frame's tick."""
+    frame = tick.frame
+    assert frame is not None
+    image, drawn = motion.camera.render(
+        tick.pose,
+        walls=frame.walls,
+        poles=frame.poles,
+        pole_kind=frame.pole_kind,
+        people=frame.people,
+        sprites=sprites,
+        drawn=frame.drawn,
+    )
+    scan = lidar.scan(
+        world=motion.world,
+        walls=frame.walls,
+        poles=frame.poles,
+        pole_kind=frame.pole_kind,
+        people=frame.people.cylinders(),
+        pose=tick.pose,
+        rng=rng,
+    )
+    _frame_out(
+        queue=queue,
+        h264=h264,
+        image=image,
+        t=tick.t,
+        k=frame.k,
+        layout=layout,
+        params=params,
+        rig=motion.rig,
+    )
+    truth.frames.add(**frame_truth(tick, motion.route))
+    _persons_truth(truth, tick.t, frame.k, drawn, frame.people)
+    x, y, yaw = tick.pose
+    _scan_out(
+        queue=queue,
+        truth=truth,
+        scan=scan,
+        people=frame.people,
+        t=tick.t,
+        k=frame.k,
+        x=x,
+        y=y,
+        yaw=yaw,
+        rig=motion.rig,
+    )
+    if frame.k % int(params.camera_hz) == 0:
+        queue.push(tick.t + LATENCY_S["info"], _camera_info(motion.rig, tick.t))
+    return _gps_out(queue=queue, rng=rng, t=tick.t, x=x, y=y, bias=gps_bias, params=params)
+
+
+def _odometry(*, tick: Tick, rng: np.random.Generator, params: SynthParams) -> OdometryRecord:
+    x, y, yaw = tick.pose
+    speed_mps = tick.state.speed_mps
     noise = rng.normal(0.0, 1.0, 2)
     return OdometryRecord(
-        t + LATENCY_S["odom"],
-        t,
+        tick.t + LATENCY_S["odom"],
+        tick.t,
         TOPIC_ODOM,
         "odom",
         BASE_FRAME,
         np.array([x, y, 0.0]),
         np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]),
         np.array([speed_mps + params.speed_noise_mps * noise[0] * (speed_mps > 0), 0.0, 0.0]),
-        np.array([0.0, 0.0, yaw_rate + 0.002 * noise[1]]),
+        np.array([0.0, 0.0, tick.yaw_rate + 0.002 * noise[1]]),
     )
 
 
@@ -472,23 +435,14 @@ def _frame_out(
     *,
     queue: _Ordered,
     h264: H264Writer | None,
-    truth: TruthWriter,
     image: np.ndarray,
-    drawn: list[Any],
-    people: Any,
     t: float,
     k: int,
     layout: str,
     params: SynthParams,
     rig: Rig,
-    route: Any,
-    s_m: float,
-    pose: tuple[float, float, float],
-    state: Any,
-    caps: Caps,
-    lat: float,
-    lon: float,
 ) -> None:
+    """The frame into the H.264 stream and its frame_info (usyd), or a JPEG image message."""
     t_rx = t + LATENCY_S["camera"]
     if h264 is not None:
         h264.write(image)
@@ -501,46 +455,29 @@ def _frame_out(
             "global_counter": k,
         }
         queue.push(t_rx, ("frame_info", info))
-    else:
-        ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, params.jpeg_quality])
-        if not ok:
-            raise SynthError("OpenCV could not encode a camera frame as JPEG")
-        queue.push(
+        return
+    ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, params.jpeg_quality])
+    if not ok:
+        raise SynthError("OpenCV could not encode a camera frame as JPEG")
+    queue.push(
+        t_rx,
+        ImageRecord(
             t_rx,
-            ImageRecord(
-                t_rx,
-                t,
-                TOPIC_IMAGE,
-                CAMERA,
-                rig.front.child,
-                k,
-                CompressedPayload(
-                    "bgr8; jpeg compressed bgr8", np.asarray(jpg, dtype=np.uint8).reshape(-1)
-                ),
+            t,
+            TOPIC_IMAGE,
+            CAMERA,
+            rig.front.child,
+            k,
+            CompressedPayload(
+                "bgr8; jpeg compressed bgr8", np.asarray(jpg, dtype=np.uint8).reshape(-1)
             ),
-        )
-    x, y, yaw = pose
-    truth.frames.add(
-        t=t,
-        frame_index=k,
-        n_visible=len(drawn),
-        n_counted=state.n_counted,
-        road_type=str(route.road_type_at(s_m)),
-        stretch_road_type=str(route.stretch_at(s_m).road_type),
-        target_kph=state.target_kph,
-        command_kph=state.command_kph,
-        speed_kph=state.speed_mps * MPS_TO_KPH,
-        s_m=s_m,
-        x_m=x,
-        y_m=y,
-        yaw=yaw,
-        lat=lat,
-        lon=lon,
-        gap_person_id=caps.person_id,
-        gap_m=caps.gap_m,
-        person_limit_kph=caps.person_mps * MPS_TO_KPH,
-        feature_limit_kph=caps.feature_mps * MPS_TO_KPH,
+        ),
     )
+
+
+def _persons_truth(
+    truth: TruthWriter, t: float, k: int, drawn: list[DrawnPerson], people: People
+) -> None:
     for p in drawn:
         x1, y1, x2, y2 = p.box
         cx, cy, cz = p.center_base_m

@@ -35,6 +35,7 @@ FRAMES_SCHEMA = pa.schema(
         ("target_kph", pa.float64()),
         ("command_kph", pa.float64()),
         ("speed_kph", pa.float64()),
+        ("settled", pa.bool_()),  # uncapped and within 0.5 kph of the command (driver.py)
         ("s_m", pa.float64()),
         ("x_m", pa.float64()),
         ("y_m", pa.float64()),
