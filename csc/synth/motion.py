@@ -99,12 +99,7 @@ class Motion:
         self.crowd = Crowd(self.route, seed=seed, start_s_m=start_m, density_scale=density_scale)
         self.per_frame = round(ODOM_HZ / camera_hz)
         self.start_m = start_m
-        road = self.route.stretch_at(start_m).road_type
-        v0 = min(
-            table_kph(road, 0) / MPS_TO_KPH,
-            feature_limit_mps(self.route, start_m, 0.0, driver),
-        )
-        self.driver = Driver(driver, np.random.default_rng([seed, 3]), v0)
+        self.driver = Driver(driver, np.random.default_rng([seed, 3]), 0.0)
 
     def ticks(self, minutes: float) -> Iterator[Tick]:
         """Every odometry step of a drive of `minutes`, a frame at every camera period."""
@@ -122,6 +117,8 @@ class Motion:
                 frame = self._frame(frame_k, s_m, pose, step, state)
                 n_visible = self.params.counted(p.range_m for p in frame.drawn)
                 limit_mps = min(frame.caps.person_mps, frame.caps.feature_mps)
+                if step == 0:  # the recording starts with the car already driving the scene
+                    self.driver.speed_mps = min(table_kph(road, n_visible) / MPS_TO_KPH, limit_mps)
                 frame_k += 1
             state = self.driver.step(dt, road=road, n_visible=n_visible, limit_mps=limit_mps)
             yaw_rate = state.speed_mps * self.route.curvature(s_m)

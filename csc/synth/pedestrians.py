@@ -14,7 +14,12 @@ a drive is deterministic and memory stays bounded) and dropped once far behind.
   if they clear its corridor before it arrives (gap acceptance), else they wait until it
   has passed and cross behind it; a bold third (`BOLD_SHARE`) step out when it is close,
   and the driver must slow or stop for them;
-* anyone on the path steps aside when the car is close behind or ahead of them.
+* anyone on the path steps aside when the car is close behind or ahead of them;
+* at gatherings (`GATHERINGS`: a library forecourt, a café's tables, a bus stop, a
+  crossing) people stay: a crowd tens of metres long, standing in groups or milling
+  slowly to and fro within it, so the count the driver sees stays up for the seconds
+  the car takes to pass, as it does on campus. Elsewhere density varies slowly along the
+  route (`_modulation`), over tens of metres.
 """
 
 from __future__ import annotations
@@ -67,6 +72,37 @@ DENSITY: dict[RoadType, Density] = {
     RoadType.SEMI_SHARED: Density(0.6, 0.2, 0.15, 0.14, ((2.3, 6.8), (-7.8, -2.3)), 4),
     RoadType.SHARED: Density(0.8, 0.25, 0.2, 0.18, ((-14.5, 12.5),), 5, on_path_share=0.35),
 }
+
+
+@dataclass(frozen=True)
+class Gathering:
+    """A place on a stretch where people gather and stay for as long as the car takes to pass."""
+
+    name: str
+    stretch: str  # the leg of the loop it is on (`route.CAMPUS_LEGS`)
+    at_m: float  # where it starts, from the start of the leg's straight
+    length_m: float  # along the path
+    people: float  # how many are there on average (each pass draws its own crowd)
+    bands: tuple[tuple[float, float], ...]  # lateral bands (m, left positive) people keep to
+    milling_share: float = 0.4  # of them: walking slowly to and fro; the rest stand in groups
+    fringe_m: float = 15.0  # the crowd thins out linearly over this much at either end
+
+    def density_per_m(self, u_m: npt.ArrayLike) -> F64:
+        """Expected people per metre of path, U_M metres from the gathering's start."""
+        u = np.asarray(u_m, dtype=np.float64)
+        peak = self.people / (self.length_m - self.fringe_m)
+        ramp = np.minimum(u, self.length_m - u) / self.fringe_m
+        return np.asarray(peak * np.clip(ramp, 0.0, 1.0), dtype=np.float64)
+
+
+GATHERINGS = (
+    Gathering(
+        "Fisher Library forecourt", "Science Road", 30.0, 80.0, 56.0, ((2.8, 12.0), (-14.0, -2.8))
+    ),
+    Gathering("Holme café", "Science Road", 150.0, 45.0, 18.0, ((-14.0, -2.8), (2.8, 9.0))),
+)
+MILL_MPS = (0.2, 0.7)  # how fast people at a gathering walk about
+MILL_RANGE_M = 6.0  # ... to and fro within this of where they are
 ON_PATH_M = 2.5
 STEP_ASIDE_TO_M = 2.4
 STEP_ASIDE_WITHIN_M = 2.2
@@ -125,8 +161,21 @@ class Crowd:
             k: np.zeros(0, dtype=np.int64 if k in ("id", "kind", "sprite") else np.float64)
             for k in _COLUMNS
         }
+        self.gatherings = _places(route)
         self.next_cell = math.floor((start_s_m - KEEP_BEHIND_M) / CELL_M)
         self._spawn_until(start_s_m)
+        self._clear_the_way(start_s_m)
+
+    def _clear_the_way(self, s_car_m: float) -> None:
+        """At the start, the people on the path close ahead have already stepped aside.
+
+        A recording starts with the car on its way, not stopped at a person in front of it.
+        """
+        a = self.a
+        ahead = a["s"] - s_car_m
+        close = (ahead > -4.0) & (ahead < STEP_ASIDE_AHEAD_M + DECIDE_M / 2)
+        on_path = close & (np.abs(a["d"]) < STEP_ASIDE_TO_M) & (a["kind"] != Kind.CROSSER)
+        a["d"][on_path] = np.where(a["d"][on_path] >= 0, STEP_ASIDE_TO_M, -STEP_ASIDE_TO_M)
 
     # -- spawning ---------------------------------------------------------------------------
     def _modulation(self, s_m: float) -> float:
@@ -134,8 +183,8 @@ class Crowd:
         a, b = self.phase
         m = (
             1.0
-            + 0.55 * math.sin(2 * math.pi * s_m / 130.0 + a)
-            + 0.3 * math.sin(2 * math.pi * s_m / 47.0 + b)
+            + 0.6 * math.sin(2 * math.pi * s_m / 180.0 + a)
+            + 0.15 * math.sin(2 * math.pi * s_m / 97.0 + b)
         )
         return max(0.1, m) * self.density_scale
 
@@ -177,6 +226,7 @@ class Crowd:
                 member["d"] += 0.75 * (k % 2) * (1 if leader["d"] < 0 else -1)
                 member.update(self._body(rng))
                 rows.append(member)
+        rows.extend(self._gathered(rng, s0))
         if not rows:
             return
         first_id = (cell + (1 << 20)) * 1000
@@ -185,6 +235,53 @@ class Crowd:
         for key in _COLUMNS:
             new = np.array([row[key] for row in rows], dtype=self.a[key].dtype)
             self.a[key] = np.concatenate([self.a[key], new])
+
+    def _gathered(self, rng: np.random.Generator, s0: float) -> list[dict[str, float]]:
+        """The people of the gatherings that overlap the cell starting at S0 (unwrapped, m)."""
+        lap_start = s0 - float(self.route.wrap(s0))
+        rows: list[dict[str, float]] = []
+        for place, (a, b) in self.gatherings:
+            lo, hi = lap_start + a, lap_start + b
+            overlap = min(hi, s0 + CELL_M) - max(lo, s0)
+            if overlap <= 0:
+                continue
+            start = max(lo, s0)
+            u = start - lo + (np.arange(20) + 0.5) * overlap / 20
+            density = place.density_per_m(u)
+            n = rng.poisson(float(density.mean()) * overlap * self.density_scale)
+            peak = float(place.density_per_m(place.length_m / 2))
+            while n > 0:  # positions from the density, by rejection
+                s_m = start + float(rng.uniform(0, overlap))
+                if rng.random() * peak <= float(place.density_per_m(s_m - lo)):
+                    rows.append(self._at_place(rng, place, s_m=s_m, lo=lo, hi=hi))
+                    n -= 1
+        return rows
+
+    def _at_place(
+        self,
+        rng: np.random.Generator,
+        place: Gathering,
+        *,
+        s_m: float,
+        lo: float,
+        hi: float,
+    ) -> dict[str, float]:
+        widths = np.array([b - a for a, b in place.bands])
+        a, b = place.bands[int(rng.choice(len(widths), p=widths / widths.sum()))]
+        milling = rng.random() < place.milling_share
+        speed = float(rng.uniform(*MILL_MPS)) * (1 if rng.random() < 0.5 else -1)
+        return {
+            "s": s_m,
+            "d": float(rng.uniform(a, b)),
+            "vs": speed if milling else 0.0,
+            "vd": 0.0,
+            "kind": Kind.WALKER if milling else Kind.STANDER,
+            "lo": max(lo, s_m - MILL_RANGE_M),  # milling about where they are
+            "hi": min(hi, s_m + MILL_RANGE_M),
+            "goal": 0.0,
+            "bold": 0.0,
+            **self._body(rng),
+        }
 
     def _body(self, rng: np.random.Generator) -> dict[str, float]:
         aspects = sprite_aspects()
@@ -304,14 +401,32 @@ class Crowd:
     def nearest_ahead(self, s_car_m: float, corridor_half_width_m: float) -> tuple[int, float]:
         """(id, path distance) of the nearest person in (or stepping into) the corridor ahead.
 
+        Stepping into: crossing toward the path and within 2.5 m of the corridor; a crosser
+        who has passed it and walks away on the other side no longer counts.
+
         (-1, inf) when there is nobody.
         """
         a = self.a
         ahead = a["s"] - s_car_m
         in_corridor = np.abs(a["d"]) < corridor_half_width_m
-        entering = (a["kind"] == Kind.CROSSING) & (np.abs(a["d"]) < corridor_half_width_m + 2.5)
+        approaching = a["vd"] * a["d"] < 0  # walking toward the path, not away from it
+        entering = (
+            (a["kind"] == Kind.CROSSING)
+            & approaching
+            & (np.abs(a["d"]) < corridor_half_width_m + 2.5)
+        )
         sel = np.flatnonzero((in_corridor | entering) & (ahead > 0.0))
         if not sel.size:
             return -1, math.inf
         k = sel[np.argmin(ahead[sel])]
         return int(a["id"][k]), float(ahead[k])
+
+
+def _places(route: Route) -> list[tuple[Gathering, tuple[float, float]]]:
+    """Each gathering with the lap arc lengths (m) it spans on ROUTE."""
+    by_name = {stretch.name: stretch for stretch in route.stretches}
+    out = []
+    for place in GATHERINGS:
+        a = by_name[place.stretch].s0_m + place.at_m
+        out.append((place, (a, a + place.length_m)))
+    return out
