@@ -65,8 +65,12 @@ MODULES: dict[str, tuple[str, ...]] = {
         "tests/test_safety_laws.py",
         "tests/test_events_laws.py",
     ),
-    "csc/controller/route.py": ("tests/test_path_layer.py",),
-    "csc/controller/timeline.py": ("tests/test_controller.py", "tests/test_path_layer.py"),
+    "csc/controller/route.py": ("tests/test_path_layer.py", "tests/test_route_laws.py"),
+    "csc/controller/timeline.py": (
+        "tests/test_controller.py",
+        "tests/test_path_layer.py",
+        "tests/test_timeline_laws.py",
+    ),
     "csc/profile/binning.py": (
         "tests/test_profile.py",
         "tests/test_controller.py",

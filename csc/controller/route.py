@@ -47,7 +47,8 @@ class DriveRoute:
 
     @classmethod
     def of(cls, t: F64, x: F64, y: F64, *, max_gap_s: float) -> DriveRoute:
-        """The route of poses (T, X, Y); rows with an undefined pose are left out."""
+        """The route of poses (T, X, Y) in time order (rows at one time in the order given);
+        rows with an undefined pose are left out."""
         ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(y)
         t, x, y = t[ok], x[ok], y[ok]
         order = np.argsort(t, kind="stable")
@@ -96,7 +97,8 @@ def future_paths(
     step_m: float,
 ) -> Paths:
     """The path of every step: the next LOOKAHEAD_M of the route from the car's arc position
-    at the step, else the arc of CURVATURE from the step's pose (odometry frame)."""
+    at the step, else the arc of CURVATURE from the step's pose (odometry frame; an
+    undefined curvature is straight ahead, an undefined yaw heads along x)."""
     n_samples = int(np.ceil(lookahead_m / step_m)) + 1
     ahead = np.arange(n_samples, dtype=np.float64) * step_m
     n = t_steps.size

@@ -138,7 +138,8 @@ def front_counts(frames: pd.DataFrame, camera: str, t_steps: F64) -> F64:
 def pedestrians_per_step(
     pedestrians: pd.DataFrame, t_steps: F64
 ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
-    """(step, row) pairs: each step gets the pedestrian rows of its latest scan."""
+    """(step, row) pairs: each step gets the pedestrian rows of its latest scan (in step
+    order, a scan's rows in the table's order)."""
     if pedestrians.empty:
         empty = np.empty(0, dtype=np.intp)
         return empty, empty
@@ -283,7 +284,8 @@ def path_layer_kph(
     track: Track, judged_kph: F64, config: Config, placed: Placed | None = None
 ) -> F64:
     """The path-aware proximity speed at every step (NaN: nobody slows the car), with the
-    car's times along the path from JUDGED_KPH (the speed the other layers allow).
+    car's times along the path from JUDGED_KPH (the speed the other layers allow; NaN: the
+    default limit).
 
     A road type with margins of its own (`[roads.<type>]`) is judged with them on its steps.
     PLACED is the track's own tracks already on the paths (None: placed here).
