@@ -11,7 +11,8 @@ k = 1, 2, 3, 5, 8. Then it holds each stage against the synth's ground truth:
    profile (what `csc profile --road shared --road semi-shared` builds) and the profile of
    the true visible counts (truth frames on shared / semi-shared road, whole drives),
    against the paper's shared column. Targets: true counts within 1 kph in bins with
-   >= 200 samples; detector counts within 1.5 kph in bins with >= 30 samples;
+   >= 30 samples; detector counts within 1.5 kph in bins with >= 30 samples; beside the
+   true counts, the seconds the driver was settled at the table's speed in each bin;
 2. **binding share per k** on shared + semi-shared steps of the replay: the share of time
    each layer binds and mean(final - driver). Targets: proximity binds >= 10% at k = 1;
    mean(final - driver) rises monotonically with k, by >= 1 kph from the first k to the last;
@@ -74,6 +75,7 @@ from csc.controller.events import (
 from csc.controller.metrics import replay_metrics
 from csc.detect.decode import iou_matrix
 from csc.figures.findings import SHARED_ROADS, profile_against_paper, sweep_summary
+from csc.profile.binning import DensityBins
 from csc.profile.table import build_profile
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -120,13 +122,26 @@ def true_count_profile(frames: pd.DataFrame, config: ProfileConfig) -> pd.DataFr
     the driver follows, over the truth FRAMES on shared or semi-shared road (whole drives,
     no filter)."""
     on = frames[frames["road_type"].astype(str).isin(SHARED_ROADS)]
+    counts = on[true_count(on)].to_numpy(np.int64)
     prof = build_profile(
-        on[true_count(on)].to_numpy(np.int64),
-        on["speed_kph"].to_numpy(np.float64),
-        config,
-        "+".join(SHARED_ROADS),
+        counts, on["speed_kph"].to_numpy(np.float64), config, "+".join(SHARED_ROADS)
     )
-    return prof.table[["density_bin", "n_samples", "mean_kph"]].reset_index(drop=True)
+    table = prof.table[["density_bin", "n_samples", "mean_kph"]].reset_index(drop=True)
+    if "settled" in on:
+        table["settled_s"] = settled_seconds(on, counts, config)
+    return table
+
+
+def settled_seconds(frames: pd.DataFrame, counts: npt.ArrayLike, config: ProfileConfig) -> F64:
+    """Per density bin of COUNTS, the seconds the driver of FRAMES (truth, one per camera
+    frame) was settled at the table's speed (`settled`): a bin with samples but no settled
+    time measures the driver's transitions, not the table (a world problem, not a method one)."""
+    bins = DensityBins.of(config.density_bins)
+    t = frames["t"].to_numpy(np.float64)
+    step = np.diff(np.sort(t))
+    dt = float(np.median(step[step > 0])) if (step > 0).any() else 0.0  # drives share t0
+    settled = frames["settled"].to_numpy(bool)
+    return np.bincount(bins.codes(counts), weights=settled * dt, minlength=len(bins.labels))
 
 
 def against_paper(table: pd.DataFrame) -> pd.DataFrame:
@@ -556,9 +571,9 @@ def item_profiles(
     show(truth, "1b. profile, shared + semi-shared, true visible counts vs paper")
     targets = [
         Target.of(
-            "1b true-count profile within 1 kph of the paper (bins n >= 200)",
-            profile_ok(truth, 1.0, 200),
-            _diffs(truth, 200),
+            "1b true-count profile within 1 kph of the paper (bins n >= 30)",
+            profile_ok(truth, 1.0, 30),
+            _diffs(truth, 30),
         ),
         Target.of(
             "1a detector-count profile within 1.5 kph of the paper (bins n >= 30)",

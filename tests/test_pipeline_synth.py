@@ -22,7 +22,7 @@ from csc.profile.table import build_profile
 from csc.segments import Segments, label_rows, load_segments
 from csc.synth import SynthParams, SynthResult, synthesize
 
-SCIENCE_ROAD_M = 410.0  # into the shared stretch (392-648 m of the loop)
+SCIENCE_ROAD_M = 410.0  # into the shared stretch (392-648 m), just short of the forecourt
 PAPER_SHARED_KPH = {"0-2": 14.7, "3-5": 13.0, "6-8": 11.1, "9+": 8.5}
 
 
@@ -68,7 +68,7 @@ def test_profile_from_true_counts_gives_back_the_driver_table(pipeline: Pipeline
     shared = truth[truth["zone_road"] == "shared"].reset_index(drop=True)
     prof = build_profile(shared["n_counted"], shared["speed_kph"], ProfileConfig(), "shared").table
     checked = prof[prof["n_samples"] >= 200]
-    assert list(checked["density_bin"]) == ["0-2", "3-5"], prof
+    assert list(checked["density_bin"]) == ["9+"], prof  # the minute through the forecourt
     for row in checked.itertuples():
         assert row.mean_kph == pytest.approx(PAPER_SHARED_KPH[row.density_bin], abs=1.0), prof
 

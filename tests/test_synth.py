@@ -279,7 +279,7 @@ def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
 
 def test_truth_tables_and_segments(shared_drive: SynthResult) -> None:
     frames = pd.read_parquet(shared_drive.truth_frames)
-    required = {"t", "frame_index", "n_visible", "road_type", "target_kph", "speed_kph"}
+    required = {"t", "frame_index", "n_visible", "road_type", "target_kph", "speed_kph", "settled"}
     assert required <= set(frames.columns)
     assert set(frames.road_type) <= {"shared", "exclude"}
     assert frames.n_visible.max() >= 3
