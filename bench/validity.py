@@ -141,7 +141,8 @@ def settled_seconds(frames: pd.DataFrame, counts: npt.ArrayLike, config: Profile
     step = np.diff(np.sort(t))
     dt = float(np.median(step[step > 0])) if (step > 0).any() else 0.0  # drives share t0
     settled = frames["settled"].to_numpy(bool)
-    return np.bincount(bins.codes(counts), weights=settled * dt, minlength=len(bins.labels))
+    seconds = np.bincount(bins.codes(counts), weights=settled * dt, minlength=len(bins.labels))
+    return np.asarray(seconds, dtype=np.float64)
 
 
 def against_paper(table: pd.DataFrame) -> pd.DataFrame:
@@ -557,9 +558,10 @@ def item_profiles(
     built: Built, drives: Sequence[DriveTables], config: Config
 ) -> tuple[pd.DataFrame, list[Target]]:
     detector = against_paper(built.profile_shared[["density_bin", "n_samples", "mean_kph"]])
-    truth = against_paper(
-        true_count_profile(pd.concat([d.truth.frames for d in drives]), config.profile)
-    )
+    true_profile = true_count_profile(pd.concat([d.truth.frames for d in drives]), config.profile)
+    truth = against_paper(true_profile)
+    if "settled_s" in true_profile:
+        truth["settled_s"] = true_profile["settled_s"].to_numpy()
     show(detector, "1a. profile, shared + semi-shared, detector counts (csc profile) vs paper")
     counts = pd.concat([shared_counts(d.frames, d.truth.frames) for d in drives])
     if len(counts):
