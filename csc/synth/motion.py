@@ -99,7 +99,11 @@ class Motion:
         self.crowd = Crowd(self.route, seed=seed, start_s_m=start_m, density_scale=density_scale)
         self.per_frame = round(ODOM_HZ / camera_hz)
         self.start_m = start_m
-        self.driver = Driver(driver, np.random.default_rng([seed, 3]), 0.0)
+        road = self.route.stretch_at(start_m).road_type
+        v0 = min(  # the first frame's count and caps then refine it (`ticks`)
+            table_kph(road, 0) / MPS_TO_KPH, feature_limit_mps(self.route, start_m, 0.0, driver)
+        )
+        self.driver = Driver(driver, np.random.default_rng([seed, 3]), v0)
 
     def ticks(self, minutes: float) -> Iterator[Tick]:
         """Every odometry step of a drive of `minutes`, a frame at every camera period."""

@@ -167,7 +167,8 @@ class Crowd:
         self._clear_the_way(start_s_m)
 
     def _clear_the_way(self, s_car_m: float) -> None:
-        """At the start, the people on the path close ahead have already stepped aside.
+        """At the start, the people on the path close ahead have already stepped aside, and
+        the crossers at the kerb there have seen the car coming (none steps out boldly).
 
         A recording starts with the car on its way, not stopped at a person in front of it.
         """
@@ -176,6 +177,7 @@ class Crowd:
         close = (ahead > -4.0) & (ahead < STEP_ASIDE_AHEAD_M + DECIDE_M / 2)
         on_path = close & (np.abs(a["d"]) < STEP_ASIDE_TO_M) & (a["kind"] != Kind.CROSSER)
         a["d"][on_path] = np.where(a["d"][on_path] >= 0, STEP_ASIDE_TO_M, -STEP_ASIDE_TO_M)
+        a["bold"][(a["kind"] == Kind.CROSSER) & (ahead > -4.0) & (ahead < DECIDE_M)] = 0.0
 
     # -- spawning ---------------------------------------------------------------------------
     def _modulation(self, s_m: float) -> float:
