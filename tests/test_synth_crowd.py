@@ -109,7 +109,8 @@ def test_a_drive_starts_on_its_way_not_stopped_at_a_person() -> None:
         frames = truth_frames(minutes=0.05, seed=seed, start_m=520.0)
         first = frames.iloc[0]
         assert first.speed_kph == pytest.approx(first.target_kph, abs=0.1)
-        assert first.person_limit_kph > first.target_kph
+        # nobody steps in front of it in its first 3 s (they have seen it coming)
+        assert (frames["person_limit_kph"] > frames["target_kph"]).all()
 
 
 def test_the_driver_settles_at_the_table_for_a_steady_count() -> None:
