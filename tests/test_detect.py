@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 from pathlib import Path
 
 import cv2
@@ -441,6 +442,51 @@ def test_maxpool_on_channels_last_equals_max_pool2d(
     got = maxpool(x.contiguous(memory_format=torch.channels_last), spec)
     assert got.shape == want.shape
     assert torch.equal(torch.nan_to_num(got, nan=9.0), torch.nan_to_num(want, nan=9.0))
+
+
+class _HeadsTuple(torch.nn.Module):
+    """A network whose forward gives a tuple (what torch.onnx.export takes)."""
+
+    def __init__(self, network: torch.nn.Module) -> None:
+        super().__init__()
+        self.network = network
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return tuple(self.network(x))
+
+
+def test_onnx_export_gives_eager_torchs_heads_on_real_photos(
+    photos: dict[str, NDArray[np.uint8]], tmp_path: Path
+) -> None:
+    """The eager network traced to ONNX (batch dynamic), run by ONNX Runtime on real photos:
+    the raw heads of eager torch. The channels_last stride-1 maxpool computes into views of
+    its output, which a trace drops (the export was the identity there, heads off by up to
+    10): traces take max_pool2d. Eager torch still takes the strided maxima."""
+    ort = pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (optional)")
+    eager = load_detector(DetectorConfig(input_size=416), pack=False)
+    images, _ = eager._prepare(list(photos.values()), 0)
+    assert images.is_contiguous(memory_format=torch.channels_last)
+    path = tmp_path / "tiny.onnx"
+    batch = {0: "batch"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the tracer's notes on shapes frozen as constants
+        torch.onnx.export(
+            _HeadsTuple(eager.network).eval(),
+            (images[:1],),
+            str(path),
+            opset_version=17,
+            dynamo=False,
+            input_names=["images"],
+            dynamic_axes={"images": batch},
+        )
+    assert not darknet.tracing()
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    got = session.run(None, {"images": images.contiguous().numpy()})
+    with torch.inference_mode():
+        want = eager.network(images)
+    assert [g.shape for g in got] == [tuple(w.shape) for w in want]
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w.numpy(), atol=1e-3)
 
 
 def test_pruned_heads_are_the_full_heads_kept_rows(detector: Detector) -> None:

@@ -71,7 +71,7 @@ def maxpool(x: Tensor, spec: MaxpoolSpec) -> Tensor:
     height, width = x.shape[-2:]
     out_h, out_w = maxpool_out(height, spec), maxpool_out(width, spec)
     plain = ((height - spec.size) // spec.stride + 1, (width - spec.size) // spec.stride + 1)
-    if spec.size == 2 and x.is_contiguous(memory_format=torch.channels_last):
+    if spec.size == 2 and x.is_contiguous(memory_format=torch.channels_last) and not tracing():
         if spec.stride == 2 and plain == (out_h, out_w):
             return _max_2x2_stride_2(x, *plain)  # Darknet's default padding 1 never reached
         if spec.stride == 1 and spec.padding == 1:
@@ -82,6 +82,17 @@ def maxpool(x: Tensor, spec: MaxpoolSpec) -> Tensor:
         return F.max_pool2d(x, spec.size, spec.stride, padding=before)
     padded = F.pad(x, (before, after, before, after), value=float("-inf"))
     return F.max_pool2d(padded, spec.size, spec.stride)
+
+
+def tracing() -> bool:
+    """Whether torch is tracing the network (`torch.onnx.export`, `torch.jit.trace`,
+    `torch.compile`): traces take `max_pool2d`, not the strided maxima.
+
+    `_max_2x2_stride_1` writes into slices of its output (`out=`). A trace keeps no writes
+    into views, so the ONNX export of that pool was the identity (raw heads off by up to
+    10 on real frames); dynamo breaks the graph there.
+    """
+    return torch._C._is_tracing() or torch.onnx.is_in_onnx_export() or torch.compiler.is_compiling()
 
 
 # Elementwise maxima of strided views: on channels_last (NHWC) tensors they read memory
