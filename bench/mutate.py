@@ -15,7 +15,7 @@ file:line and the mutation.
 Not counted either: mutations inside a `raise` statement (the text of an error message;
 whether the error is raised is decided by the condition above it, which is mutated).
 
-    python -m bench.mutate                      # every module (about 20 minutes on 2 cores)
+    python -m bench.mutate                      # every module (9 minutes on 2 cores)
     python -m bench.mutate csc/sanity/fit.py    # only the runs holding these modules
     python -m bench.mutate --report             # the last results again, without running
 """
