@@ -179,8 +179,9 @@ def test_render_of_a_span_has_the_span_s_frames(drive: Drive, tmp_path: Path) ->
 def test_render_draws_the_tracks_where_they_are(
     drive: Drive, rendered: tuple[Path, list[np.ndarray]]
 ) -> None:
-    """The replay's confirmed tracks are drawn: a white disc at each one's ground point."""
-    from csc.playback.draw import TRACK_BGR
+    """The replay's confirmed tracks are drawn: a disc at each one's ground point, white when
+    the track was measured in that scan, grey when it coasts."""
+    from csc.playback.draw import COASTING_BGR, TRACK_BGR
     from csc.playback.render import plan_frames
     from csc.playback.scene import track_views
     from csc.playback.span import Rig, read_calibration
@@ -202,9 +203,9 @@ def test_render_draws_the_tracks_where_they_are(
         for tr in views:
             u, v = np.round(tr.uv).astype(int)  # 960 px wide: the original pixels
             checked += 1
-            white = np.array(TRACK_BGR)
-            drawn += np.abs(video[k][v, u].astype(int) - white).mean() < 60
-            bare += np.abs(originals[frame.frame_index][v, u].astype(int) - white).mean() < 60
+            disc = np.array(TRACK_BGR if tr.measured else COASTING_BGR)
+            drawn += np.abs(video[k][v, u].astype(int) - disc).mean() < 60
+            bare += np.abs(originals[frame.frame_index][v, u].astype(int) - disc).mean() < 60
     assert checked >= 20
     assert drawn >= 0.8 * checked
     assert bare <= 0.2 * checked

@@ -85,8 +85,9 @@ def draw_tracks(
     font: float,
     placed: list[tuple[int, int, int, int]],
 ) -> None:
-    """Each track's velocity arrow and label, in place (SCALE: original pixels to IMAGE's);
-    labels sit just below the ground point, stacked clear of the labels already PLACED."""
+    """Each track's velocity arrow, label and ground point, in place (SCALE: original pixels
+    to IMAGE's); labels sit just below the ground point, stacked clear of the labels already
+    PLACED. The ground points go on last, so in a crowd no arrow or label hides one."""
     h, w = image.shape[:2]
     for tr in tracks:
         colour = TRACK_BGR if tr.measured else COASTING_BGR
@@ -97,8 +98,6 @@ def draw_tracks(
             tip = (int(end[0]), int(end[1]))
             cv2.arrowedLine(image, (u, v), tip, (0, 0, 0), 4, cv2.LINE_AA, tipLength=0.25)
             cv2.arrowedLine(image, (u, v), tip, colour, 2, cv2.LINE_AA, tipLength=0.25)
-        cv2.circle(image, (u, v), 4, (0, 0, 0), -1, cv2.LINE_AA)
-        cv2.circle(image, (u, v), 3, colour, -1, cv2.LINE_AA)
         label = track_label(tr.track_id, tr.speed_mps)
         (tw, th), _ = cv2.getTextSize(label, FONT, font, 1)
         x = max(0, min(u - tw // 2, w - tw - 2))
@@ -108,6 +107,10 @@ def draw_tracks(
         placed.append((x, y - th, x + tw, y))
         cv2.putText(image, label, (x, y), FONT, font, (0, 0, 0), 3, cv2.LINE_AA)
         cv2.putText(image, label, (x, y), FONT, font, colour, 1, cv2.LINE_AA)
+    for tr in tracks:
+        u, v = (int(c) for c in (tr.uv * scale).round())
+        cv2.circle(image, (u, v), 4, (0, 0, 0), -1, cv2.LINE_AA)
+        cv2.circle(image, (u, v), 3, TRACK_BGR if tr.measured else COASTING_BGR, -1, cv2.LINE_AA)
 
 
 def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
