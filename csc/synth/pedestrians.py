@@ -84,7 +84,7 @@ class Gathering:
     length_m: float  # along the path
     people: float  # how many are there on average (each pass draws its own crowd)
     bands: tuple[tuple[float, float], ...]  # lateral bands (m, left positive) people keep to
-    milling_share: float = 0.4  # of them: walking slowly to and fro; the rest stand in groups
+    milling_share: float = 0.4  # of them: walking slowly to and fro; the rest stand
     fringe_m: float = 15.0  # the crowd thins out linearly over this much at either end
 
     def density_per_m(self, u_m: npt.ArrayLike) -> F64:
