@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from csc.figures.findings import SHARED_ROADS as SHARED
 from csc.segments import RoadType
 from csc.synth.driver import (
     PAPER_TABLE_KPH,
@@ -25,8 +26,6 @@ from csc.synth.driver import (
 from csc.synth.motion import truth_frames
 from csc.synth.pedestrians import GATHERINGS, Crowd, Gathering, Kind
 from csc.synth.world import campus_route
-
-SHARED = (str(RoadType.SHARED), str(RoadType.SEMI_SHARED))
 
 
 def test_a_gathering_is_dense_in_its_core_and_thins_out_at_its_ends() -> None:
@@ -56,22 +55,19 @@ def _gathered(crowd: Crowd, a_m: float, b_m: float) -> np.ndarray:
 
 def test_people_gather_at_the_places_and_stay_there() -> None:
     place, a, b = _forecourt()
-    route = campus_route()
+    middle, core_m = (a + b) / 2, place.length_m / 2 - place.fringe_m
+
+    def in_core(crowd: Crowd) -> int:
+        return int((_gathered(crowd, a, b) & (np.abs(crowd.a["s"] - middle) < core_m)).sum())
+
     counts, before, after = [], [], []
     for seed in range(12):
-        crowd = Crowd(route, seed=seed, start_s_m=(a + b) / 2)
-        mine = _gathered(crowd, a, b)
-        counts.append(mine.sum())
-        in_core = mine & (np.abs(crowd.a["s"] - (a + b) / 2) < place.length_m / 2 - place.fringe_m)
-        before.append(in_core.sum())
+        crowd = Crowd(campus_route(), seed=seed, start_s_m=middle)
+        counts.append(_gathered(crowd, a, b).sum())
+        before.append(in_core(crowd))
         for _ in range(300):  # 30 s with the car standing in the middle of it
-            crowd.step(0.1, s_car_m=(a + b) / 2, speed_mps=0.0)
-        mine = _gathered(crowd, a, b)
-        after.append(
-            (
-                mine & (np.abs(crowd.a["s"] - (a + b) / 2) < place.length_m / 2 - place.fringe_m)
-            ).sum()
-        )
+            crowd.step(0.1, s_car_m=middle, speed_mps=0.0)
+        after.append(in_core(crowd))
     assert np.mean(counts) == pytest.approx(place.people, rel=0.15)  # Poisson around `people`
     assert np.mean(after) == pytest.approx(np.mean(before), rel=0.1)  # they mill where they are
     s = crowd.a["s"][_gathered(crowd, a, b)]

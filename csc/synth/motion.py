@@ -31,7 +31,7 @@ from csc.synth.driver import (
 from csc.synth.geo import to_lat_lon
 from csc.synth.lidar import MAX_RANGE_M
 from csc.synth.pedestrians import Crowd, People
-from csc.synth.raycast import near
+from csc.synth.raycast import near_masks
 from csc.synth.rig import Rig, default_rig
 from csc.synth.route import Route
 from csc.synth.world import Cylinders, Walls, World, build_world, campus_route
@@ -137,10 +137,10 @@ class Motion:
         people = self.crowd.people()
         x, y, _ = pose
         origin = np.array([x, y, 0.0], dtype=np.float32)
-        walls, poles = near(origin, self.world.walls, self.world.poles, MAX_RANGE_M + 10)
-        pole_kind = self.world.pole_kind[
-            np.hypot(self.world.poles.x - x, self.world.poles.y - y) < MAX_RANGE_M + 10
-        ]
+        world = self.world
+        keep_w, keep_p = near_masks(origin, world.walls, world.poles, MAX_RANGE_M + 10)
+        walls, poles = world.walls.subset(keep_w), world.poles.subset(keep_p)
+        pole_kind = world.pole_kind[keep_p]  # one mask: each pole keeps its own kind
         drawn = self.camera.place_people(pose, people, walls)
         gap_id, gap = self.crowd.nearest_ahead(s_m, self.params.corridor_half_width_m)
         caps = Caps(

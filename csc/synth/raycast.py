@@ -228,6 +228,14 @@ def cast(
 
 def near(origin: F32, walls: Walls, poles: Cylinders, range_m: float) -> tuple[Walls, Cylinders]:
     """The walls and poles within `range_m` of `origin` in the plane (what a cast can reach)."""
+    keep_w, keep_p = near_masks(origin, walls, poles, range_m)
+    return walls.subset(keep_w), poles.subset(keep_p)
+
+
+def near_masks(
+    origin: F32, walls: Walls, poles: Cylinders, range_m: float
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """Which walls and which poles `near` keeps (to select what goes with them, e.g. kinds)."""
     keep_w = walls.distance_to(float(origin[0]), float(origin[1])) < range_m
     keep_p = np.hypot(poles.x - origin[0], poles.y - origin[1]) < range_m
-    return walls.subset(keep_w), poles.subset(keep_p)
+    return keep_w, keep_p
