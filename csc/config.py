@@ -2,7 +2,9 @@
 
 Every key has a default (the USyd Campus Dataset's topic names and the paper's
 parameters) and a one-line doc that `csc config dump` prints as a comment. Unknown keys,
-wrong types and out-of-range values are `ConfigError`s that name the key.
+wrong types and out-of-range values are `ConfigError`s that name the key. Each key sits
+in the section of the stage that reads it (EXTRACTION_SECTIONS: the extraction's); a key
+that moved (RENAMED) is still read under its old name, with a warning.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import logging
 import math
 import os
 import tomllib
@@ -21,6 +24,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from csc.errors import ConfigError
+
+log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 Check = Callable[[Any], str | None]
@@ -250,6 +255,11 @@ class ControllerConfig:
         False,
         "a road type the built profiles lack falls back to the paper's table (else an error)",
     )
+    curvature_min_speed_mps: float = _key(
+        0.5,
+        "the path's curvature = yaw_rate / speed is undefined (straight ahead) below this speed",
+        _positive,
+    )
 
 
 def _decode_reduce(value: int) -> str | None:
@@ -274,9 +284,6 @@ class ExtractConfig:
         "image's longer side >= [detector] input_size",
         _decode_reduce,
     )
-    curvature_min_speed_mps: float = _key(
-        0.5, "curvature = yaw_rate / speed is NaN below this speed", _positive
-    )
     gps_max_gap_s: float = _key(
         2.0,
         "lat/lon are interpolated between GPS fixes at most this far apart, else NaN",
@@ -297,7 +304,7 @@ def _odd(value: int) -> str | None:
 
 @dataclass(frozen=True)
 class FusionConfig:
-    """3D pedestrians: lidar clustering, projection, classifyPolygons, sanity check."""
+    """3D pedestrians: lidar clustering, projection, classifyPolygons."""
 
     self_box_min_m: list[float] = _key(
         [-1.0, -1.2, -1.0],
@@ -397,19 +404,24 @@ class FusionConfig:
         "farther away in time than this (half the frame period at camera_hz 5, plus jitter)",
         _positive,
     )
-    sanity_fit: str = _key(
+
+
+@dataclass(frozen=True)
+class SanityConfig:
+    """The sanity check of the 3D matches (`csc profile`, read by the replay): box height
+    against range."""
+
+    fit: str = _key(
         "loglog",
-        "sanity check: loglog (log h = c + p log r) or inverse (h = a / r + b), box height h "
-        "in pixels against range r from the camera",
+        "loglog (log h = c + p log r) or inverse (h = a / r + b), box height h in pixels "
+        "against range r from the camera",
         _one_of("loglog", "inverse"),
     )
-    sanity_z_limit: float = _key(
-        2.0, "sanity check: matches whose residual z-score exceeds this are rejected", _positive
+    z_limit: float = _key(
+        2.0, "matches whose residual z-score exceeds this are rejected", _positive
     )
-    sanity_iterations: int = _key(
-        2,
-        "sanity check: fits, each on the matches the previous one kept (1: the paper's)",
-        _positive,
+    iterations: int = _key(
+        2, "fits, each on the matches the previous one kept (1: the paper's)", _positive
     )
 
 
@@ -670,11 +682,20 @@ class Config:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     extract: ExtractConfig = field(default_factory=ExtractConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
+    sanity: SanityConfig = field(default_factory=SanityConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     path: PathConfig = field(default_factory=PathConfig)
     roads: RoadsConfig = field(default_factory=RoadsConfig)
     tune: TuneConfig = field(default_factory=TuneConfig)
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
+
+
+EXTRACTION_SECTIONS: tuple[str, ...] = ("topics", "detector", "reader", "extract", "fusion")
+"""The sections `csc extract` reads: every key of them is read by extraction and by no
+later stage alone, so a drive's cache key is built from them (csc.extract.manifest) and
+its manifest records them. The other sections (`[sanity]`, `[profile]`, `[controller]`,
+`[tracking]`, `[path]`, `[roads.*]`, `[tune]`) belong to later stages; `[cluster]` says
+where extraction runs, not what it writes."""
 
 
 def _section_types() -> dict[str, type[Any]]:
@@ -749,8 +770,48 @@ def _build_section(source: str, name: str, cls: type[T], values: Mapping[str, An
     return cls(**kwargs)
 
 
+RENAMED: Mapping[tuple[str, str], tuple[str, str]] = {
+    ("fusion", "sanity_fit"): ("sanity", "fit"),
+    ("fusion", "sanity_z_limit"): ("sanity", "z_limit"),
+    ("fusion", "sanity_iterations"): ("sanity", "iterations"),
+    ("extract", "curvature_min_speed_mps"): ("controller", "curvature_min_speed_mps"),
+}
+"""The keys an older csc read elsewhere: (section, old name) -> (section, name now)."""
+
+
+def renamed(data: Mapping[str, Any], *, source: str = "config") -> tuple[dict[str, Any], list[str]]:
+    """DATA with every key of RENAMED under its present name, and one note per old name
+    found (`csc.toml: [fusion] sanity_fit is now [sanity] fit; rename it`).
+
+    A ConfigError when DATA sets both names to different values.
+    """
+    out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+    notes = []
+    for (old_section, old_key), (new_section, new_key) in RENAMED.items():
+        section = out.get(old_section)
+        if not isinstance(section, dict) or old_key not in section:
+            continue
+        value = section.pop(old_key)
+        old, new = f"[{old_section}] {old_key}", f"[{new_section}] {new_key}"
+        target = out.setdefault(new_section, {})
+        if isinstance(target, dict):  # else from_mapping says the section must be a table
+            if new_key in target and target[new_key] != value:
+                raise ConfigError(
+                    f"{source}: {old} = {json.dumps(value, default=str)} and {new} = "
+                    f"{json.dumps(target[new_key], default=str)} disagree; keep only {new}"
+                )
+            target[new_key] = value
+        notes.append(f"{source}: {old} is now {new}; rename it")
+    return out, notes
+
+
 def from_mapping(data: Mapping[str, Any], *, source: str = "config") -> Config:
-    """Build a Config from parsed TOML, validating every key."""
+    """Build a Config from parsed TOML, validating every key. The old names of RENAMED
+    are read too, without a note (a manifest of an older csc); a file's are noted (`load`)."""
+    return _from_mapping(renamed(data, source=source)[0], source)
+
+
+def _from_mapping(data: Mapping[str, Any], source: str) -> Config:
     sections = _section_types()
     unknown = sorted(set(data) - set(sections))
     if unknown:
@@ -853,7 +914,8 @@ def dump_sources(loaded: LoadedConfig) -> str:
 
 
 def _read(path: Path) -> tuple[Config, dict[str, Any]]:
-    """The config in the TOML file PATH, and the parsed TOML."""
+    """The config in the TOML file PATH, and the parsed TOML (old key names renamed, each
+    with a warning)."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -866,7 +928,10 @@ def _read(path: Path) -> tuple[Config, dict[str, Any]]:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: not valid TOML ({err})") from None
-    return from_mapping(data, source=str(path)), data
+    data, notes = renamed(data, source=str(path))
+    for note in notes:
+        log.warning("%s", note)
+    return _from_mapping(data, str(path)), data
 
 
 def _toml_value(value: Any) -> str:

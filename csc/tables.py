@@ -63,7 +63,6 @@ _COLUMNS: dict[str, tuple[tuple[str, pa.DataType, str], ...]] = {
         ("speed_mps", F64, "forward speed (m/s)"),
         ("speed_kph", F64, "forward speed (km/h)"),
         ("yaw_rate", F64, "yaw rate about z (rad/s, positive to the left)"),
-        ("curvature", F64, "yaw rate / speed (1/m); NaN below [extract] curvature_min_speed_mps"),
         ("x", F64, "position in the odometry frame (m)"),
         ("y", F64, "position in the odometry frame (m)"),
         ("yaw", F64, "heading in the odometry frame (rad); NaN for TwistStamped odometry"),

@@ -93,3 +93,42 @@ def test_missing_file_says_how_to_make_one(tmp_path: Path) -> None:
 
 def test_load_none_gives_defaults() -> None:
     assert cfg.load(None) == cfg.Config()
+
+
+def test_moved_keys_are_read_under_their_old_names_with_one_warning_each(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    path = tmp_path / "csc.toml"
+    path.write_text(
+        '[fusion]\nsanity_fit = "inverse"\nsanity_z_limit = 3\nsanity_iterations = 1\n'
+        "hull_ratio = 0.5\n[extract]\ncurvature_min_speed_mps = 1.0\n"
+    )
+    with caplog.at_level("WARNING", logger="csc.config"):
+        loaded = cfg.discover(path)
+    c = loaded.config
+    assert (c.sanity.fit, c.sanity.z_limit, c.sanity.iterations) == ("inverse", 3.0, 1)
+    assert c.controller.curvature_min_speed_mps == 1.0 and c.fusion.hull_ratio == 0.5
+    assert loaded.sets("sanity.fit") and not loaded.sets("fusion.sanity_fit")
+    assert [r.getMessage() for r in caplog.records] == [
+        f"{path}: [fusion] sanity_fit is now [sanity] fit; rename it",
+        f"{path}: [fusion] sanity_z_limit is now [sanity] z_limit; rename it",
+        f"{path}: [fusion] sanity_iterations is now [sanity] iterations; rename it",
+        f"{path}: [extract] curvature_min_speed_mps is now [controller] curvature_min_speed_mps;"
+        " rename it",
+    ]
+    assert "sanity_fit" not in cfg.dump(c)  # `csc config dump` writes the file renamed
+    assert cfg.from_mapping({"fusion": {"sanity_z_limit": 3.0}}).sanity.z_limit == 3.0
+
+
+def test_an_old_and_a_new_name_that_disagree_are_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "csc.toml"
+    path.write_text('[fusion]\nsanity_fit = "inverse"\n[sanity]\nfit = "loglog"\n')
+    match = r'\[fusion\] sanity_fit = "inverse" and \[sanity\] fit = "loglog" disagree'
+    with pytest.raises(ConfigError, match=match) as info:
+        cfg.load(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+    path.write_text("[sanity]\nz_limit = 3.0\n[fusion]\nsanity_z_limit = 3\n")  # the same value
+    assert cfg.load(path).sanity.z_limit == 3.0
+    path.write_text('[fusion]\nsanity_fit = "cubic"\n')  # checked under the new name
+    with pytest.raises(ConfigError, match=r'\[sanity\] fit = "cubic" must be one of'):
+        cfg.load(path)

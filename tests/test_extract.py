@@ -176,7 +176,8 @@ def test_odometry_is_the_bags(topics_drive: tuple[Path, Path]) -> None:
     close(odo["t_receive"], [r.t_s for r in expected])
     assert odo["speed_mps"] == [r.speed_mps for r in expected]
     np.testing.assert_allclose(odo["speed_kph"], np.array(odo["speed_mps"]) * 3.6)
-    np.testing.assert_allclose(odo["curvature"], 0.1 / np.array(odo["speed_mps"]))
+    assert odo["yaw_rate"] == [r.angular_radps[2] for r in expected]
+    assert "curvature" not in odo  # the replay's (csc.controller.path), not a table column
     np.testing.assert_allclose(odo["yaw"], 2 * math.atan2(0.0998, 0.995), rtol=1e-3)
     assert odo["x"] == [r.position_m[0] for r in expected]
 

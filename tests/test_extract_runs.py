@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -12,6 +13,7 @@ import time
 from dataclasses import dataclass
 from io import StringIO
 from pathlib import Path
+from typing import Any
 
 import pyarrow.parquet as pq
 import pytest
@@ -19,10 +21,19 @@ from typer.testing import CliRunner
 
 from csc.bags.records import CameraInfoRecord, ImageRecord, OdometryRecord, Record
 from csc.cli import app
-from csc.config import Config, DetectorConfig, ExtractConfig
+from csc.config import (
+    EXTRACTION_SECTIONS,
+    Config,
+    ControllerConfig,
+    DetectorConfig,
+    ExtractConfig,
+    SanityConfig,
+    TrackingConfig,
+    TuneConfig,
+)
 from csc.errors import CscError
 from csc.extract import ExtractOptions, extract_drives, pipeline
-from csc.extract.manifest import content_hash
+from csc.extract.manifest import content_hash, drive_key
 from csc.extract.progress import PlainView, print_summary
 from csc.tables import MANIFEST, TABLES
 from tests.factory import write_bag
@@ -83,7 +94,18 @@ def test_rerun_skips_force_redoes_and_inputs_are_never_written(tmp_path: Path) -
     assert again[0].frames == first[0].frames
     assert (out / first[0].drive / "odometry.parquet").stat().st_mtime_ns == stamp
 
-    other = Config(extract=ExtractConfig(curvature_min_speed_mps=1.0))
+    later = Config(  # keys of the profile, the replay, tracking and tuning: no re-extraction
+        sanity=SanityConfig(z_limit=3.0),
+        controller=ControllerConfig(scale=5.0, curvature_min_speed_mps=1.0),
+        tracking=TrackingConfig(gate_m=2.0),
+        tune=TuneConfig(k_max=8.0),
+    )
+    assert [r.status for r in extract_drives([bags], out=out, config=later, options=FAKE)] == [
+        "skipped",
+        "skipped",
+    ]
+
+    other = Config(extract=ExtractConfig(gps_max_gap_s=1.0))
     assert [r.status for r in extract_drives([bags], out=out, config=other, options=FAKE)] == [
         "done",
         "done",
@@ -94,6 +116,65 @@ def test_rerun_skips_force_redoes_and_inputs_are_never_written(tmp_path: Path) -
     )
     assert snapshot(bags) == before
     assert not list(out.rglob(".*.tmp"))
+
+
+def _changed(value: Any, check: Any) -> Any:
+    """Another value than VALUE of its type that CHECK (a config key's range check) takes."""
+    if value is None:  # a [roads.*] key left unset
+        candidates: list[Any] = [1.0]
+    elif isinstance(value, bool):
+        candidates = [not value]
+    elif isinstance(value, int | float):
+        candidates = [value + 1, value + 2, value * 2, value + 32, value / 2, 0.5]
+    elif isinstance(value, str):
+        named = check("\0") if check else None  # "must be one of a, b" names the choices
+        choices = named.removeprefix("must be one of ").split(", ") if named else []
+        candidates = [value + "x", "/x", *choices, ""]
+    elif not value or isinstance(value[0], str):  # topics, classes, sbatch lines
+        candidates = [[*value, "/x"]]
+    else:  # three coordinates, density bins
+        candidates = [[x + 1 for x in value], [*value, value[-1] + 3]]
+    for candidate in candidates:
+        same_type = value is None or type(candidate) is type(value)
+        if candidate != value and same_type and (check is None or check(candidate) is None):
+            return candidate
+    raise AssertionError(f"no other value for {value!r}")  # pragma: no cover
+
+
+def _one_key_changed() -> list[Any]:
+    """Every config key (`section.key`, `roads.shared.scale`) and a Config with only it changed."""
+    out = []
+    for section in dataclasses.fields(Config):
+        obj = getattr(Config(), section.name)
+        tables = [(section.name, obj, None)]
+        if section.name == "roads":
+            tables = [
+                (f"roads.{f.metadata.get('toml', f.name)}", getattr(obj, f.name), f.name)
+                for f in dataclasses.fields(obj)
+            ]
+        for name, table, inner in tables:
+            for f in dataclasses.fields(table):
+                new = _changed(getattr(table, f.name), f.metadata.get("check"))
+                changed = dataclasses.replace(table, **{f.name: new})
+                if inner is not None:
+                    changed = dataclasses.replace(obj, **{inner: changed})
+                config = dataclasses.replace(Config(), **{section.name: changed})
+                out.append(pytest.param(section.name, config, id=f"{name}.{f.name}"))
+    return out
+
+
+@pytest.mark.parametrize(("section", "config"), _one_key_changed())
+def test_only_the_extractions_keys_change_a_drives_key(
+    tmp_path: Path, section: str, config: Config
+) -> None:
+    bag = tmp_path / "drive.bag"
+    bag.write_bytes(b"a bag")
+    before = drive_key(bag, Config(), detector="fake")
+    after = drive_key(bag, config, detector="fake")
+    if section in EXTRACTION_SECTIONS:
+        assert after != before  # every key of [topics] ... [fusion] re-extracts
+    else:  # [sanity], [profile], [controller], [tracking], [path], [roads.*], [tune], [cluster]
+        assert after == before
 
 
 def test_a_failing_drive_does_not_stop_the_others(tmp_path: Path) -> None:

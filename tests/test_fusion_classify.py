@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bench.fusion import true_boxes, usyd_camera, usyd_extrinsics
-from csc.config import FusionConfig
+from csc.config import FusionConfig, SanityConfig
 from csc.fusion import scene as sc
 from csc.fusion.classify import overlaps
 from csc.fusion.scan import PEDESTRIAN_COLUMNS, ScanFusion, fuse_scan, pedestrian_rows
@@ -108,7 +108,7 @@ def test_a_pole_in_a_person_box_at_another_range_is_rejected() -> None:
     fit = fit_sanity(frame["box_height_px"], frame["camera_range_m"])
     checked = apply_sanity(frame, fit)
     assert not checked["sane"].iloc[-1]  # ... the sanity check rejects it
-    assert checked["zscore"].iloc[-1] > CFG.sanity_z_limit  # a box too tall for that range
+    assert checked["zscore"].iloc[-1] > SanityConfig().z_limit  # a box too tall for that range
     assert checked["sane"].iloc[:-1].mean() > 0.9
     assert fit.coef[1] == pytest.approx(-1.0, abs=0.15)  # height ∝ 1/range
     # a pole 2.5x farther is already out of bounds: no person that far gives so tall a box

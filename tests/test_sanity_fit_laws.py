@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from csc.config import FusionConfig
+from csc.config import SanityConfig
 from csc.sanity import SanityError, SanityFit, apply_sanity, fit_sanity
 
 # h = 800 / r + 5 plus a noise orthogonal to (1, 1/r): least squares gives back (800, 5)
@@ -66,13 +66,13 @@ def test_boxes_too_short_are_rejected_as_well_as_boxes_too_tall(form: str) -> No
 
 
 def test_the_defaults_are_the_configs_two_sigma_and_two_passes() -> None:
-    cfg = FusionConfig()
+    cfg = SanityConfig()
     h, r = law(60)
     h[10] *= 3.0
     assert fit_sanity(h, r) == fit_sanity(
-        h, r, form=cfg.sanity_fit, z_limit=cfg.sanity_z_limit, iterations=cfg.sanity_iterations
+        h, r, form=cfg.fit, z_limit=cfg.z_limit, iterations=cfg.iterations
     )
-    assert (cfg.sanity_z_limit, cfg.sanity_iterations) == (2.0, 2)
+    assert (cfg.z_limit, cfg.iterations) == (2.0, 2)
     assert fit_sanity(h, r).z_limit == 2.0
 
 

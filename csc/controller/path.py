@@ -25,7 +25,7 @@ def curvature_from_yaw_rate(
     """κ = yaw rate / speed (1/m, positive to the left): the path's curvature without a
     steering topic (the USyd bags have none).
 
-    Undefined (NaN) below MIN_SPEED_MPS (`[extract] curvature_min_speed_mps`), where the
+    Undefined (NaN) below MIN_SPEED_MPS (`[controller] curvature_min_speed_mps`), where the
     ratio is dominated by noise, and where the yaw rate or speed is; `along_path` takes an
     undefined curvature as straight ahead.
     """

@@ -9,7 +9,7 @@ step:
 * `n_3d` and the proximity input: the 3D pedestrians of the latest lidar scan, held for
   at most `SCAN_HOLD_S`, in the vehicle frame (base_link, x forward, y left);
 * the path's curvature from yaw rate / speed (no steering topic in the USyd bags),
-  undefined below `[extract] curvature_min_speed_mps` (the path is then straight ahead);
+  undefined below `[controller] curvature_min_speed_mps` (the path is then straight ahead);
 * `road_type` and the zone's limit from the segments file (by GPS, or by time range).
 
 `track_of` computes what depends on neither the context layer nor the scale (a `Track`);
@@ -164,7 +164,7 @@ def track_of(drive: DriveInputs, segments: Segments | None, config: Config, came
     driver = join_by_time(t, t_o, odo["speed_kph"].to_numpy(np.float64), max_gap_s=MAX_GAP_S)
     yaw = join_by_time(t, t_o, odo["yaw_rate"].to_numpy(np.float64), max_gap_s=MAX_GAP_S)
     curvature = curvature_from_yaw_rate(
-        yaw, driver / MPS_TO_KPH, min_speed_mps=config.extract.curvature_min_speed_mps
+        yaw, driver / MPS_TO_KPH, min_speed_mps=cfg.curvature_min_speed_mps
     )
     lat = _column(odo, "lat", t)
     lon = _column(odo, "lon", t)

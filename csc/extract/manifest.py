@@ -1,7 +1,8 @@
 """A drive's `manifest.json`: what it was extracted from, with what, and what came out.
 
 A rerun skips a drive whose manifest has the same key: the inputs (name, size, mtime and
-a SHA-256 of their first and last MiB), the config sections extraction reads, the csc
+a SHA-256 of their first and last MiB), the config sections extraction reads
+(`csc.config.EXTRACTION_SECTIONS`: no profile, replay, tracking or tuning key), the csc
 version and the detector. The manifest is written last, so its presence means the
 tables beside it are complete.
 """
@@ -18,12 +19,12 @@ from typing import Any
 from csc import __version__
 from csc.atomic import write_text
 from csc.bags.usyd import find_videos
-from csc.config import Config, camera_name
+from csc.config import EXTRACTION_SECTIONS, Config, camera_name
 from csc.tables import INCOMPLETE, MANIFEST, TABLES
 
 MIB = 1 << 20
 KEY_FIELDS = ("csc_version", "inputs", "config", "detector")
-CONFIG_SECTIONS = ("topics", "detector", "reader", "extract", "fusion")
+CONFIG_SECTIONS = EXTRACTION_SECTIONS  # the config a drive's key holds and its manifest records
 
 
 def content_hash(path: Path) -> str:
@@ -64,7 +65,8 @@ def input_files(bag: Path, config: Config) -> list[Path]:
 def drive_key(
     bag: Path, config: Config, *, detector: str, detector_files: Sequence[Path] = ()
 ) -> dict[str, Any]:
-    """What decides whether a drive's tables are current (JSON-normalised)."""
+    """What decides whether a drive's tables are current (JSON-normalised): of CONFIG,
+    only the extraction's sections."""
     sections = asdict(config)
     key = {
         "csc_version": __version__,

@@ -44,7 +44,6 @@ from csc.bags.records import (
     TransformRecord,
 )
 from csc.config import Config
-from csc.controller.path import curvature_from_yaw_rate
 from csc.errors import FrameDecodeError
 from csc.extract import odometry
 from csc.extract.errors import ExtractError
@@ -565,9 +564,6 @@ class _Pass:
             "speed_mps": speed,
             "speed_kph": speed * MPS_TO_KPH,
             "yaw_rate": yaw_rate,
-            "curvature": curvature_from_yaw_rate(
-                yaw_rate, speed, min_speed_mps=cfg.curvature_min_speed_mps
-            ),
             "x": col("x"),
             "y": col("y"),
             "yaw": odometry.yaw_from_quaternion(quat),

@@ -50,17 +50,17 @@ def all_matches(data_dir: Path) -> pd.DataFrame:
 
 
 def fit_matches(matches: pd.DataFrame, config: Config) -> SanityFit | None:
-    """The fit over MATCHES with the [fusion] sanity settings (None with fewer than 3, or
+    """The fit over MATCHES with the `[sanity]` settings (None with fewer than 3, or
     without box heights and camera ranges)."""
     if len(matches) < 3 or not set(CHECK_COLUMNS) <= set(matches.columns):
         return None
-    f = config.fusion
+    f = config.sanity
     return fit_sanity(
         matches["box_height_px"].to_numpy(),
         matches["camera_range_m"].to_numpy(),
-        form=f.sanity_fit,
-        z_limit=f.sanity_z_limit,
-        iterations=f.sanity_iterations,
+        form=f.fit,
+        z_limit=f.z_limit,
+        iterations=f.iterations,
         exclude=matches["box_cut"].to_numpy(dtype=bool) if "box_cut" in matches else None,
     )
 
