@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, ParamSpec, TypeVar
@@ -31,6 +32,14 @@ app = typer.Typer(
 )
 config_app = typer.Typer(help="Show and check the config file.", no_args_is_help=True)
 app.add_typer(config_app, name="config")
+
+
+def _literal(text: str) -> str:
+    """TEXT for a --help as written: rich, which typer renders the help with, reads a
+    `[controller]` as a markup tag and prints nothing of it, so it is escaped
+    (`\\[controller]`, as `rich.markup.escape` does; a docstring writes `\\[` itself)."""
+    return re.sub(r"\[(?=[a-z#/@][^\[]*?\])", r"\\[", text)
+
 
 ConfigOption = Annotated[
     Path | None,
@@ -311,7 +320,9 @@ def extract(
     ] = None,
     cluster: Annotated[
         str | None,
-        typer.Option(help="slurm: submit the workers as SLURM jobs ([cluster] settings)."),
+        typer.Option(
+            help=_literal("slurm: submit the workers as SLURM jobs ([cluster] settings).")
+        ),
     ] = None,
     threads_per_drive: Annotated[
         int | None,
@@ -582,9 +593,9 @@ def replay(
     camera: CameraOption = None,
     mixed: MixedOption = False,
 ) -> None:
-    """Replay every extracted drive through the controller, for every --scale.
+    r"""Replay every extracted drive through the controller, for every --scale.
 
-    Without --scale, the config's [controller] scale (3).
+    Without --scale, the config's \[controller] scale (3).
     """
     from csc.controller.replay import check_scales, load_inputs, replay, write_replay
     from csc.segments import load_segments
@@ -847,7 +858,9 @@ DriveArgument = Annotated[
 ]
 PlaybackScale = Annotated[
     float | None,
-    typer.Option("--scale", "-k", help="Lateral scaling factor k (default: [controller] scale)."),
+    typer.Option(
+        "--scale", "-k", help=_literal("Lateral scaling factor k (default: [controller] scale).")
+    ),
 ]
 PlaybackProfiles = Annotated[
     Path | None,

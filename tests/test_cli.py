@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+import re
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
+import click
+import pytest
+import typer.main
 from typer.testing import CliRunner
 
 from csc.cli import app
+from csc.config import Config, RoadsConfig
 from tests.factory import sample_records, write_bag, write_usyd_drive
 
 runner = CliRunner()
@@ -75,3 +82,39 @@ def test_inspect_reports_a_bad_drive_and_lists_the_rest(tmp_path: Path) -> None:
     assert result.exit_code == 1
     assert "broken.bag: cannot open bag" in result.stderr
     assert "layout=ros1  drive=good" in result.stdout
+
+
+SECTIONS = {f.name for f in dataclasses.fields(Config)} | {
+    f"roads.{f.metadata.get('toml', f.name)}" for f in dataclasses.fields(RoadsConfig)
+}
+MENTION = re.compile(r"\\?\[([a-z][a-z.-]*)\]( [a-z_]+)?")  # [controller] scale, \[cluster]
+
+
+def _commands(cmd: click.Command, path: tuple[str, ...] = ()) -> Iterator[tuple[str, ...]]:
+    yield path
+    for name, sub in getattr(cmd, "commands", {}).items():
+        yield from _commands(sub, (*path, name))
+
+
+def _command(path: tuple[str, ...]) -> click.Command:
+    cmd = typer.main.get_command(app)
+    for name in path:
+        cmd = cmd.commands[name]  # type: ignore[attr-defined]
+    return cmd
+
+
+@pytest.mark.parametrize(
+    "path", list(_commands(typer.main.get_command(app))), ids=lambda p: " ".join(("csc", *p))
+)
+def test_every_help_names_the_config_keys_it_mentions_section_included(
+    path: tuple[str, ...],
+) -> None:
+    cmd = _command(path)
+    sources = [cmd.help or "", *(getattr(p, "help", None) or "" for p in cmd.params)]
+    mentions = [m for text in sources for m in MENTION.finditer(text)]
+    assert {m.group(1) for m in mentions} <= SECTIONS  # else it is markup, or a typo
+    result = runner.invoke(app, [*path, "--help"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    shown = " ".join(result.output.split())
+    for m in mentions:
+        assert m.group(0).lstrip("\\") in shown, f"csc {' '.join(path)} --help"
