@@ -674,13 +674,6 @@ def _verified(asset: Asset) -> bool:
     return digest.hexdigest() == asset.stored_sha256
 
 
-def copy_to(name: str, dest: Path) -> Path:
-    """Copy a fetched asset to DEST (a file path); for tests that want a private copy."""
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(asset_path(name), dest)
-    return dest
-
-
 def main() -> None:
     """`python -m csc.assets`: fetch every asset (what `make setup` runs)."""
     fetch(ASSETS, say=lambda m: print(f"csc: {m}", file=sys.stderr))

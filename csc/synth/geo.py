@@ -28,11 +28,3 @@ def to_lat_lon(x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> tuple[F64, F64]:
     lon = ORIGIN_LON_DEG + np.degrees(x / (EARTH_RADIUS_M * math.cos(math.radians(ORIGIN_LAT_DEG))))
     return lat, lon
 
-
-def to_local(lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike) -> tuple[F64, F64]:
-    """(lat, lon) degrees → local (x east, y north) metres; the inverse of `to_lat_lon`."""
-    lat = np.asarray(lat_deg, dtype=np.float64)
-    lon = np.asarray(lon_deg, dtype=np.float64)
-    y = np.radians(lat - ORIGIN_LAT_DEG) * EARTH_RADIUS_M
-    x = np.radians(lon - ORIGIN_LON_DEG) * EARTH_RADIUS_M * math.cos(math.radians(ORIGIN_LAT_DEG))
-    return x, y
