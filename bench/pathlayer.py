@@ -35,6 +35,8 @@ from csc.controller.compare import layer_comparison, pooled
 from csc.controller.events import in_path_events
 from csc.controller.safety import DRAC_SERIOUS_MPS2, safety_of, truth_tracks
 from csc.controller.timeline import DriveInputs, Track, timeline, track_of
+from csc.profile.store import group_name
+from csc.roads import SHARED_ROADS
 
 F64 = npt.NDArray[np.float64]
 WITHIN_M = 15.0
@@ -42,7 +44,6 @@ MATCH_M = 1.0
 OLDER_S = 1.0
 SEEN_S = 2.0
 COVER_SHARE = 0.8
-SHARED = ("shared", "semi-shared")
 
 
 def match_tracks(tracks: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
@@ -143,7 +144,7 @@ def layer_rows(
     comp = pd.concat(
         [layer_comparison(r.timeline, r.stem, step_s) for r in runs], ignore_index=True
     )
-    shared = comp[comp["road_type"].isin(SHARED)].assign(road_type="shared+semi-shared")
+    shared = comp[comp["road_type"].isin(SHARED_ROADS)].assign(road_type=group_name(SHARED_ROADS))
     table = pooled(shared)
     rows = []
     for _, row in table.iterrows():
@@ -157,7 +158,7 @@ def layer_rows(
             final = tl[f"{layer}_final_kph"].to_numpy(np.float64)
             roads = tl["road_type"].astype(str).to_numpy()
             safety = safety_of(final, r.track, r.truth, config)
-            in_shared = np.isin(roads, SHARED)
+            in_shared = np.isin(roads, SHARED_ROADS)
             d = safety.drac_mps2[in_shared]
             drac = max(drac, float(d.max()) if d.size else 0.0)
             serious += int((d > DRAC_SERIOUS_MPS2).sum())

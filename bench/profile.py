@@ -20,6 +20,7 @@ import pandas as pd
 
 from csc.config import Config
 from csc.profile.store import load_samples, profile_for, write_profile
+from csc.roads import SHARED_ROADS
 from csc.segments import load_segments
 
 ROOT = Path(".bench") / "profile"
@@ -82,7 +83,7 @@ def run(n_drives: int, frames_per_drive: int, runs: int) -> None:
     for _ in range(runs):
         t0 = time.perf_counter()
         samples = load_samples(data, zones, config.topics.front_camera)
-        prof = profile_for(samples, ["shared", "semi-shared"], config, data)
+        prof = profile_for(samples, SHARED_ROADS, config, data)
         times.append(time.perf_counter() - t0)
     t0 = time.perf_counter()
     write_profile(prof, ROOT / "profiles")

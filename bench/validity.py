@@ -74,9 +74,10 @@ from csc.controller.events import (
 )
 from csc.controller.metrics import replay_metrics
 from csc.detect.decode import iou_matrix
-from csc.figures.findings import SHARED_ROADS, profile_against_paper, sweep_summary
+from csc.figures.findings import profile_against_paper, sweep_summary
 from csc.profile.binning import DensityBins
 from csc.profile.table import build_profile
+from csc.roads import PAPER_GROUPS, SHARED_ROADS
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / ".bench" / "validity"
@@ -449,7 +450,6 @@ class Built:
 def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) -> Built:
     """`csc figures`' chain without the figures: profiles, sanity fit, replay."""
     from csc.controller.replay import load_inputs, replay, write_replay  # noqa: PLC0415
-    from csc.figures.build import PROFILE_GROUPS  # noqa: PLC0415
     from csc.profile.store import (  # noqa: PLC0415
         ProfileError,
         load_samples,
@@ -467,7 +467,7 @@ def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) 
     start = time.perf_counter()
     samples = load_samples(data, segments, config.topics.front_camera)
     tables = {}
-    for label, roads in PROFILE_GROUPS:
+    for label, roads in PAPER_GROUPS.items():
         try:
             prof = profile_for(samples, roads, config, data)
         except ProfileError as err:  # as csc figures: a road type the drives never visit

@@ -469,7 +469,7 @@ def _segments_file(segments: Path | None, data: Path) -> Path:
 
 
 def _check_roads(roads: list[str]) -> None:
-    from csc.segments import PROFILE_ROADS
+    from csc.roads import PROFILE_ROADS
 
     for road in roads:
         if road not in PROFILE_ROADS:

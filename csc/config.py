@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from csc.errors import ConfigError
+from csc.profile.paper import DENSITY_EDGES
 
 T = TypeVar("T")
 Check = Callable[[Any], str | None]
@@ -181,7 +182,7 @@ class ProfileConfig:
     """The context layer's lookup table (speed profile)."""
 
     density_bins: list[int] = _key(
-        [0, 3, 6, 9], "lower edges of the density bins: 0-2, 3-5, 6-8, 9+", _density_bins
+        list(DENSITY_EDGES), "lower edges of the density bins: 0-2, 3-5, 6-8, 9+", _density_bins
     )
     speed_bin_kph: float = _key(5.0, "width of the speed bins of the stacked bars", _positive)
     min_samples: int = _key(30, "bins with fewer samples are flagged and drawn hatched", _positive)

@@ -27,7 +27,6 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -38,26 +37,11 @@ from shapely.geometry import shape
 from shapely.geometry.base import BaseGeometry
 
 from csc.errors import CscError
+from csc.roads import ROAD_LABELS, UNLABELLED, RoadType
 
 
 class SegmentsError(CscError):
     """A segments file is missing or invalid."""
-
-
-class RoadType(StrEnum):
-    """A zone's road type: the three a profile is built for, or `exclude` (left out)."""
-
-    SHARED = "shared"
-    SEMI_SHARED = "semi-shared"
-    REGULAR = "regular"
-    EXCLUDE = "exclude"
-
-
-UNLABELLED = ""
-# Road types a profile can be built for (exclude marks stretches to leave out).
-PROFILE_ROADS: tuple[str, ...] = (RoadType.SHARED, RoadType.SEMI_SHARED, RoadType.REGULAR)
-# Every label a row can get, unlabelled first: what `road_codes` index into.
-ROAD_LABELS: tuple[str, ...] = (UNLABELLED, *(r.value for r in RoadType))
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,15 +9,16 @@ import matplotlib as mpl
 from matplotlib.figure import Figure
 
 from csc.atomic import atomic_path
+from csc.roads import RoadType
 
 DPI = 200  # print resolution of the PNGs
 SINGLE_COLUMN_IN = (4.8, 3.4)
 WIDE_IN = (9.0, 4.8)
 ROAD_COLOURS = {
-    "shared": "#d95f02",
-    "semi-shared": "#e6ab02",
-    "regular": "#1b9e77",
-    "exclude": "#999999",
+    RoadType.SHARED.value: "#d95f02",
+    RoadType.SEMI_SHARED.value: "#e6ab02",
+    RoadType.REGULAR.value: "#1b9e77",
+    RoadType.EXCLUDE.value: "#999999",
 }
 LAYER_COLOURS = {
     "driver": "#000000",

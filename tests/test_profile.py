@@ -13,11 +13,12 @@ from hypothesis import strategies as st
 
 from csc.config import Config, ProfileConfig
 from csc.profile.binning import DensityBins, SpeedBins
-from csc.profile.paper import paper_table
+from csc.profile.paper import DENSITY_BINS, DENSITY_EDGES, PAPER_KPH, paper_table
 from csc.profile.samples import drive_samples
 from csc.profile.store import ProfileError, load_samples, profile_for, write_profile
 from csc.profile.table import TABLE_COLUMNS, build_profile
-from csc.segments import ROAD_LABELS, label_items, label_rows, parse_segments, road_codes
+from csc.roads import PAPER_GROUPS, PROFILE_ROADS, ROAD_LABELS, paper_group
+from csc.segments import label_items, label_rows, parse_segments, road_codes
 from csc.tables import DataError
 from csc.timejoin import join_by_time, join_series
 
@@ -248,6 +249,16 @@ def test_shipped_paper_csv_is_the_papers_table() -> None:
     pd.testing.assert_frame_equal(shipped, paper_table())
     shared = shipped[shipped["road_type"] == "shared"]["mean_kph"].tolist()
     assert shared == [14.7, 13.0, 11.1, 8.5]
+
+
+def test_the_papers_bins_are_the_config_default_and_each_road_gets_its_groups_column() -> None:
+    assert DensityBins.of(DENSITY_EDGES).labels == DENSITY_BINS
+    assert ProfileConfig().density_bins == list(DENSITY_EDGES)
+    assert sorted(r for roads in PAPER_GROUPS.values() for r in roads) == sorted(PROFILE_ROADS)
+    assert [paper_group(r) for r in PROFILE_ROADS] == ["shared", "shared", "regular"]
+    assert PAPER_KPH["semi-shared"] == PAPER_KPH["shared"] != PAPER_KPH["regular"]
+    with pytest.raises(KeyError):
+        paper_group("exclude")
 
 
 def test_segments_json_round_trip_of_the_fixture(tmp_path: Path) -> None:

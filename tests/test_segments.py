@@ -11,7 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from csc.segments import RoadType, SegmentsError, label_rows, load_segments, parse_segments
+from csc.roads import RoadType
+from csc.segments import SegmentsError, label_rows, load_segments, parse_segments
 
 
 def square(x0: float, y0: float, size: float) -> list[list[float]]:

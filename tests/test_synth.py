@@ -26,7 +26,7 @@ from csc.bags.records import (
 )
 from csc.cli import app
 from csc.config import Config
-from csc.segments import RoadType
+from csc.roads import RoadType
 from csc.synth import SynthError, SynthParams, SynthResult, synthesize
 from csc.synth.driver import Driver, DriverParams, person_limit_mps, table_kph
 

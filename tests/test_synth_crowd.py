@@ -13,16 +13,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from csc.figures.findings import SHARED_ROADS as SHARED
-from csc.segments import RoadType
-from csc.synth.driver import (
-    PAPER_TABLE_KPH,
-    SETTLED_KPH,
-    Driver,
-    DriverParams,
-    density_bin,
-    table_kph,
-)
+from csc.profile.paper import PAPER_COLUMNS_KPH
+from csc.roads import SHARED_ROADS as SHARED
+from csc.roads import RoadType
+from csc.synth.driver import PAPER_BINS, SETTLED_KPH, Driver, DriverParams, table_kph
 from csc.synth.motion import truth_frames
 from csc.synth.pedestrians import GATHERINGS, Crowd, Gathering, Kind
 from csc.synth.world import campus_route
@@ -134,7 +128,7 @@ def loop() -> pd.DataFrame:
 
 def test_the_loop_puts_the_driver_in_every_density_bin_long_enough(loop: pd.DataFrame) -> None:
     on = loop[loop["road_type"].isin(SHARED)]
-    bins = on["n_counted"].map(density_bin)
+    bins = on["n_counted"].map(PAPER_BINS.code_of)
     samples = bins.value_counts().sort_index()
     assert list(samples.index) == [0, 1, 2, 3] and samples.min() >= 30, samples
     settled_s = on.groupby(bins)["settled"].sum() / 5.0
@@ -147,8 +141,8 @@ def test_the_true_count_profile_gives_back_the_table_the_driver_follows(
     loop: pd.DataFrame,
 ) -> None:
     on = loop[loop["road_type"].isin(SHARED)]
-    mean = on.groupby(on["n_counted"].map(density_bin))["speed_kph"].mean()
-    paper = PAPER_TABLE_KPH[RoadType.SHARED]
+    mean = on.groupby(on["n_counted"].map(PAPER_BINS.code_of))["speed_kph"].mean()
+    paper = PAPER_COLUMNS_KPH["shared"]
     for k, kph in mean.items():
         assert kph == pytest.approx(paper[int(k)], abs=1.0), mean
     settled = on[on["settled"]]

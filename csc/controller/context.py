@@ -19,7 +19,7 @@ import pandas as pd
 
 from csc.errors import CscError
 from csc.profile.binning import DensityBins
-from csc.profile.paper import PAPER_KPH
+from csc.profile.paper import DENSITY_BINS, PAPER_KPH
 
 F64 = npt.NDArray[np.float64]
 
@@ -55,9 +55,9 @@ class ContextTable:
 
 def paper_context(bins: DensityBins) -> ContextTable:
     """The paper's table for each road type; ContextError unless BINS are its 0-2, 3-5, 6-8, 9+."""
-    if bins.labels != ("0-2", "3-5", "6-8", "9+"):
+    if bins.labels != DENSITY_BINS:
         raise ContextError(
-            f"the paper's table has the bins 0-2, 3-5, 6-8, 9+; [profile] density_bins "
+            f"the paper's table has the bins {', '.join(DENSITY_BINS)}; [profile] density_bins "
             f"{list(bins.edges)} needs profiles built with them (csc profile)"
         )
     return ContextTable(bins, dict(PAPER_KPH), dict.fromkeys(PAPER_KPH, "paper"))

@@ -11,6 +11,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
+from csc.roads import PROFILE_ROADS
 from csc.style import LAYER_COLOURS, ROAD_COLOURS, WIDE_IN, figure
 
 HIST_RANGE_KPH = (-25.0, 15.0)
@@ -95,7 +96,7 @@ def timeline_figure(
 def histogram_figure(timelines: pd.DataFrame, scales: Sequence[float]) -> Figure:
     """Per road type, the distribution of final − driver, one curve per scale."""
     tl = timelines[np.isfinite(timelines["final_kph"]) & np.isfinite(timelines["driver_kph"])]
-    roads = [r for r in ("shared", "semi-shared", "regular") if (tl["road_type"] == r).any()]
+    roads = [r for r in PROFILE_ROADS if (tl["road_type"] == r).any()]
     roads = roads or ["all"]
     fig = figure((3.2 * len(roads) + 1.6, 3.2))
     axes = np.atleast_1d(fig.subplots(1, len(roads), sharey=True))

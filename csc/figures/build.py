@@ -41,16 +41,12 @@ from csc.figures.plots import binding_figure, evaluation_figure
 from csc.figures.tables import lookup_table, to_latex, to_markdown
 from csc.profile.plot import profile_figure
 from csc.profile.store import ProfileError, group_name, load_samples, profile_for, write_profile
+from csc.roads import PAPER_GROUPS
 from csc.sanity.plot import sanity_figure
 from csc.segments import Segments
 from csc.style import save
 from csc.tables import MANIFEST, OVERLAY, PEDESTRIANS, count_rows, extracted_drives, has_table
 
-# The paper's groupings: its "shared" figures pool shared and semi-shared stretches.
-PROFILE_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("shared", ("shared", "semi-shared")),
-    ("regular", ("regular",)),
-)
 DEFAULT_SCALES = (1.0, 2.0, 3.0, 5.0, 8.0)
 TIMELINE_SCALE = 3.0
 WINDOW_PAD_S = 8.0
@@ -90,7 +86,7 @@ def build_figures(
     front = camera if camera is not None else config.topics.front_camera
     samples = load_samples(dirs.data, segments, front)
     tables: dict[str, pd.DataFrame] = {}
-    for label, roads in PROFILE_GROUPS:
+    for label, roads in PAPER_GROUPS.items():
         try:
             prof = profile_for(samples, roads, config, dirs.data)
         except ProfileError as err:
@@ -131,7 +127,7 @@ def build_figures(
     written.append(save(histogram_figure(timelines, scales), dirs.out / "histogram.png", pdf=pdf))
     metrics = result.metrics
     written.append(save(binding_figure(metrics), dirs.out / "binding.png", pdf=pdf))
-    shared = tables.get(group_name(PROFILE_GROUPS[0][1]))
+    shared = tables.get(group_name(PAPER_GROUPS["shared"]))
     findings = findings_markdown(
         profile_against_paper(shared) if shared is not None else None,
         sweep_summary(metrics),
@@ -195,7 +191,7 @@ def timeline_windows(
     scale = TIMELINE_SCALE if TIMELINE_SCALE in scales else float(scales[0])
     tl = timelines[timelines["scale"] == scale]
     written = []
-    for label, kinds in (("shared", ("shared", "semi-shared")), ("regular", ("regular",))):
+    for label, kinds in PAPER_GROUPS.items():
         best: tuple[int, str, int, int] | None = None
         for drive, part in tl.groupby("drive", sort=True):
             road = np.where(part["road_type"].astype(str).isin(kinds), label, "")

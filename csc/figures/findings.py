@@ -23,14 +23,13 @@ import pandas as pd
 
 from csc.controller.compare import pooled
 from csc.controller.final import LAYERS
-from csc.profile.paper import DENSITY_BINS, PAPER_KPH
-
-SHARED_ROADS = ("shared", "semi-shared")
+from csc.profile.paper import DENSITY_BINS, PAPER_COLUMNS_KPH
+from csc.roads import SHARED_ROADS
 
 
 def profile_against_paper(profile: pd.DataFrame) -> pd.DataFrame:
     """PROFILE (density_bin, n_samples, mean_kph) beside the paper's shared column (kph)."""
-    paper = dict(zip(DENSITY_BINS, PAPER_KPH["shared"], strict=True))
+    paper = dict(zip(DENSITY_BINS, PAPER_COLUMNS_KPH["shared"], strict=True))
     out = profile[["density_bin", "n_samples", "mean_kph"]].copy()
     out["paper_kph"] = [paper.get(str(b), np.nan) for b in out["density_bin"]]
     out["diff_kph"] = out["mean_kph"] - out["paper_kph"]

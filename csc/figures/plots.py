@@ -7,9 +7,10 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from csc.controller.final import LAYERS
+from csc.roads import PROFILE_ROADS
 from csc.style import LAYER_COLOURS, SINGLE_COLUMN_IN, figure
 
-ROAD_ORDER = ("shared", "semi-shared", "regular", "all")
+ROAD_ORDER = (*PROFILE_ROADS, "all")
 
 
 def binding_figure(metrics: pd.DataFrame) -> Figure:

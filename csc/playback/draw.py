@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from csc.fusion.overlay import PALETTE, bgr, draw_dots, place_label
 from csc.playback.scene import FrameScene, TrackView
+from csc.roads import UNLABELLED, RoadType
 
 U8 = npt.NDArray[np.uint8]
 REJECTED_BGR = (0, 0, 255)
@@ -29,11 +30,11 @@ COASTING_BGR = (190, 190, 190)
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 ROAD_NAMES = {
-    "shared": "shared space",
-    "semi-shared": "semi-shared road",
-    "regular": "regular road",
-    "exclude": "excluded zone",
-    "": "no zone",
+    RoadType.SHARED.value: "shared space",
+    RoadType.SEMI_SHARED.value: "semi-shared road",
+    RoadType.REGULAR.value: "regular road",
+    RoadType.EXCLUDE.value: "excluded zone",
+    UNLABELLED: "no zone",
 }
 
 

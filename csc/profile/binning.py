@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -46,6 +47,10 @@ class DensityBins:
             lookup = np.searchsorted(edges, np.arange(int(c.max()) + 1), side="right") - 1
             return np.asarray(lookup[c], dtype=np.intp)
         return np.searchsorted(edges, c, side="right") - 1
+
+    def code_of(self, count: int) -> int:
+        """Index into `labels` of one person count (>= 0): `codes` for a scalar."""
+        return bisect.bisect_right(self.edges, count) - 1
 
     def label_of(self, counts: npt.ArrayLike) -> npt.NDArray[np.str_]:
         """The bin label of each person count (ValueError for a negative count)."""

@@ -20,7 +20,8 @@ import numpy.typing as npt
 import pandas as pd
 import pyarrow as pa
 
-from csc.segments import ROAD_LABELS, UNLABELLED, Segments, label_items, road_codes
+from csc.roads import ROAD_LABELS, UNLABELLED
+from csc.segments import Segments, label_items, road_codes
 from csc.timejoin import join_series
 
 SAMPLE_COLUMNS = ("drive", "t", "n_persons", "speed_kph", "lat", "lon", "road_type")

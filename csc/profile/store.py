@@ -16,7 +16,8 @@ from csc.extract.manifest import read
 from csc.profile.plot import profile_figure
 from csc.profile.samples import DriveSamples, sample_arrays, samples_frame
 from csc.profile.table import Profile, build_profile
-from csc.segments import PROFILE_ROADS, UNLABELLED, Segments
+from csc.roads import PROFILE_ROADS, UNLABELLED
+from csc.segments import Segments
 from csc.style import save
 from csc.tables import FRAMES, ODOMETRY, extracted_drives, read_table
 

@@ -24,15 +24,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from csc.segments import RoadType
+from csc.profile.binning import DensityBins
+from csc.profile.paper import DENSITY_EDGES, PAPER_COLUMNS_KPH
+from csc.roads import RoadType
 from csc.synth.route import Route
 from csc.units import MPS_TO_KPH
 
-PAPER_TABLE_KPH: dict[RoadType, tuple[float, float, float, float]] = {
-    RoadType.SHARED: (14.7, 13.0, 11.1, 8.5),
-    RoadType.REGULAR: (20.0, 19.7, 18.2, 18.8),
-}
-DENSITY_EDGES = (0, 3, 6, 9)  # lower edges: 0-2, 3-5, 6-8, 9+
+PAPER_BINS = DensityBins.of(DENSITY_EDGES)  # the bins of the table the driver follows
 SETTLED_KPH = 0.5  # the driver is settled within this of its uncapped command
 
 
@@ -59,15 +57,10 @@ class DriverParams:
         return sum(1 for r in ranges_m if r <= self.count_range_m)
 
 
-def density_bin(n_visible: int) -> int:
-    """Index of the density bin (0-2, 3-5, 6-8, 9+) of a person count."""
-    return sum(1 for edge in DENSITY_EDGES[1:] if n_visible >= edge)
-
-
 def table_kph(road: RoadType, n_visible: int, *, semi_shared_mix: float = 0.0) -> float:
     """The paper's mean speed for `road` at `n_visible` people (exclude: the stretch's own)."""
-    k = density_bin(n_visible)
-    shared, regular = PAPER_TABLE_KPH[RoadType.SHARED][k], PAPER_TABLE_KPH[RoadType.REGULAR][k]
+    k = PAPER_BINS.code_of(n_visible)
+    shared, regular = PAPER_COLUMNS_KPH["shared"][k], PAPER_COLUMNS_KPH["regular"][k]
     if road is RoadType.REGULAR:
         return regular
     if road is RoadType.SEMI_SHARED:

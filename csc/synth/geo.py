@@ -27,4 +27,3 @@ def to_lat_lon(x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> tuple[F64, F64]:
     lat = ORIGIN_LAT_DEG + np.degrees(y / EARTH_RADIUS_M)
     lon = ORIGIN_LON_DEG + np.degrees(x / (EARTH_RADIUS_M * math.cos(math.radians(ORIGIN_LAT_DEG))))
     return lat, lon
-

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from csc.segments import RoadType
+from csc.roads import RoadType
 from csc.synth.route import CORNER_RADIUS_M, Route, Stretch
 from csc.synth.sprites import sprite_aspects
 from csc.synth.world import Cylinders

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from csc.segments import RoadType
+from csc.roads import RoadType
 from csc.units import MPS_TO_KPH
 
 F64 = npt.NDArray[np.float64]

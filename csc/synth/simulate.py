@@ -33,6 +33,7 @@ from csc.bags.records import (
     TransformRecord,
 )
 from csc.bags.writer import STORAGES, BagWriter, H264Writer, bag_path
+from csc.config import TopicsConfig, camera_name
 from csc.errors import CscError
 from csc.synth.camera import DrawnPerson
 from csc.synth.driver import DriverParams
@@ -48,14 +49,16 @@ log = logging.getLogger(__name__)
 
 LAYOUTS = ("usyd", "topics")
 CAMERA_BOOT_S = 5123.25  # the camera clock counts from its boot, as on the car
-TOPIC_ODOM = "/zio/odometry/rear"
-TOPIC_GPS = "/ublox_gps/fix"
-TOPIC_LIDAR = "/velodyne/front/points"
-TOPIC_TF = "/tf_static"
-CAMERA = "A0"
-TOPIC_INFO = f"/gmsl/{CAMERA}/camera_info"
-TOPIC_FRAME_INFO = f"/gmsl/{CAMERA}/frame_info"
-TOPIC_IMAGE = f"/gmsl/{CAMERA}/image_color/compressed"
+_TOPICS = TopicsConfig()  # the drive is written on the config's default (USyd) topics
+TOPIC_ODOM = _TOPICS.odometry
+TOPIC_GPS = _TOPICS.gps
+TOPIC_LIDAR = _TOPICS.lidar
+TOPIC_TF = _TOPICS.tf_static
+CAMERA_NS = _TOPICS.cameras[0]
+CAMERA = camera_name(CAMERA_NS)
+TOPIC_INFO = f"{CAMERA_NS}/camera_info"
+TOPIC_FRAME_INFO = f"{CAMERA_NS}/frame_info"
+TOPIC_IMAGE = f"{CAMERA_NS}/image_color/compressed"
 # bag receive latencies after the measurement (seconds)
 LATENCY_S = {"odom": 0.001, "gps": 0.004, "lidar": 0.105, "camera": 0.030, "info": 0.031}
 

@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 import shapely
 from shapely.geometry import LineString, mapping
 
-from csc.segments import RoadType
+from csc.roads import RoadType
 from csc.synth.geo import to_lat_lon
 from csc.synth.route import Route
 

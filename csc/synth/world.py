@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
 
-from csc.segments import RoadType
+from csc.roads import RoadType
 from csc.synth.route import CORNER_RADIUS_M, Route
 
 F32 = npt.NDArray[np.float32]

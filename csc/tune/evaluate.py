@@ -25,7 +25,7 @@ from csc.controller.compare import SLOWER_KPH
 from csc.controller.events import answered, slows_below
 from csc.controller.safety import safety_of
 from csc.controller.timeline import paper_layer, path_layer
-from csc.segments import PROFILE_ROADS
+from csc.roads import PROFILE_ROADS
 from csc.tune.inputs import TuneDrive
 
 F64 = npt.NDArray[np.float64]

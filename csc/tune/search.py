@@ -30,7 +30,7 @@ from scipy.stats import qmc
 
 from csc.config import Config
 from csc.errors import CscError
-from csc.segments import PROFILE_ROADS
+from csc.roads import PROFILE_ROADS
 from csc.tune.evaluate import LAYERS, Candidate, Tally, evaluate
 from csc.tune.inputs import TuneDrive
 
