@@ -11,7 +11,7 @@ CONSTRAINTS ?= -c constraints.txt
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt csc/assets.py
+$(STAMP): pyproject.toml constraints.txt $(wildcard csc/assets/*.py)
 	test -x $(BIN)/python || $(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11) and "csc needs Python >= 3.11, $(PYTHON) is " + sys.version.split()[0] + ": make setup PYTHON=python3.12")'
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip

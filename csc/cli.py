@@ -167,8 +167,6 @@ models_app = typer.Typer(
 )
 app.add_typer(models_app, name="models")
 
-MODEL_GROUPS = ("yolov3-tiny", "photos", "yolov3", "all")
-
 
 @models_app.command("fetch")
 @user_errors
@@ -194,10 +192,9 @@ def models_fetch(
     """
     from csc import assets
 
-    if model not in MODEL_GROUPS:
-        raise typer.BadParameter(
-            f"{model!r}: choose {', '.join(MODEL_GROUPS)}", param_hint="--model"
-        )
+    choices = (*assets.GROUPS, "all")
+    if model not in choices:
+        raise typer.BadParameter(f"{model!r}: choose {', '.join(choices)}", param_hint="--model")
     groups = assets.GROUPS if model == "all" else (model,)
     for group in groups:
         for path in assets.fetch_group(

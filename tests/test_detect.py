@@ -393,12 +393,12 @@ def test_boxes_span_whole_people_with_the_trained_anchor_masks(
     as csc stores it) a box is as tall as the person; with the later copies' `0,1,2` it
     covers about half of them, centred on the torso (OpenCV's DNN agrees: same cfg).
     """
-    from csc import assets
+    from csc.detect.cfg import trained_tiny_masks
 
     cfg = asset_path("yolov3-tiny.cfg")
     if not cfg_fix:
         text = cfg.read_bytes()
-        assert assets.trained_tiny_masks(text.replace(b"1,2,3", b"0,1,2")) == text
+        assert trained_tiny_masks(text.replace(b"1,2,3", b"0,1,2")) == text
         cfg = tmp_path / "corrected.cfg"
         cfg.write_bytes(text.replace(b"mask = 1,2,3", b"mask = 0,1,2"))
     net = load_detector(DetectorConfig(input_size=416), cfg=cfg)
