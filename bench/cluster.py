@@ -45,7 +45,8 @@ import numpy as np
 
 from csc.config import Config
 from csc.extract import ExtractOptions, extract_drives
-from csc.synth import SynthParams, synthesize
+from csc.synth import SynthParams
+from csc.synth.cache import synthesized
 
 ROOT = Path(__file__).resolve().parents[1]
 PRELOAD = ("--preload", "csc.dask_preload")  # as docs/cluster.md's recipes start workers
@@ -57,17 +58,13 @@ def bags(seconds: float, n: int) -> list[Path]:
     out = []
     for k in range(n):
         week = CACHE / f"{seconds:g}s" / f"Week{k + 1}"
-        done = week / ".done"
-        if not done.is_file():
-            shutil.rmtree(week, ignore_errors=True)
-            stem = f"2018-03-{22 + k:02d}-10-00-00_Dataset_year"
-            synthesize(
-                week,
-                minutes=seconds / 60,
-                seed=100 + k,
-                params=SynthParams(stem=stem, start_m=150.0 * k),
-            )
-            done.touch()
+        stem = f"2018-03-{22 + k:02d}-10-00-00_Dataset_year"
+        synthesized(
+            week,
+            minutes=seconds / 60,
+            seed=100 + k,
+            params=SynthParams(stem=stem, start_m=150.0 * k),
+        )
         out.append(week)
     return out
 

@@ -29,7 +29,6 @@ check), for the figures.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -102,19 +101,13 @@ def nearest(sorted_t: F64, t: F64) -> npt.NDArray[np.intp] | None:
 # -- the drive ----------------------------------------------------------------------------
 def synth_drive(minutes: float, seed: int, folder: Path = CACHE) -> Path:
     """The bag of a cached synthetic drive (USyd layout), synthesized on first use."""
-    from csc.synth import synthesize  # noqa: PLC0415
+    from csc.synth.cache import synthesized  # noqa: PLC0415
 
     out = folder / f"synth-{minutes:g}min-seed{seed}"
-    done = out / "done.json"
-    if done.exists():
-        return out / str(json.loads(done.read_text())["bag"])
-    if out.exists():  # an interrupted run: start again
-        for p in sorted(out.iterdir()):
-            p.unlink()
-    print(f"synthesizing a {minutes:g}-minute drive (seed {seed}) into {out} ...", flush=True)
-    result = synthesize(out, minutes=minutes, seed=seed, layout="usyd")
-    done.write_text(json.dumps({"bag": result.bag.name, "seconds": result.seconds}) + "\n")
-    return result.bag
+    got = synthesized(
+        out, minutes=minutes, seed=seed, layout="usyd", say=lambda m: print(m, flush=True)
+    )
+    return got.result.bag
 
 
 # -- fusion with the true boxes --------------------------------------------------------------

@@ -395,16 +395,17 @@ def ensure_bag(spec: BagSpec, assets: Assets) -> float:
 def synth_drive_in(folder: Path, *, minutes: float, seed: int, stem: str) -> Path:
     """A `csc synth` drive (USyd layout, ROS1: bag + H.264 + frame_info, lidar, GPS) written
     once into FOLDER; its bag."""
-    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
+    from csc.synth import SynthParams  # noqa: PLC0415
+    from csc.synth.cache import synthesized  # noqa: PLC0415
 
-    bag = bag_path(folder / stem, "ros1")
-    if (folder / f"{stem}.truth.scans.parquet").is_file() and bag.is_file():
-        return bag
-    if folder.exists():
-        shutil.rmtree(folder)
-    print(f"\nwriting a {minutes:g}-minute synthetic drive into {folder} (once) ...", flush=True)
-    synthesize(folder, minutes=minutes, seed=seed, params=SynthParams(stem=stem))
-    return bag
+    got = synthesized(
+        folder,
+        minutes=minutes,
+        seed=seed,
+        params=SynthParams(stem=stem),
+        say=lambda m: print(m, flush=True),
+    )
+    return got.result.bag
 
 
 def bag_specs(

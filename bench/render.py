@@ -28,25 +28,22 @@ def drive_folder(seconds: float) -> Path:
     """The extracted benchmark drive of SECONDS (written and extracted on first use)."""
     from csc.config import Config  # noqa: PLC0415
     from csc.extract import extract_drives  # noqa: PLC0415
-    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
+    from csc.synth import SynthParams  # noqa: PLC0415
+    from csc.synth.cache import synthesized  # noqa: PLC0415
 
     root = CACHE / f"{seconds:g}s"
     bags, data = root / "bags", root / "data"
-    bag = bags / f"{STEM}.bag"
-    if not bag.is_file():
-        shutil.rmtree(bags, ignore_errors=True)
-        result = synthesize(
-            bags,
-            minutes=seconds / 60,
-            seed=5,
-            layout="usyd",
-            params=SynthParams(start_m=SHARED_M, stem=STEM),
-        )
-        shutil.copyfile(result.segments, bags / "segments.geojson")
-    (done,) = extract_drives([bag], out=data, config=Config())
+    drive = synthesized(
+        bags,
+        minutes=seconds / 60,
+        seed=5,
+        layout="usyd",
+        params=SynthParams(start_m=SHARED_M, stem=STEM),
+    ).result
+    (done,) = extract_drives([drive.bag], out=data, config=Config())
     if done.status not in ("done", "skipped"):
         raise SystemExit(f"bench.render: extraction failed: {done.error}")
-    shutil.copyfile(bags / "segments.geojson", data / "segments.geojson")
+    shutil.copyfile(drive.segments, data / "segments.geojson")
     return data / STEM
 
 

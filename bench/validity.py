@@ -365,19 +365,10 @@ def plan(seeds: Sequence[int]) -> list[DriveSpec]:
 
 def _synth_one(spec: DriveSpec, folder: Path, minutes: float) -> tuple[str, float, bool]:
     """(bag name, seconds, reused) of the drive in FOLDER, synthesised unless done."""
-    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
+    from csc.synth import SynthParams  # noqa: PLC0415
+    from csc.synth.cache import synthesized  # noqa: PLC0415
 
-    done = folder / "done.json"
-    key = {"seed": spec.seed, "start_m": spec.start_m, "minutes": minutes, "stem": spec.stem}
-    if done.is_file():
-        data = json.loads(done.read_text())
-        if data.get("key") == key:
-            return str(data["bag"]), 0.0, True
-    if folder.exists():
-        shutil.rmtree(folder)
-    folder.mkdir(parents=True)
-    start = time.perf_counter()
-    r = synthesize(
+    got = synthesized(
         folder,
         minutes=minutes,
         seed=spec.seed,
@@ -385,9 +376,7 @@ def _synth_one(spec: DriveSpec, folder: Path, minutes: float) -> tuple[str, floa
         storage="ros1",
         params=SynthParams(stem=spec.stem, start_m=spec.start_m),
     )
-    seconds = time.perf_counter() - start
-    done.write_text(json.dumps({"key": key, "bag": r.bag.name}) + "\n")
-    return r.bag.name, seconds, False
+    return got.result.bag.name, 0.0 if got.reused else got.result.seconds, got.reused
 
 
 def synth_all(

@@ -10,7 +10,6 @@ manifest matches), so an interrupted demo resumes.
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -59,26 +58,20 @@ class DemoResult:
 
 
 def _synth_one(drive: DemoDrive, folder: Path, minutes: float) -> str:
-    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
+    from csc.synth import SynthParams  # noqa: PLC0415
+    from csc.synth.cache import synthesized  # noqa: PLC0415
 
-    done = folder / f".{drive.stem}.synth-done"  # written once synthesize has returned
-    if done.is_file():
-        return f"{drive.week}: already synthesised"
-    for partial in folder.glob(f"{drive.stem}*"):  # an interrupted earlier run's files
-        if partial.is_dir():
-            shutil.rmtree(partial)
-        else:
-            partial.unlink()
-    params = SynthParams(stem=drive.stem, start_m=drive.start_m)
-    r = synthesize(
+    got = synthesized(
         folder,
         minutes=minutes,
         seed=drive.seed,
         layout=drive.layout,
         storage=drive.storage,
-        params=params,
+        params=SynthParams(stem=drive.stem, start_m=drive.start_m),
     )
-    done.touch()
+    if got.reused:
+        return f"{drive.week}: already synthesised"
+    r = got.result
     kind = f"{drive.layout}/{drive.storage}"
     return f"{drive.week}: {r.duration_s:.0f} s {kind} drive in {r.seconds:.0f} s"
 

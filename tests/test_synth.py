@@ -28,6 +28,7 @@ from csc.cli import app
 from csc.config import Config
 from csc.roads import RoadType
 from csc.synth import SynthError, SynthParams, SynthResult, synthesize
+from csc.synth.cache import marker_path, synthesized
 from csc.synth.driver import Driver, DriverParams, person_limit_mps, table_kph
 
 SHARED_START_M = 440.0  # in Science Road, the shared space
@@ -411,6 +412,23 @@ def test_bad_options_and_existing_output(tmp_path: Path) -> None:
     synthesize(tmp_path, minutes=0.01, params=SynthParams(width=160, height=100))
     with pytest.raises(SynthError, match="already exists"):
         synthesize(tmp_path, minutes=0.01)
+
+
+def test_a_cached_drive_is_written_once_and_its_marker_last(tmp_path: Path) -> None:
+    small = SynthParams(width=160, height=100, stem="drive")
+    said: list[str] = []
+    first = synthesized(tmp_path, minutes=0.01, seed=1, params=small, say=said.append)
+    marker = marker_path(tmp_path, "drive")
+    assert not first.reused and marker.is_file() and len(said) == 1
+    assert marker.stat().st_mtime_ns >= max(p.stat().st_mtime_ns for p in tmp_path.glob("drive*"))
+    again = synthesized(tmp_path, minutes=0.01, seed=1, params=small, say=said.append)
+    assert again.reused and again.result == first.result and len(said) == 1
+    other = synthesized(tmp_path, minutes=0.01, seed=2, params=small)  # other arguments: anew
+    assert not other.reused and other.result.bag == first.result.bag
+    marker.unlink()  # an interrupted run: its files are removed and the drive written again
+    (tmp_path / "drive.truth.frames.parquet").write_bytes(b"half")
+    assert not synthesized(tmp_path, minutes=0.01, seed=2, params=small).reused
+    assert synthesized(tmp_path, minutes=0.01, seed=2, params=small).reused
 
 
 def test_cli_synth(tmp_path: Path) -> None:
