@@ -31,6 +31,10 @@ def test_density_bin_edges() -> None:
     assert bins.label_of([0, 2, 3, 5, 6, 8, 9, 30]).tolist() == [
         "0-2", "0-2", "3-5", "3-5", "6-8", "6-8", "9+", "9+"
     ]  # fmt: skip
+    counts = [0, 2, 3, 5, 6, 8, 9, 30]
+    assert [bins.code_of(n) for n in counts] == bins.codes(counts).tolist() == [
+        0, 0, 1, 1, 2, 2, 3, 3
+    ]  # fmt: skip
     assert DensityBins.of([0, 1, 5]).labels == ("0", "1-4", "5+")
     with pytest.raises(ValueError, match="start at 0"):
         DensityBins.of([1, 3])

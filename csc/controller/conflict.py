@@ -192,6 +192,51 @@ def judge(
     the car's speed nor CFG)."""
     if on is None:
         on = project(paths, people.step, people.x, people.y)
+    motion = predicted_motion(people, on, cfg)
+    start, end, lat_end = conflict_window(people, on, motion, car, cfg)
+    ahead = on.within & (on.s_m > 0.0)
+    stop_now = on.s_m + motion.v_s * np.maximum(start, 0.0)
+    # braking avoids only what meets the car ahead of its front bumper: a person who would
+    # step into its side is not slowed for
+    now = ahead & (start <= end) & (start <= cfg.horizon_s) & (stop_now > car.front_offset_m)
+    conflict, stop_s, speed = _conflict_speed(
+        people, now, stop_now=stop_now, lat_end=lat_end, car=car, law=law, cfg=cfg
+    )
+    near = (
+        ~conflict
+        & ahead
+        & (on.s_m > car.front_offset_m)  # ahead of the bumper, not at the car's side
+        & (on.s_m <= max_range_m)
+    )
+    speed = _lateral_slowdown(speed, near, on.l_m, car, cfg)
+    return Judged(
+        people.step,
+        people.track_id,
+        on.s_m,
+        on.l_m,
+        motion.v_s,
+        motion.v_l,
+        now,
+        conflict,
+        stop_s,
+        speed,
+    )
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Each pair's predicted velocity relative to its path (m/s): `v_s` along it, `v_l`
+    across it, and the band `v_lo`..`v_hi` of its speed across it."""
+
+    v_s: F64
+    v_l: F64
+    v_lo: F64
+    v_hi: F64
+
+
+def predicted_motion(people: People, on: OnPath, cfg: PathConfig) -> Motion:
+    """Step 1, prediction: the velocity split along and across the path, with its band; a
+    track without a velocity walks straight at the path, a slow one stands still."""
     v_s = people.vx_mps * on.tx + people.vy_mps * on.ty
     v_l = on.tx * people.vy_mps - on.ty * people.vx_mps
     band = cfg.speed_band_sigma * people.vel_std_mps
@@ -199,20 +244,28 @@ def judge(
     v_s = np.where(people.known, v_s, 0.0)
     v_l = np.where(people.known, v_l, toward)
     band = np.where(people.known, band, 0.0)
-    half = car.half_width_m + cfg.person_radius_m
     speed = np.hypot(people.vx_mps, people.vy_mps)
     # below static_speed_mps the velocity's direction is the filter's noise: standing still
     static = people.known & (speed < cfg.static_speed_mps)
     v_s, v_l, band = (np.where(static, 0.0, a) for a in (v_s, v_l, band))
     v_lo, v_hi = speed_band(v_l, speed, band)
     v_lo, v_hi = np.where(people.known, v_lo, v_l), np.where(people.known, v_hi, v_l)
-    lat_start, lat_end = lateral_interval(on.l_m, v_lo, v_hi, half, cfg.horizon_s)
+    return Motion(v_s, v_l, v_lo, v_hi)
+
+
+def conflict_window(
+    people: People, on: OnPath, motion: Motion, car: Car, cfg: PathConfig
+) -> tuple[F64, F64, F64]:
+    """Step 2: (start, end) of the times τ the person is both in the corridor and under the
+    car's body (widened by `time_margin_s`), and the end of the corridor's interval alone."""
+    half = car.half_width_m + cfg.person_radius_m
+    lat_start, lat_end = lateral_interval(on.l_m, motion.v_lo, motion.v_hi, half, cfg.horizon_s)
     v_car = np.maximum(car.speed_mps[people.step], cfg.min_ego_speed_mps)
     # the car's body covers the person's place along the path: s + (v_s - v_car)·τ between
     # the rear bumper and the front bumper, each widened by the person's radius
     lon_start, lon_end = interval_where_linear_in(
         on.s_m,
-        v_s - v_car,
+        motion.v_s - v_car,
         -car.rear_offset_m - cfg.person_radius_m,
         car.front_offset_m + cfg.person_radius_m,
         t0=-np.inf,
@@ -221,11 +274,21 @@ def judge(
     lon_start, lon_end = lon_start - cfg.time_margin_s, lon_end + cfg.time_margin_s
     start = np.maximum(lat_start, np.maximum(lon_start, 0.0))
     end = np.minimum(lat_end, lon_end)
-    ahead = on.within & (on.s_m > 0.0)
-    stop_now = on.s_m + v_s * np.maximum(start, 0.0)
-    # braking avoids only what meets the car ahead of its front bumper: a person who would
-    # step into its side is not slowed for
-    now = ahead & (start <= end) & (start <= cfg.horizon_s) & (stop_now > car.front_offset_m)
+    return start, end, lat_end
+
+
+def _conflict_speed(
+    people: People,
+    now: Bool,
+    *,
+    stop_now: F64,
+    lat_end: F64,
+    car: Car,
+    law: SpeedLaw,
+    cfg: PathConfig,
+) -> tuple[Bool, F64, F64]:
+    """Step 3 in conflict (NOW, or held from before): (conflict, the distance along the
+    path to its start, the speed in km/h: NaN where none)."""
     stop_arc = car.arc_m[people.step] + stop_now
     # the person leaves the corridor before the horizon's end: the car may pass after them
     clear_in = np.where(lat_end < cfg.horizon_s, lat_end + cfg.time_margin_s, np.inf)
@@ -243,31 +306,19 @@ def judge(
     # the higher of: stopping short of the conflict, and passing after the person
     brake = law.speed_mps(stop_s[conflict])
     speed[conflict] = np.maximum(brake, held_after[conflict]) * MPS_TO_KPH
-    beside = np.abs(on.l_m) - car.half_width_m
-    near = (
-        ~conflict
-        & ahead
-        & (on.s_m > car.front_offset_m)  # ahead of the bumper, not at the car's side
-        & (on.s_m <= max_range_m)
-        & (beside > 0.0)
-        & (beside <= cfg.lateral_margin_m)
-    )
+    return conflict, stop_s, speed
+
+
+def _lateral_slowdown(speed: F64, near: Bool, l_m: F64, car: Car, cfg: PathConfig) -> F64:
+    """Step 3 beside the car: SPEED (km/h) where a NEAR pair is beside its side by more than
+    0 and at most `lateral_margin_m`, from `slow_min_kph` to `slow_max_kph`."""
+    beside = np.abs(l_m) - car.half_width_m
+    near = near & (beside > 0.0) & (beside <= cfg.lateral_margin_m)
     if cfg.lateral_margin_m > 0:
         frac = np.clip(beside / cfg.lateral_margin_m, 0.0, 1.0)
         slow = cfg.slow_min_kph + frac * (cfg.slow_max_kph - cfg.slow_min_kph)
         speed = np.where(near, slow, speed)
-    return Judged(
-        people.step,
-        people.track_id,
-        on.s_m,
-        on.l_m,
-        v_s,
-        v_l,
-        now,
-        conflict,
-        stop_s,
-        speed,
-    )
+    return speed
 
 
 def yield_speed_mps(stop_s_m: F64, clear_in_s: F64, car: Car, cfg: PathConfig) -> F64:
