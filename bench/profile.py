@@ -20,7 +20,7 @@ import pandas as pd
 
 from csc.config import Config
 from csc.profile.store import load_samples, profile_for, write_profile
-from csc.roads import SHARED_ROADS
+from csc.roads import PROFILE_ROADS, SHARED_ROADS
 from csc.segments import load_segments
 
 ROOT = Path(".bench") / "profile"
@@ -38,10 +38,8 @@ def _zones(path: Path) -> Path:
             "geometry": {"type": "Polygon", "coordinates": [ring(LON0 + a, LON0 + b)]},
             "properties": {"road_type": road, "speed_limit_kph": 20, "name": road},
         }
-        for road, a, b in (
-            ("shared", 0, 0.003),
-            ("semi-shared", 0.003, 0.006),
-            ("regular", 0.006, 0.01),
+        for road, (a, b) in zip(
+            PROFILE_ROADS, ((0, 0.003), (0.003, 0.006), (0.006, 0.01)), strict=True
         )
     ]
     path.write_text(json.dumps({"type": "FeatureCollection", "features": features}))
