@@ -74,9 +74,10 @@ from csc.controller.events import (
 )
 from csc.controller.metrics import replay_metrics
 from csc.detect.decode import iou_matrix
-from csc.figures.findings import SHARED_ROADS, profile_against_paper, sweep_summary
+from csc.figures.findings import profile_against_paper, sweep_summary
 from csc.profile.binning import DensityBins
 from csc.profile.table import build_profile
+from csc.roads import PAPER_GROUPS, SHARED_ROADS
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / ".bench" / "validity"
@@ -364,19 +365,10 @@ def plan(seeds: Sequence[int]) -> list[DriveSpec]:
 
 def _synth_one(spec: DriveSpec, folder: Path, minutes: float) -> tuple[str, float, bool]:
     """(bag name, seconds, reused) of the drive in FOLDER, synthesised unless done."""
-    from csc.synth import SynthParams, synthesize  # noqa: PLC0415
+    from csc.synth import SynthParams  # noqa: PLC0415
+    from csc.synth.cache import synthesized  # noqa: PLC0415
 
-    done = folder / "done.json"
-    key = {"seed": spec.seed, "start_m": spec.start_m, "minutes": minutes, "stem": spec.stem}
-    if done.is_file():
-        data = json.loads(done.read_text())
-        if data.get("key") == key:
-            return str(data["bag"]), 0.0, True
-    if folder.exists():
-        shutil.rmtree(folder)
-    folder.mkdir(parents=True)
-    start = time.perf_counter()
-    r = synthesize(
+    got = synthesized(
         folder,
         minutes=minutes,
         seed=spec.seed,
@@ -384,9 +376,7 @@ def _synth_one(spec: DriveSpec, folder: Path, minutes: float) -> tuple[str, floa
         storage="ros1",
         params=SynthParams(stem=spec.stem, start_m=spec.start_m),
     )
-    seconds = time.perf_counter() - start
-    done.write_text(json.dumps({"key": key, "bag": r.bag.name}) + "\n")
-    return r.bag.name, seconds, False
+    return got.result.bag.name, 0.0 if got.reused else got.result.seconds, got.reused
 
 
 def synth_all(
@@ -449,7 +439,6 @@ class Built:
 def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) -> Built:
     """`csc figures`' chain without the figures: profiles, sanity fit, replay."""
     from csc.controller.replay import load_inputs, replay, write_replay  # noqa: PLC0415
-    from csc.figures.build import PROFILE_GROUPS  # noqa: PLC0415
     from csc.profile.store import (  # noqa: PLC0415
         ProfileError,
         load_samples,
@@ -467,7 +456,7 @@ def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) 
     start = time.perf_counter()
     samples = load_samples(data, segments, config.topics.front_camera)
     tables = {}
-    for label, roads in PROFILE_GROUPS:
+    for label, roads in PAPER_GROUPS.items():
         try:
             prof = profile_for(samples, roads, config, data)
         except ProfileError as err:  # as csc figures: a road type the drives never visit

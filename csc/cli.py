@@ -176,8 +176,6 @@ models_app = typer.Typer(
 )
 app.add_typer(models_app, name="models")
 
-MODEL_GROUPS = ("yolov3-tiny", "photos", "yolov3", "all")
-
 
 @models_app.command("fetch")
 @user_errors
@@ -203,10 +201,9 @@ def models_fetch(
     """
     from csc import assets
 
-    if model not in MODEL_GROUPS:
-        raise typer.BadParameter(
-            f"{model!r}: choose {', '.join(MODEL_GROUPS)}", param_hint="--model"
-        )
+    choices = (*assets.GROUPS, "all")
+    if model not in choices:
+        raise typer.BadParameter(f"{model!r}: choose {', '.join(choices)}", param_hint="--model")
     groups = assets.GROUPS if model == "all" else (model,)
     for group in groups:
         for path in assets.fetch_group(
@@ -480,7 +477,7 @@ def _segments_file(segments: Path | None, data: Path) -> Path:
 
 
 def _check_roads(roads: list[str]) -> None:
-    from csc.segments import PROFILE_ROADS
+    from csc.roads import PROFILE_ROADS
 
     for road in roads:
         if road not in PROFILE_ROADS:
