@@ -380,7 +380,7 @@ def kept_frames(video: Path, every: int, n: int, input_size: int) -> tuple[list[
     the seconds per frame of their conversion to BGR (PyAV's, as csc converts kept frames)."""
     import av  # noqa: PLC0415
 
-    from csc.extract.pipeline import auto_reduce  # noqa: PLC0415
+    from csc.extract.core import auto_reduce  # noqa: PLC0415
 
     frames: list[U8] = []
     convert_s = 0.0

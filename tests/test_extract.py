@@ -28,7 +28,7 @@ from csc.config import Config, DetectorConfig, ExtractConfig
 from csc.controller.path import curvature_from_yaw_rate
 from csc.extract import DriveOutput, FrameBoxes, ScanStage, extract_drive
 from csc.extract.odometry import yaw_from_quaternion
-from csc.extract.pipeline import FrameSampler, auto_reduce
+from csc.extract.core import FrameSampler, auto_reduce
 from csc.extract.scans import NearestFrames
 from csc.tables import TABLES
 from csc.timejoin import join_by_time

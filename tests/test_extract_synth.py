@@ -14,7 +14,7 @@ from csc.bags import open_drive
 from csc.bags.records import GpsRecord, ImageRecord, OdometryRecord
 from csc.config import Config
 from csc.extract import extract_drive
-from csc.extract.pipeline import auto_reduce
+from csc.extract.core import auto_reduce
 from csc.tables import TABLES
 from tests.test_extract import assert_same_table
 

@@ -2,11 +2,13 @@
 
 `extract_drives` finds the drives under the paths given and runs `run_drive` for each on
 an executor (this process, local processes or a Dask cluster); `extract_drive` is one
-drive's pass. Detection is optional and its model is loaded only when it is on, so this
-package imports no torch.
+drive's pass, which runs csc.extract.core's `ExtractionCore` (the serial routing of its
+records) in threads. Detection is optional and its model is loaded only when it is on, so
+this package imports no torch.
 """
 
-from csc.extract.pipeline import Detections, DriveOutput, FrameDetector, extract_drive
+from csc.extract.core import Detections, ExtractionCore, FrameDetector
+from csc.extract.pipeline import DriveOutput, extract_drive
 from csc.extract.report import DriveResult, ProgressEvent
 from csc.extract.runner import (
     DetectorFactory,
@@ -24,6 +26,7 @@ __all__ = [
     "DriveOutput",
     "DriveResult",
     "DriveTask",
+    "ExtractionCore",
     "ExtractOptions",
     "FrameBoxes",
     "FrameDetector",
