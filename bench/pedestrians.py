@@ -11,9 +11,10 @@ reuses, under `.bench/pedestrians/`) a drive and fuses its lidar scans three way
 * **detector**: `csc.extract.extract_drives` with YOLOv3-tiny, scored from its
   `pedestrians.parquet`.
 
-The true-box runs read the drive with `csc.bags.open_drive` and put it through the very
-objects extraction uses: `FrameSampler` (which frames), `NearestFrames` (which frame per
-scan, within `[fusion] max_camera_offset_s`) and `FusionStage` (the fusion). Each run is
+The true-box runs read the drive with `csc.bags.open_drive` and put it through
+extraction's own serial core (`csc.extract.core.ExtractionCore`: which frames, which frame
+per scan, within `[fusion] max_camera_offset_s`) and `FusionStage` (the fusion), with the
+true boxes in place of the detector. Each run is
 scored raw and after the sanity check (fitted over the run's matches, as `csc profile`
 does) with `csc.fusion.evaluate`. A true pedestrian should be found in a scan when it has a
 true box in the frame fused with that scan and the lidar puts `[fusion] min_box_points`
@@ -32,7 +33,7 @@ import argparse
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -40,11 +41,11 @@ import numpy.typing as npt
 import pandas as pd
 
 from csc.bags import open_drive
-from csc.bags.records import CameraInfoRecord, ImageRecord, PointCloudRecord, TransformRecord
+from csc.bags.records import ImageRecord
 from csc.config import Config
+from csc.extract.core import ExtractionCore
 from csc.extract.pedestrians import FusionStage
-from csc.extract.pipeline import FrameSampler
-from csc.extract.scans import FrameBoxes, NearestFrames, measurement_time
+from csc.extract.scans import FrameBoxes, measurement_time
 from csc.fusion.evaluate import RANGE_BINS_M, median_error_m, pair, per_bin, summary
 from csc.sanity import SanityError, fit_matches, keep_sane
 from csc.tables import DETECTIONS, FRAMES, PEDESTRIANS, read_table
@@ -123,38 +124,29 @@ def fuse_true_boxes(
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(pedestrians, frames): extraction's fusion of the drive with the true boxes.
 
-    The frames are those `FrameSampler(camera_hz)` keeps (`t`, `camera`, `frame_index`).
+    The drive goes through extraction's own serial core (`ExtractionCore`) with the true
+    boxes as its detector; the frames are those it keeps at CAMERA_HZ (`t`, `camera`,
+    `frame_index`).
     """
     stage = FusionStage(config)
-    sampler = FrameSampler(camera_hz)
-    kept: list[tuple[float, str, int]] = []
-    size: dict[str, tuple[int, int]] = {}
+    at_hz = replace(config, detector=replace(config.detector, camera_hz=camera_hz))
+
+    def true_boxes(r: ImageRecord) -> FrameBoxes:
+        t = measurement_time(r.stamp_s, r.t_s)
+        boxes = truth.boxes(int(truth.frame_index_at(np.array([t]))[0]))
+        model = stage.calibrated.camera(r.camera)
+        width, height = (model.width, model.height) if model is not None else (0, 0)
+        scores = np.ones(len(boxes), dtype=np.float32)
+        return FrameBoxes(r.camera, t, r.frame_index, width, height, boxes, scores)
+
     with open_drive(bag, config) as drive:
-        matcher = NearestFrames([c.camera for c in drive.plan.cameras], stage)
-        for r in drive.records():
-            if isinstance(r, TransformRecord | CameraInfoRecord):
-                if isinstance(r, CameraInfoRecord):
-                    size[r.camera] = (r.width, r.height)
-                stage.calibration(r)
-            elif isinstance(r, ImageRecord):
-                t = measurement_time(r.stamp_s, r.t_s)
-                if not sampler.keep(r.camera, t):
-                    continue
-                index = int(truth.frame_index_at(np.array([t]))[0])
-                boxes = truth.boxes(index)
-                width, height = size.get(r.camera, (0, 0))
-                kept.append((t, r.camera, r.frame_index))
-                matcher.frame(
-                    FrameBoxes(
-                        r.camera, t, r.frame_index, width, height, boxes,
-                        np.ones(len(boxes), dtype=np.float32),
-                    )
-                )  # fmt: skip
-            elif isinstance(r, PointCloudRecord):
-                matcher.scan(r)
-        matcher.finish()
+        core = ExtractionCore(
+            at_hz, [c.camera for c in drive.plan.cameras], detecting=True, stage=stage
+        )
+        core.run(drive.records(), true_boxes)
     rows = stage.rows.table().to_pandas() if stage.rows.rows else _no_matches()
-    return rows, pd.DataFrame(kept, columns=["t", "camera", "frame_index"])
+    frames = core.frames_table().select(["t", "camera", "frame_index"]).to_pandas()
+    return rows, frames
 
 
 def _no_matches() -> pd.DataFrame:

@@ -28,7 +28,7 @@ import json
 import resource
 import shutil
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -43,12 +43,16 @@ from csc.bags.records import (
     CameraInfoRecord,
     ImageRecord,
     OdometryRecord,
+    PointCloudRecord,
     Record,
     TransformRecord,
 )
 from csc.bags.writer import BagWriter, H264Writer, bag_path
 from csc.config import Config, DetectorConfig
+from csc.extract.core import ExtractionCore
+from csc.extract.pedestrians import FusionStage
 from csc.extract.scans import FrameBoxes
+from csc.tables import DETECTIONS, FRAMES, read_table
 
 CACHE = Path(__file__).resolve().parent.parent / ".bench"
 STEM = "2018-05-31-10-00-00_Dataset_year"
@@ -412,44 +416,48 @@ def time_detector(frames: list[U8], input_size: int, device: str, threads: int) 
     return (time.perf_counter() - start) / len(frames)
 
 
+@dataclass
+class _TimedStage:
+    """The fusion stage, with the seconds and the number of its `scan` calls."""
+
+    stage: FusionStage
+    seconds: float = 0.0
+    scans: int = 0
+
+    def calibration(self, record: TransformRecord | CameraInfoRecord) -> None:
+        self.stage.calibration(record)
+
+    def scan(self, scan: PointCloudRecord, frames: Mapping[str, FrameBoxes]) -> None:
+        start = time.perf_counter()
+        self.stage.scan(scan, frames)
+        self.seconds += time.perf_counter() - start
+        self.scans += 1
+
+
 def time_fusion(spec: RealisticSpec, extracted: Path) -> tuple[float, int]:
-    """Seconds of the fusion stage on every scan (boxes from csc's run), and the scans."""
-    from csc.bags.records import PointCloudRecord  # noqa: PLC0415
-    from csc.extract.pedestrians import FusionStage  # noqa: PLC0415
-    from csc.extract.scans import NearestFrames  # noqa: PLC0415
+    """Seconds of the fusion stage on every scan (boxes from csc's run), and the scans.
 
+    The drive goes through extraction's serial core without its cameras (no video decode):
+    the front camera's detected frames come from csc's tables, its CameraInfo from the bag.
+    """
     drive_dir = next(p for p in extracted.iterdir() if p.is_dir())
-    boxes = _frame_boxes(
-        pd.read_parquet(drive_dir / "frames.parquet"),
-        pd.read_parquet(drive_dir / "detections.parquet"),
-    )
+    frames = read_table(drive_dir / FRAMES, ("t", "t_receive", "camera", "frame_index"), None)
+    boxes = _frame_boxes(frames, read_table(drive_dir / DETECTIONS, (), None))
     config = Config()
-    stage = FusionStage(config)
-    busy = [0.0, 0]
-
-    class Timed:
-        def scan(self, scan: PointCloudRecord, near: object) -> None:
-            start = time.perf_counter()
-            stage.scan(scan, near)  # type: ignore[arg-type]
-            busy[0] += time.perf_counter() - start
-            busy[1] += 1
-
-    matcher = NearestFrames([FRONT], Timed())
-    pending = iter(boxes)
-    nxt = next(pending, None)
-    stage.calibration(_front_camera_info(spec.bag))
     no_cameras = dataclasses.replace(config, topics=dataclasses.replace(config.topics, cameras=[]))
+    timed = _TimedStage(FusionStage(config))
+    core = ExtractionCore(no_cameras, [FRONT], detecting=True, stage=timed)
+    core.take(_front_camera_info(spec.bag))
+    pending = zip(frames["t_receive"].to_numpy(float), boxes, strict=True)
+    nxt = next(pending, None)
     with open_drive(spec.bag, no_cameras) as drive:  # no video decoding
         for record in drive.records():
-            while nxt is not None and nxt.t <= record.t_s:
-                matcher.frame(nxt)
+            while nxt is not None and nxt[1].t <= record.t_s:
+                core.frame(nxt[1], t_receive=nxt[0])
                 nxt = next(pending, None)
-            if isinstance(record, PointCloudRecord):
-                matcher.scan(record)
-            elif isinstance(record, TransformRecord):
-                stage.calibration(record)
-    matcher.finish()
-    return busy[0], int(busy[1])
+            core.take(record)
+    core.finish()
+    return timed.seconds, timed.scans
 
 
 def _front_camera_info(bag: Path) -> CameraInfoRecord:

@@ -27,8 +27,8 @@ from csc.bags.writer import BagWriter, H264Writer
 from csc.config import Config, DetectorConfig, ExtractConfig
 from csc.controller.path import curvature_from_yaw_rate
 from csc.extract import DriveOutput, FrameBoxes, ScanStage, extract_drive
-from csc.extract.odometry import yaw_from_quaternion
 from csc.extract.core import FrameSampler, auto_reduce
+from csc.extract.odometry import yaw_from_quaternion
 from csc.extract.scans import NearestFrames
 from csc.tables import TABLES
 from csc.timejoin import join_by_time

@@ -184,12 +184,12 @@ def test_render_draws_the_tracks_where_they_are(
     from csc.playback.draw import COASTING_BGR, TRACK_BGR
     from csc.playback.render import plan_frames
     from csc.playback.scene import track_views
-    from csc.playback.span import Rig, read_calibration
+    from csc.playback.span import ViewCalibration, read_calibration
 
     view = _view(drive)
     assert view.tracks["confirmed"].sum() > 20  # the replay tracked the synthetic walkers
-    rig = read_calibration(view.bag, view.config, Rig(view.camera), until_s=None)
-    ex = rig.extrinsics()
+    calib = read_calibration(view.bag, view.config, ViewCalibration(view.camera), until_s=None)
+    ex = calib.extrinsics()
     assert ex is not None
     _, video = rendered
     with av.open(str(drive.video)) as container:
@@ -197,7 +197,7 @@ def test_render_draws_the_tracks_where_they_are(
     drawn = bare = checked = 0
     for k, frame in enumerate(plan_frames(view, view.frames)):
         views = track_views(
-            view.tracks.iloc[frame.tracks], frame.t, frame.pose, camera=rig.model,
+            view.tracks.iloc[frame.tracks], frame.t, frame.pose, camera=calib.model,
             base_to_camera=ex.base_to_camera, min_depth_m=view.config.fusion.min_depth_m,
         )  # fmt: skip
         for tr in views:
@@ -360,7 +360,7 @@ def test_export_equals_the_tables(drive: Drive, tmp_path: Path) -> None:
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
     from csc.fusion.extrinsics import apply
-    from csc.playback.span import Rig, read_calibration
+    from csc.playback.span import ViewCalibration, read_calibration
 
     out = tmp_path / "view.mcap"
     result = runner.invoke(
@@ -402,8 +402,9 @@ def test_export_equals_the_tables(drive: Drive, tmp_path: Path) -> None:
         assert all(p.timestamp.ToNanoseconds() == round(row.t * 1e9) for p in msg.points)
 
     # 3D pedestrians: one SceneUpdate per scan, in the lidar frame, back in base_link = table
-    rig = read_calibration(view.bag, view.config, Rig(view.camera), until_s=None, camera=False)
-    to_base = rig.lidar_to_base()
+    calib = ViewCalibration(view.camera)
+    read_calibration(view.bag, view.config, calib, until_s=None, camera=False)
+    to_base = calib.lidar_to_base()
     assert to_base is not None
     peds = topics["/csc/pedestrians"]
     assert len(peds) == len(view.scans)
@@ -412,7 +413,7 @@ def test_export_equals_the_tables(drive: Drive, tmp_path: Path) -> None:
     table = view.pedestrians.sort_values("t", kind="stable")
     for (update, e), row in zip(entities, table.itertuples(index=False), strict=True):
         assert isinstance(update, SceneUpdate)
-        assert e.frame_id == rig.lidar_frame
+        assert e.frame_id == calib.lidar_frame
         assert e.timestamp.ToNanoseconds() == round(row.t * 1e9)
         p = e.cylinders[0].pose.position
         np.testing.assert_allclose(

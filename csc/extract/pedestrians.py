@@ -5,7 +5,8 @@ then, for every camera whose nearest detected frame is within `[fusion]
 max_camera_offset_s` of the scan, its boxes validate clusters (classifyPolygons) and the
 matches become `pedestrians.parquet` rows (one per fused 3D match; `t` is the scan's time,
 `frame_t` and `frame_index` the frame's). Extrinsics come from the bag's own `/tf_static`
-(lidar → base_link → camera), intrinsics from each camera's CameraInfo. Scans that cannot
+(lidar → base_link → camera), intrinsics from each camera's CameraInfo, both collected by
+csc.fusion.calibration. Scans that cannot
 be fused (no CameraInfo, no tf chain, no frame near in time) are counted, not guessed.
 A scan whose cameras' frames hold no person box is fused without finding its clusters:
 with no box, no cluster can match (about half the scans of the synthetic campus drive).
@@ -27,18 +28,9 @@ import numpy.typing as npt
 from csc.atomic import atomic_path
 from csc.bags.records import CameraInfoRecord, PointCloudRecord, TransformRecord
 from csc.config import Config
-from csc.errors import CscError
 from csc.extract.scans import FrameBoxes, measurement_time
-from csc.fusion import (
-    CameraModel,
-    Extrinsics,
-    ScanFusion,
-    camera_from_info,
-    detect_objects,
-    fuse_camera,
-    pedestrian_columns,
-    sensor_extrinsics,
-)
+from csc.fusion import ScanFusion, detect_objects, fuse_camera, pedestrian_columns
+from csc.fusion.calibration import Calibration
 from csc.tables import OVERLAY, PEDESTRIANS, SCHEMAS, Columns, write_table
 
 log = logging.getLogger(__name__)
@@ -49,51 +41,21 @@ class FusionStage:
 
     def __init__(self, config: Config) -> None:
         self.config = config.fusion
-        self.transforms: dict[tuple[str, str], TransformRecord] = {}
-        self.cameras: dict[str, CameraModel] = {}
-        self.camera_frames: dict[str, str] = {}
-        self.extrinsics: dict[tuple[str, str], Extrinsics | None] = {}
+        self.calibrated = Calibration(camera_frame_optical=self.config.camera_frame_optical)
         self.rows = Columns(SCHEMAS[PEDESTRIANS])  # compact arrays, not a frame a scan
         self.counts: Counter[str] = Counter()
         self.best: tuple[int, npt.NDArray[np.uint8]] | None = None
 
     # -- calibration -------------------------------------------------------------------------
     def calibration(self, record: TransformRecord | CameraInfoRecord) -> None:
-        """Keep a tf_static transform or a camera's intrinsics as they arrive.
-
-        A transform replaces any earlier one between the same frames; a camera keeps its first
-        usable CameraInfo, and an unusable one (focal length not > 0, bad matrix) is counted.
-        """
+        """Keep a tf_static transform or a camera's intrinsics as they arrive (csc.fusion
+        Calibration); an unusable CameraInfo is counted."""
         if isinstance(record, TransformRecord):
-            self.transforms[(record.parent, record.child)] = record
-            self.extrinsics.clear()  # a new transform may complete or change a chain
-            return
-        if record.camera in self.cameras:
-            return
-        k = np.asarray(record.k, dtype=np.float64)
-        if not (np.isfinite(k).all() and k[0, 0] > 0 and k[1, 1] > 0):
-            self.counts[f"camera {record.camera}: unusable CameraInfo (focal length not > 0)"] += 1
-            return
-        try:
-            self.cameras[record.camera] = camera_from_info(record)
-            self.camera_frames[record.camera] = record.frame_id
-        except CscError as err:
-            self.counts[f"camera {record.camera}: unusable CameraInfo ({err})"] += 1
-
-    def _extrinsics(self, lidar_frame: str, camera: str) -> Extrinsics | None:
-        key = (lidar_frame, camera)
-        if key not in self.extrinsics:
-            try:
-                self.extrinsics[key] = sensor_extrinsics(
-                    self.transforms.values(),
-                    lidar_frame=lidar_frame,
-                    camera_frame=self.camera_frames[camera],
-                    camera_frame_optical=self.config.camera_frame_optical,
-                )
-            except CscError as err:
-                log.info("no extrinsics %s -> %s: %s", lidar_frame, camera, err)
-                self.extrinsics[key] = None
-        return self.extrinsics[key]
+            self.calibrated.add_transform(record)
+        else:
+            problem = self.calibrated.add_camera_info(record)
+            if problem is not None:
+                self.counts[f"camera {record.camera}: {problem}"] += 1
 
     # -- one scan ----------------------------------------------------------------------------
     def scan(self, scan: PointCloudRecord, frames: Mapping[str, FrameBoxes]) -> None:
@@ -106,14 +68,14 @@ class FusionStage:
         usable = {
             cam: f
             for cam, f in frames.items()
-            if abs(f.t - t) <= self.config.max_camera_offset_s and cam in self.cameras
+            if abs(f.t - t) <= self.config.max_camera_offset_s and cam in self.calibrated.cameras
         }
         if not usable:
             self.counts["scans without a camera frame near in time"] += 1
             return
         objects = None
         for cam, frame in usable.items():
-            ex = self._extrinsics(scan.frame_id, cam)
+            ex = self.calibrated.extrinsics(scan.frame_id, cam)
             if ex is None:
                 self.counts[f"scans without a tf chain {scan.frame_id} -> {cam}"] += 1
                 continue
@@ -127,7 +89,7 @@ class FusionStage:
             fused = fuse_camera(
                 objects,
                 frame.boxes_xyxy,
-                camera=self.cameras[cam],
+                camera=self.calibrated.cameras[cam],
                 base_to_camera=ex.base_to_camera,
                 config=self.config,
             )

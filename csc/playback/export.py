@@ -60,6 +60,7 @@ from csc.bags import open_drive
 from csc.bags.mcap_view import McapViewWriter
 from csc.bags.records import ImageRecord
 from csc.controller.final import BINDING_NAMES
+from csc.fusion.calibration import BASE_FRAME
 from csc.fusion.extrinsics import apply as to_frame
 from csc.playback.draw import ROAD_NAMES, match_label, track_label
 from csc.playback.inputs import DriveView
@@ -71,7 +72,7 @@ from csc.playback.scene import (
     poses_at,
     tracks_in_vehicle_frame,
 )
-from csc.playback.span import BASE_FRAME, Rig, frame_keys, read_calibration, span_records
+from csc.playback.span import ViewCalibration, frame_keys, read_calibration, span_records
 
 F64 = npt.NDArray[np.float64]
 SPEEDS_TOPIC = "/csc/speeds"
@@ -403,14 +404,14 @@ def _tagged(k: int, stream: Iterator[tuple[int, Any]]) -> Iterator[tuple[int, in
 def export_drive(view: DriveView, out: Path, *, images: bool = False) -> ExportResult:
     """Write VIEW's controller view to the MCAP file OUT (atomically); with IMAGES also the
     extracted camera frames (for bags that hold no images: the USyd layout)."""
-    rig = Rig(view.camera, optical=view.config.fusion.camera_frame_optical)
-    read_calibration(view.bag, view.config, rig, until_s=None, camera=False)
-    to_base = rig.lidar_to_base()
-    frame_id = rig.lidar_frame if to_base is not None else BASE_FRAME
+    calib = ViewCalibration(view.camera, optical=view.config.fusion.camera_frame_optical)
+    read_calibration(view.bag, view.config, calib, until_s=None, camera=False)
+    to_base = calib.lidar_to_base()
+    frame_id = calib.lidar_frame if to_base is not None else BASE_FRAME
     image_topic = annotations_topic(view.config.topics.cameras[0])
     streams: list[tuple[str, Iterator[tuple[int, Any]]]] = [
         (image_topic, image_annotations(view)),
-        (PEDESTRIANS_TOPIC, pedestrian_updates(view, to_base, rig.lidar_frame)),
+        (PEDESTRIANS_TOPIC, pedestrian_updates(view, to_base, calib.lidar_frame)),
         (TRACKS_TOPIC, track_updates(view)),
         (ROAD_TOPIC, road_updates(view)),
         (SPEEDS_TOPIC, speed_rows(view)),

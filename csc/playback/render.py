@@ -46,7 +46,7 @@ from csc.playback.scene import (
     track_views,
 )
 from csc.playback.span import (
-    Rig,
+    ViewCalibration,
     frame_keys,
     read_calibration,
     record_time,
@@ -159,19 +159,20 @@ def render_drive(
     table = frames_in(view, lo, hi)
     cfg = view.config
     fps = cfg.detector.camera_hz
-    rig = Rig(view.camera, optical=cfg.fusion.camera_frame_optical)
+    calib = ViewCalibration(view.camera, optical=cfg.fusion.camera_frame_optical)
     receive = table["t_receive"] if "t_receive" in table else table["t"]
     window = (float(receive.min()) - 0.2, float(receive.max()) + WAIT_S)
-    read_calibration(view.bag, cfg, rig, until_s=window[0])
+    read_calibration(view.bag, cfg, calib, until_s=window[0])
     fw, fh = int(table["width"].iloc[0] or 0), int(table["height"].iloc[0] or 0)
-    if fw <= 0 and rig.model is not None:  # extracted without detection: no sizes in the table
-        fw, fh = rig.model.width, rig.model.height
+    if fw <= 0 and calib.model is not None:  # extracted without detection: no sizes in the table
+        fw, fh = calib.model.width, calib.model.height
     size = output_size(fw or 960, fh or 604, width)
     strip = StripChart(
         view.timeline, start_s=lo, end_s=hi, origin_s=view.start_s, width=size[0],
         height=STRIP_HEIGHT,
     )  # fmt: skip
-    renderer = _Renderer(view, table, rig, size=size, scale=size[0] / (fw or size[0]), strip=strip)
+    scale = size[0] / (fw or size[0])
+    renderer = _Renderer(view, table, calib, size=size, scale=scale, strip=strip)
     with atomic_path(out) as tmp:
         tmp.write_bytes(b"")  # an unwritable place fails here, before the bag is read
         writer = Mp4Writer(tmp, width=size[0], height=size[1] + STRIP_HEIGHT, fps=fps)
@@ -219,13 +220,13 @@ class _Renderer:
         self,
         view: DriveView,
         table: pd.DataFrame,
-        rig: Rig,
+        calib: ViewCalibration,
         *,
         size: tuple[int, int],
         scale: float,
         strip: StripChart,
     ) -> None:
-        self.view, self.rig, self.size, self.scale, self.strip = view, rig, size, scale, strip
+        self.view, self.calib, self.size, self.scale, self.strip = view, calib, size, scale, strip
         self.full_width = round(size[0] / scale)
         self.plan = plan_frames(view, table)
         det = view.detections
@@ -246,7 +247,7 @@ class _Renderer:
             )
             by_key = dict(zip(frame_keys(table, drive, view.camera), self.plan, strict=True))
             for key, record in span_records(drive, view.camera, *window):
-                self.rig.add(record)
+                self.calib.add(record)
                 frame = by_key.get(key) if key is not None else None
                 if frame is not None and frame.image is None and isinstance(record, ImageRecord):
                     with contextlib.suppress(FrameDecodeError):
@@ -262,7 +263,7 @@ class _Renderer:
     def _scan(self, record: PointCloudRecord) -> None:
         key = time_key(record_time(record))
         if key in self.wanted_scans and key not in self.scans:
-            to_base = self.rig.lidar_to_base(record.frame_id)
+            to_base = self.calib.lidar_to_base(record.frame_id)
             self.scans[key] = (
                 None
                 if to_base is None
@@ -288,14 +289,14 @@ class _Renderer:
     def _scene(self, frame: _Frame) -> FrameScene:
         boxes = self.boxes.get(frame.frame_index, np.empty((0, 4)))
         objects = self.scans.get(frame.scan) if frame.scan is not None else None
-        ex = self.rig.extrinsics()
+        ex = self.calib.extrinsics()
         base_to_camera = None if ex is None else ex.base_to_camera
         min_depth_m = self.view.config.fusion.min_depth_m
         matches, box_match = match_views(
             self.view.pedestrians.iloc[frame.matches],
             boxes,
             objects,
-            camera=self.rig.model,
+            camera=self.calib.model,
             base_to_camera=base_to_camera,
             min_depth_m=min_depth_m,
         )
@@ -303,7 +304,7 @@ class _Renderer:
             self.view.tracks.iloc[frame.tracks],
             frame.t,
             frame.pose,
-            camera=self.rig.model,
+            camera=self.calib.model,
             base_to_camera=base_to_camera,
             min_depth_m=min_depth_m,
         )

@@ -4,8 +4,8 @@ scans that the 3D matches came from, and the calibration to project them.
 Spans are in receive time (the bag's own clock, what its index is sorted by); the tables'
 `t` is the measurement time, so frames and scans are recognised by their measurement time
 (`csc.extract.scans.measurement_time`, the same as extraction's). The calibration
-(`/tf_static`, CameraInfo) usually lies before the span: a first, short pass from the bag's
-start reads until it is complete.
+(`/tf_static`, CameraInfo; collected by csc.fusion.calibration) usually lies before the
+span: a first, short pass from the bag's start reads until it is complete.
 """
 
 from __future__ import annotations
@@ -29,81 +29,51 @@ from csc.bags.records import (
     TransformRecord,
 )
 from csc.config import Config
-from csc.errors import CscError
 from csc.extract.scans import measurement_time
-from csc.fusion import (
-    CameraModel,
-    Extrinsics,
-    camera_from_info,
-    sensor_extrinsics,
-    transform_between,
-)
+from csc.fusion import CameraModel, Extrinsics
+from csc.fusion.calibration import Calibration
 
 log = logging.getLogger(__name__)
 
 F64 = npt.NDArray[np.float64]
-BASE_FRAME = "base_link"
 
 
 @dataclass
-class Rig:
-    """The calibration seen so far: transforms, the front camera's model, the lidar frame."""
+class ViewCalibration:
+    """The calibration seen so far for one camera's view: the bag's transforms and camera
+    models (csc.fusion Calibration, with its CameraInfo checks) and the lidar's frame."""
 
     camera: str
     optical: bool = True
-    transforms: dict[tuple[str, str], TransformRecord] = field(default_factory=dict)
-    model: CameraModel | None = None
-    camera_frame: str = ""
     lidar_frame: str = ""
-    _extrinsics: dict[str, Extrinsics | None] = field(default_factory=dict)
-    _poses: dict[str, F64] = field(default_factory=dict)
+    seen: Calibration = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.seen = Calibration(camera_frame_optical=self.optical)
+
+    @property
+    def model(self) -> CameraModel | None:
+        """The camera's model, None until a usable CameraInfo arrives."""
+        return self.seen.camera(self.camera)
 
     def add(self, record: Record) -> None:
         """Take what a record tells of the calibration (other records are ignored)."""
         if isinstance(record, TransformRecord):
-            self.transforms[(record.parent, record.child)] = record
-            self._extrinsics.clear()
-            self._poses.clear()
+            self.seen.add_transform(record)
         elif isinstance(record, CameraInfoRecord) and record.camera == self.camera:
-            if self.model is None:
-                try:
-                    self.model = camera_from_info(record)
-                    self.camera_frame = record.frame_id
-                except CscError as err:
-                    log.info("camera %s: unusable CameraInfo: %s", self.camera, err)
+            problem = self.seen.add_camera_info(record)
+            if problem is not None:
+                log.info("camera %s: %s", self.camera, problem)
         elif isinstance(record, PointCloudRecord) and not self.lidar_frame:
             self.lidar_frame = record.frame_id
 
     def extrinsics(self, lidar_frame: str | None = None) -> Extrinsics | None:
         """Lidar -> base_link and -> the camera, or None while the tf chain is incomplete."""
-        lidar = lidar_frame or self.lidar_frame
-        if not lidar or not self.camera_frame:
-            return None
-        if lidar not in self._extrinsics:
-            try:
-                self._extrinsics[lidar] = sensor_extrinsics(
-                    self.transforms.values(),
-                    lidar_frame=lidar,
-                    camera_frame=self.camera_frame,
-                    camera_frame_optical=self.optical,
-                )
-            except CscError:
-                self._extrinsics[lidar] = None
-        return self._extrinsics[lidar]
+        return self.seen.extrinsics(lidar_frame or self.lidar_frame, self.camera)
 
     def lidar_to_base(self, lidar_frame: str | None = None) -> F64 | None:
         """The lidar's pose in base_link (4x4), or None while it is unknown."""
-        lidar = lidar_frame or self.lidar_frame
-        if not lidar:
-            return None
-        if lidar not in self._poses:
-            try:
-                self._poses[lidar] = transform_between(
-                    self.transforms.values(), source=lidar, target=BASE_FRAME
-                )
-            except CscError:
-                return None
-        return self._poses[lidar]
+        return self.seen.lidar_to_base(lidar_frame or self.lidar_frame)
 
     def complete(self, *, camera: bool = True) -> bool:
         """Whether the lidar's pose (and with CAMERA the camera's model and pose) is known."""
@@ -113,16 +83,21 @@ class Rig:
 
 
 def read_calibration(
-    bag: Path, config: Config, rig: Rig, *, until_s: float | None, camera: bool = True
-) -> Rig:
-    """Fill RIG from the bag's start until it is complete (see `Rig.complete`), or until
-    receive time UNTIL_S (None: the bag's end)."""
+    bag: Path,
+    config: Config,
+    calibration: ViewCalibration,
+    *,
+    until_s: float | None,
+    camera: bool = True,
+) -> ViewCalibration:
+    """Fill CALIBRATION from the bag's start until it is complete (see
+    `ViewCalibration.complete`), or until receive time UNTIL_S (None: the bag's end)."""
     with open_drive(bag, config, required=()) as drive:
         for record in drive.records(end_s=until_s):
-            rig.add(record)
-            if rig.complete(camera=camera):
+            calibration.add(record)
+            if calibration.complete(camera=camera):
                 break
-    return rig
+    return calibration
 
 
 def span_records(
