@@ -2,15 +2,14 @@
 
 A synthetic VLP-16 sweep (16 rings x 1800 azimuths, ~28k returns) of a campus-like scene
 (a gently sloping ground, four buildings around, three poles and ten people) goes through
-every step of `csc.fusion.fuse_scan` with the USyd A0 fisheye camera and the ten people's
-true boxes; each step is timed on its own, in the order the stage runs them:
+the fusion stage as extraction runs it per scan, with the USyd A0 fisheye camera and the
+ten people's true boxes (`[fusion]` at its defaults); each step is timed on its own:
 
-  ground     base_link transform, self-returns and range, local ground, obstacle mask
-  clusters   ground-plane connected components and the per-cluster summaries
-  projection the clustered points to pixels (the XYZUV cloud)
-  matching   classifyPolygons and the in-bounds check
-  hulls      concave hulls of the matched clusters
-  total      `fuse_scan` end to end
+  objects    `csc.fusion.detect_objects`: base_link transform, self-returns and range,
+             local ground, ground-plane clusters and their summaries (once per scan)
+  camera     `csc.fusion.fuse_camera`: the clustered points to pixels (the XYZUV cloud),
+             classifyPolygons, the in-bounds check, hulls of the matched clusters
+  total      both, end to end
 
 The target is a median total <= 10 ms on one core. The benchmark re-runs itself in a child
 process pinned to one CPU with the BLAS/OpenMP pools at one thread, so the figure is a
@@ -34,13 +33,10 @@ import numpy.typing as npt
 
 from csc.bags.records import TransformRecord
 from csc.config import FusionConfig
-from csc.fusion import clusters as cl
 from csc.fusion import scene as sc
 from csc.fusion.camera import CameraModel, DistortionModel, project_points
-from csc.fusion.classify import Matches, MatchThresholds, check_bounds, classify_polygons
-from csc.fusion.extrinsics import Extrinsics, apply, sensor_extrinsics
-from csc.fusion.hulls import concave_hulls
-from csc.fusion.scan import fuse_scan, remove_ground, remove_self_and_far
+from csc.fusion.extrinsics import Extrinsics, sensor_extrinsics
+from csc.fusion.scan import ScanFusion, detect_objects, fuse_camera
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_MS = 10.0
@@ -158,81 +154,33 @@ def time_steps(case: Case, runs: int) -> dict[str, list[float]]:
 Timer = Callable[[str, Callable[[], T]], T]
 
 
-def time_once(case: Case, timed: Timer[Any]) -> None:
-    """One pass of the stage's steps, each through `timed`."""
+def fuse(case: Case, timed: Timer[Any] | None = None) -> ScanFusion:
+    """The stage on the case's scan as extraction's fusion runs it: the camera-independent
+    objects once, then the camera's boxes against them (each step through TIMED)."""
     cfg, ex = case.config, case.ex
-    base_to_camera = ex.base_to_camera
 
-    def ground() -> tuple[F64, F64, npt.NDArray[np.bool_]]:
-        pts = apply(ex.lidar_to_base, case.points)
-        gz, obstacle, _ = remove_ground(pts, cfg, valid=remove_self_and_far(pts, cfg))
-        return pts, gz, obstacle
+    def step(name: str, fn: Callable[[], T]) -> T:
+        return fn() if timed is None else timed(name, fn)
 
-    pts, gz, obstacle = timed("ground", ground)
-    obs = np.flatnonzero(obstacle)
-    xy = pts[obs, :2]
-
-    def clusters() -> tuple[npt.NDArray[np.int64], cl.Clusters]:
-        labels = cl.label_points(xy, cell_m=cfg.cluster_cell_m, min_points=cfg.cluster_min_points)
-        return labels, cl.summarise(pts[obs], labels, gz[obs])
-
-    labels, found = timed("clusters", clusters)
-    clustered = obs[labels >= 0]
-    proj = timed(
-        "projection",
-        lambda: project_points(
-            pts[clustered], camera=case.camera, to_camera=base_to_camera, min_depth_m=0.2
+    objects = step(
+        "objects", lambda: detect_objects(case.points, lidar_to_base=ex.lidar_to_base, config=cfg)
+    )
+    return step(
+        "camera",
+        lambda: fuse_camera(
+            objects, case.boxes, camera=case.camera, base_to_camera=ex.base_to_camera, config=cfg
         ),
     )
-    index = clustered[proj.index]
-    lab = labels[labels >= 0][proj.index]
 
-    def matching() -> Matches:
-        m = classify_polygons(
-            case.boxes,
-            uv=proj.uv,
-            labels=lab,
-            points_base=pts[index],
-            clusters=found,
-            thresholds=MatchThresholds.of(cfg),
-        )
-        return check_bounds(
-            m,
-            case.boxes,
-            camera=case.camera,
-            base_to_camera=base_to_camera,
-            min_height_m=cfg.person_min_height_m,
-            max_height_m=cfg.person_max_height_m,
-            tolerance=cfg.box_height_tolerance,
-        )
 
-    matches = timed("matching", matching)
-    timed(
-        "hulls",
-        lambda: concave_hulls(xy, labels, matches.cluster_id, ratio=cfg.hull_ratio),
-    )
-    timed(
-        "total",
-        lambda: fuse_scan(
-            case.points,
-            case.boxes,
-            camera=case.camera,
-            lidar_to_camera=ex.lidar_to_camera,
-            lidar_to_base=ex.lidar_to_base,
-            config=cfg,
-        ),
-    )
+def time_once(case: Case, timed: Timer[Any]) -> None:
+    """One pass of the stage's steps, each through `timed`, and of the whole stage."""
+    fuse(case, timed)
+    timed("total", lambda: fuse(case))
 
 
 def report(case: Case, times: dict[str, list[float]]) -> list[str]:
-    fused = fuse_scan(
-        case.points,
-        case.boxes,
-        camera=case.camera,
-        lidar_to_camera=case.ex.lidar_to_camera,
-        lidar_to_base=case.ex.lidar_to_base,
-        config=case.config,
-    )
+    fused = fuse(case)
     lines = [
         f"scan: {len(case.points):,} points, {len(fused.clusters)} clusters, "
         f"{len(case.boxes)} boxes -> {len(fused.matches)} matches "

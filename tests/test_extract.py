@@ -27,7 +27,13 @@ from csc.bags.writer import BagWriter, H264Writer
 from csc.config import Config, DetectorConfig, ExtractConfig
 from csc.controller.path import curvature_from_yaw_rate
 from csc.extract import DriveOutput, FrameBoxes, ScanStage, extract_drive
-from csc.extract.core import FrameSampler, auto_reduce
+from csc.extract.core import (
+    ExtractionCore,
+    FramePreparation,
+    FrameSampler,
+    auto_reduce,
+    detecting_with,
+)
 from csc.extract.odometry import yaw_from_quaternion
 from csc.extract.scans import NearestFrames
 from csc.tables import TABLES
@@ -349,6 +355,23 @@ def test_each_scan_gets_the_nearest_detected_frame(tmp_path: Path) -> None:
     assert [k for _, k in stage.seen] == expected
     assert stage.calibrations.count("TransformRecord") == 2
     assert "CameraInfoRecord" in stage.calibrations
+
+
+def test_the_serial_core_gives_the_threaded_pass_tables_and_scan_pairs(tmp_path: Path) -> None:
+    """`ExtractionCore.run` in one thread and `extract_drive`'s threads route alike."""
+    bag = write_topics_drive(tmp_path / "bags", seconds=2.0)
+    threaded = RecordingStage()
+    run(bag, tmp_path / "out", scan_stage=threaded)
+    serial, config = RecordingStage(), Config()
+    with open_drive(bag, config) as drive:
+        core = ExtractionCore(
+            config, [c.camera for c in drive.plan.cameras], detecting=True, stage=serial
+        )
+        core.run(drive.records(), detecting_with(FakeDetector(), FramePreparation.of(config)))
+    for name, table in core.tables().items():
+        assert_same_table(table, read(tmp_path / "out", name))
+    assert serial == threaded
+    assert core.summary(core.skipped)["frames"] == core.frames.rows > 0
 
 
 def test_nearest_frames_waits_for_a_later_frame_and_gives_up_on_a_silent_camera() -> None:

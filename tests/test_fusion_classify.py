@@ -14,23 +14,34 @@ from hypothesis import strategies as st
 from bench.fusion import true_boxes, usyd_camera, usyd_extrinsics
 from csc.config import FusionConfig
 from csc.fusion import scene as sc
-from csc.fusion.classify import overlaps
-from csc.fusion.scan import PEDESTRIAN_COLUMNS, ScanFusion, fuse_scan, pedestrian_rows
+from csc.fusion.classify import Matches, overlaps
+from csc.fusion.scan import (
+    PEDESTRIAN_COLUMNS,
+    ScanFusion,
+    detect_objects,
+    fuse_camera,
+    pedestrian_columns,
+)
 from csc.sanity import SanityError, SanityFit, apply_sanity, fit_sanity
 
 CAM, EX, CFG = usyd_camera(), usyd_extrinsics(), FusionConfig()
 
 
 def fuse(scene: sc.Scene, boxes: np.ndarray) -> ScanFusion:
+    """The scene's scan fused with BOXES, as extraction's fusion stage does it."""
     scan = sc.scan(scene, lidar_to_base=EX.lidar_to_base)
-    return fuse_scan(
-        scan.xyz_lidar,
-        boxes,
-        camera=CAM,
-        lidar_to_camera=EX.lidar_to_camera,
-        lidar_to_base=EX.lidar_to_base,
-        config=CFG,
-    )
+    objects = detect_objects(scan.xyz_lidar, lidar_to_base=EX.lidar_to_base, config=CFG)
+    return fuse_camera(objects, boxes, camera=CAM, base_to_camera=EX.base_to_camera, config=CFG)
+
+
+def pedestrian_rows(matches: Matches, *, t_s: float, camera: str) -> pd.DataFrame:
+    """`pedestrians.parquet` rows (PEDESTRIAN_COLUMNS) of one scan's matches for one camera."""
+    n = len(matches)
+    columns = pedestrian_columns(matches, t_s=t_s, camera=camera)
+    columns["t"] = np.full(n, t_s, dtype=np.float64)
+    columns["camera"] = pd.Series([camera] * n, dtype="string")
+    columns["mode"] = pd.Series(matches.mode, dtype="string")
+    return pd.DataFrame(columns).loc[:, list(PEDESTRIAN_COLUMNS)]
 
 
 def test_a_person_in_front_of_the_camera_is_matched_at_its_position() -> None:

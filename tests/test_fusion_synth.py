@@ -105,7 +105,7 @@ def test_scans_without_a_person_box_skip_clustering_and_lose_no_match(
         near = [f for f in frames.values() if abs(f.t - t) <= config.fusion.max_camera_offset_s]
         with_boxes += any(len(f.boxes_xyxy) for f in near)
         for f in near:
-            ex = stage._extrinsics(r.frame_id, f.camera)
+            ex = stage.calibrated.extrinsics(r.frame_id, f.camera)
             assert ex is not None
             xyz = r.xyz()
             objects = detect_objects(
@@ -113,7 +113,7 @@ def test_scans_without_a_person_box_skip_clustering_and_lose_no_match(
                 config=config.fusion,
             )  # fmt: skip
             fused = fuse_camera(
-                objects, f.boxes_xyxy, camera=stage.cameras[f.camera],
+                objects, f.boxes_xyxy, camera=stage.calibrated.cameras[f.camera],
                 base_to_camera=ex.base_to_camera, config=config.fusion,
             )  # fmt: skip
             columns.append(

@@ -2,10 +2,12 @@
 
 ground (self-returns, local ground) -> clusters (ground-plane connected components) ->
 hulls -> camera (projection to an XYZUV cloud) -> classify (classifyPolygons, in-bounds
-check) -> scan (one scan end to end). The sanity check over all matches is csc.sanity.
+check) -> scan (one scan end to end); calibration collects the extrinsics and camera models
+from a bag's records. The sanity check over all matches is csc.sanity.
 `overlay` draws the result on a camera frame (it imports cv2; nothing else here does).
 """
 
+from csc.fusion.calibration import Calibration
 from csc.fusion.camera import CameraModel, CameraModelError, Projection, camera_from_info
 from csc.fusion.classify import Matches, MatchMode
 from csc.fusion.extrinsics import (
@@ -22,14 +24,13 @@ from csc.fusion.scan import (
     ScanFusion,
     detect_objects,
     fuse_camera,
-    fuse_scan,
     pedestrian_columns,
-    pedestrian_rows,
 )
 
 __all__ = [
     "BODY_TO_OPTICAL",
     "PEDESTRIAN_COLUMNS",
+    "Calibration",
     "CameraModel",
     "CameraModelError",
     "Extrinsics",
@@ -43,9 +44,7 @@ __all__ = [
     "camera_from_info",
     "detect_objects",
     "fuse_camera",
-    "fuse_scan",
     "pedestrian_columns",
-    "pedestrian_rows",
     "sensor_extrinsics",
     "transform_between",
 ]

@@ -1,9 +1,9 @@
 """One lidar scan through the whole fusion: 3D objects, projection, classifyPolygons, bounds.
 
 `detect_objects` does what does not depend on a camera (self-returns, ground, clusters),
-`fuse_camera` matches those objects with one camera's person boxes; `fuse_scan` is both.
-Extraction calls `detect_objects` once per scan and `fuse_camera` once per camera, and
-turns the result into `pedestrians.parquet` rows with `pedestrian_rows`.
+`fuse_camera` matches those objects with one camera's person boxes. Extraction calls
+`detect_objects` once per scan and `fuse_camera` once per camera, and turns the result
+into `pedestrians.parquet` columns with `pedestrian_columns`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from enum import IntEnum
 
 import numpy as np
 import numpy.typing as npt
-import pandas as pd
 import shapely
 
 from csc.config import FusionConfig
@@ -211,23 +210,6 @@ def fuse_camera(
     )
 
 
-def fuse_scan(
-    points_xyz_lidar: npt.ArrayLike,
-    boxes_xyxy: npt.ArrayLike,
-    *,
-    camera: CameraModel,
-    lidar_to_camera: F64,
-    lidar_to_base: F64,
-    config: FusionConfig,
-) -> ScanFusion:
-    """The whole stage for one scan and one camera's person boxes (x1, y1, x2, y2 pixels)."""
-    objects = detect_objects(points_xyz_lidar, lidar_to_base=lidar_to_base, config=config)
-    base_to_camera = lidar_to_camera @ np.linalg.inv(lidar_to_base)
-    return fuse_camera(
-        objects, boxes_xyxy, camera=camera, base_to_camera=base_to_camera, config=config
-    )
-
-
 def pedestrian_columns(matches: Matches, *, t_s: float, camera: str) -> dict[str, npt.ArrayLike]:
     """One scan's matches for one camera as `pedestrians.parquet` columns (PEDESTRIAN_COLUMNS):
     arrays of one value a match, `t` and `camera` scalars."""
@@ -249,13 +231,3 @@ def pedestrian_columns(matches: Matches, *, t_s: float, camera: str) -> dict[str
         "box_cut": matches.box_cut,
     }
     return {name: columns[name] for name in PEDESTRIAN_COLUMNS}
-
-
-def pedestrian_rows(matches: Matches, *, t_s: float, camera: str) -> pd.DataFrame:
-    """`pedestrians.parquet` rows (PEDESTRIAN_COLUMNS) of one scan's matches for one camera."""
-    n = len(matches)
-    columns = pedestrian_columns(matches, t_s=t_s, camera=camera)
-    columns["t"] = np.full(n, t_s, dtype=np.float64)
-    columns["camera"] = pd.Series([camera] * n, dtype="string")
-    columns["mode"] = pd.Series(matches.mode, dtype="string")
-    return pd.DataFrame(columns).loc[:, list(PEDESTRIAN_COLUMNS)]
