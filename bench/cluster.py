@@ -8,8 +8,8 @@ synthetic USyd drives with YOLOv3-tiny at camera_hz 5 and the fusion stage on:
   `--cpus-per-task 1` is; csc's budget follows: 1 thread) on 2 and on 4 drives: the
   baseline of the targets;
 * one worker on both CPUs, at one thread per drive (`--threads-per-drive 1`: its reader,
-  decoder and fusion threads still use part of the second core) and at its own budget
-  (both cores), on 2 drives;
+  frame-preparation and fusion threads still use part of the second core) and at its own
+  budget (both cores), on 2 drives;
 * two workers (the budget gives each drive 1 thread, pinned to its own CPU) on 2 and 4;
 * the local `--workers 2` pool on the same 2 drives;
 * the machine's own ceiling: two plain `csc extract --threads-per-drive 1` processes, each

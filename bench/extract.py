@@ -188,8 +188,8 @@ def detection_rtf(path: Path, duration_s: float) -> None:
         f"{config.detector.device}): {path.name}, {duration_s / 60:g} min"
     )
     print(
-        f"  {out.counts['frames']} frames in {t.total_s:.1f} s (read {t.read_s:.1f}, decode "
-        f"{t.decode_s:.1f}, detect {t.detect_s:.1f} s busy): "
+        f"  {out.counts['frames']} frames in {t.total_s:.1f} s (read {t.read_s:.1f}, frame "
+        f"preparation {t.decode_s:.1f}, detect {t.detect_s:.1f} s busy): "
         f"{t.detect_s / max(out.counts['frames'], 1) * 1e3:.0f} ms/frame"
     )
     print(f"  real-time factor {rtf:.2f} (target >= {TARGET_RTF}: {verdict})")

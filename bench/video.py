@@ -5,8 +5,8 @@ A camera-like H.264 stream (libx264, `zerolatency`, 10 Hz, an IDR every 12 frame
 are damaged (64 bytes flipped at 8 places spread over the file) and cut (at 60 %). Each is
 read by csc's `VideoCursor` frame by frame, as extraction reads it (every frame converted
 to BGR); the figure is the damaged read's time over the intact read's (target: ≤ 1.2×).
-PyAV's own demuxer and decoder over the intact file (threaded as csc's decoder is) is
-timed too, for what csc's Annex-B splitting costs over it (target: ≤ 1.05× at 1920x1208).
+PyAV's own demuxer and decoder over the intact file (in as many threads as csc's video
+decode) is timed too, for what csc's Annex-B splitting costs over it (target: ≤ 1.05× at 1920x1208).
 The four reads take turns, `--runs` rounds; each figure is the best of its rounds.
 """
 
@@ -56,7 +56,7 @@ def read_csc(path: Path, frames: int) -> int:
 
 
 def read_pyav(path: Path, frames: int) -> int:
-    """PyAV's own demuxer and decoder, threaded as csc's decoder is (the baseline)."""
+    """PyAV's own demuxer and decoder, in as many threads as csc's video decode (the baseline)."""
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"

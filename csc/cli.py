@@ -315,7 +315,7 @@ def extract(
     ] = None,
     threads_per_drive: Annotated[
         int | None,
-        typer.Option(min=1, help="torch/OpenCV/decoder threads."),
+        typer.Option(min=1, help="torch/OpenCV/video decode threads."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Redo up-to-date drives.")] = False,
     no_detect: Annotated[

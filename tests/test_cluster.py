@@ -58,17 +58,17 @@ def test_budget_sources_outside_a_cluster() -> None:
         (16, 2, 4, 8, 8),
     ],
 )
-def test_budget_splits_between_detector_and_decoder(
+def test_budget_splits_between_detector_and_video_decode(
     threads: int, workers: int, torch: int, opencv: int, video: int
 ) -> None:
-    """torch and the video decoder run at once: torch within its share, the video's frame
+    """torch and the video decode threads run at once: torch within its share, the video's frame
     threads (above the detector's priority) at least two from two threads on."""
     budget = ThreadBudget(threads, "--threads-per-drive")
     got = (budget.detector_workers, budget.detector_threads, budget.opencv_threads)
     assert got == (workers, torch, opencv)
     assert budget.video_threads == video <= threads
     assert workers * torch + opencv <= threads + 1  # 2 cores: the workers share a core
-    split = f": detector {workers} x {torch}, decoder {video}" if threads > 1 else ""
+    split = f": detector {workers} x {torch}, video decode {video}" if threads > 1 else ""
     noun = "thread" if threads == 1 else "threads"
     assert budget.describe() == f"{threads} {noun} per drive (--threads-per-drive{split})"
 

@@ -66,21 +66,21 @@ class DecodedFrame:
     error: str | None = None
 
 
-_DECODER_THREADS = [0]  # 0: FFmpeg picks (as many as the machine's cores)
+_VIDEO_DECODE_THREADS = [0]  # 0: FFmpeg picks (as many as the machine's cores)
 
 
-def set_decoder_threads(threads: int) -> None:
+def set_video_decode_threads(threads: int) -> None:
     """Decode videos opened from now on in this process with THREADS threads (0: FFmpeg's
     choice); csc.extract.threads sets it from the drive's thread budget."""
-    _DECODER_THREADS[0] = max(0, int(threads))
+    _VIDEO_DECODE_THREADS[0] = max(0, int(threads))
 
 
 def _decoder() -> Any:
     codec = av.CodecContext.create("h264", "r")
     codec.options = dict(DECODER_OPTIONS)
     codec.thread_type = "AUTO"
-    if _DECODER_THREADS[0]:
-        codec.thread_count = _DECODER_THREADS[0]
+    if _VIDEO_DECODE_THREADS[0]:
+        codec.thread_count = _VIDEO_DECODE_THREADS[0]
     return codec
 
 
@@ -121,8 +121,8 @@ class _Sequential:
         stream = self._container.streams.video[0]
         stream.thread_type = "AUTO"
         stream.codec_context.options = dict(DECODER_OPTIONS)
-        if _DECODER_THREADS[0]:
-            stream.codec_context.thread_count = _DECODER_THREADS[0]
+        if _VIDEO_DECODE_THREADS[0]:
+            stream.codec_context.thread_count = _VIDEO_DECODE_THREADS[0]
         self.count = 0  # frames decoded
         self._frames = self._decode(stream)
 

@@ -387,7 +387,7 @@ def _local(workers: int) -> Iterator[tuple[Executor, _Channel]]:
 def _pin_worker(counter: Any) -> None:
     """Give each local worker process a CPU of its own (round-robin over the allowed ones).
 
-    A drive's pass runs its reader, decoder and detector threads under one GIL; left free,
+    A drive's pass runs its reader, frame-preparation and detector threads under one GIL; left free,
     the OS moves them between CPUs and two workers slow each other down (measured: two
     unpinned extractions each 26% slower than one alone, pinned 5%). Pinned before torch
     is imported, OpenMP also sizes the detector's thread pool to that CPU.

@@ -1,4 +1,4 @@
-"""A drive's thread budget: how many threads torch, OpenCV and the video decoder may use.
+"""A drive's thread budget: how many threads torch, OpenCV and FFmpeg's video decode may use.
 
 Left alone, each of them starts as many threads as the machine has cores, in every worker
 process: 8 Dask workers on a 32-core node would run 256 compute threads on 32 cores and
@@ -27,7 +27,8 @@ from typing import Any
 
 @dataclass(frozen=True)
 class ThreadBudget:
-    """THREADS for each of torch, OpenCV and the video decoder, and where the number came from.
+    """THREADS for each of torch, OpenCV and the video decode threads, and where the number came
+    from.
 
     `cpus`, where set, are the CPUs the task's threads are pinned to (a Dask worker's share
     of its machine, as a local pool worker has its own CPU).
@@ -57,15 +58,15 @@ class ThreadBudget:
     @property
     def detector_workers(self) -> int:
         """Batches the detector runs at once, each in its own thread: two where there are two
-        threads or more (while the decoder waits on its video, the second uses its core)."""
+        threads or more (while the video decode waits on its input, the second uses its core)."""
         return min(self.threads, 2)
 
     @property
     def detector_threads(self) -> int:
         """torch's threads per detector worker: the rest of the budget over the workers.
 
-        The detector and the video decoder run at the same time; an OpenMP pool wider than
-        the cores left to it waits at every barrier for a thread the decoder displaced
+        The detector and the video decode threads run at the same time; an OpenMP pool wider
+        than the cores left to it waits at every barrier for a thread the video decode displaced
         (YOLOv3-tiny took 60 instead of 30 ms a frame beside a 1920x1208 decode).
         """
         return max(1, (self.threads - self.opencv_threads) // self.detector_workers)
@@ -77,7 +78,7 @@ class ThreadBudget:
         if self.threads > 1:
             split = (
                 f": detector {self.detector_workers} x {self.detector_threads}, "
-                f"decoder {self.video_threads}"
+                f"video decode {self.video_threads}"
             )
         return f"{self.threads} {noun} per drive ({self.source}{split})"
 
@@ -173,20 +174,20 @@ def thread_budget(threads_per_drive: int | None = None) -> ThreadBudget:
 
 
 def apply_budget(budget: ThreadBudget, *, detecting: bool) -> None:
-    """Size OpenCV's and the video decoder's pools (DETECTING: leaving the detector its share;
+    """Size OpenCV's pool and the video decode threads (DETECTING: leaving the detector its share;
     torch's own pool is sized by `apply_torch_budget`, where the detector is loaded)."""
     import cv2  # noqa: PLC0415  (OpenCV only when extracting)
 
-    from csc.bags.video import set_decoder_threads  # noqa: PLC0415
+    from csc.bags.video import set_video_decode_threads  # noqa: PLC0415
 
     if budget.cpus and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, budget.cpus)  # this thread, and the drive's threads it starts
-    if not detecting:  # no detector: the decoder and OpenCV have the whole budget
+    if not detecting:  # no detector: the video decode and OpenCV have the whole budget
         cv2.setNumThreads(budget.threads)
-        set_decoder_threads(budget.threads)
+        set_video_decode_threads(budget.threads)
         return
     cv2.setNumThreads(budget.opencv_threads)
-    set_decoder_threads(budget.video_threads)
+    set_video_decode_threads(budget.video_threads)
 
 
 def apply_torch_budget(budget: ThreadBudget) -> None:
