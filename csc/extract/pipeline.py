@@ -33,6 +33,7 @@ from csc.bags.drive import Drive
 from csc.bags.records import CameraInfoRecord, ImageRecord, PointCloudRecord, Role, TransformRecord
 from csc.config import Config
 from csc.extract.core import (
+    CALIBRATION,
     Detections,
     ExtractionCore,
     FrameDetector,
@@ -294,7 +295,7 @@ class _Pass:
         for item in _get(self.to_fuse, self.stop):
             if stage is None:
                 continue
-            if isinstance(item, TransformRecord | CameraInfoRecord):
+            if isinstance(item, CALIBRATION):
                 stage.calibration(item)
             else:
                 stage.scan(*item)
