@@ -39,6 +39,7 @@ from csc.controller.replay import context_table, load_drive
 from csc.controller.timeline import timeline, track_of
 from csc.segments import Segments, parse_segments
 from csc.style import save
+from csc.workspace import Workspace
 
 ROOT = Path(".bench") / "replay"
 LON0, LAT0 = 151.19, -33.888
@@ -167,11 +168,12 @@ def demo_layer_timings(runs: int) -> tuple[float, dict[str, float]] | None:
     from csc.controller.replay import load_inputs, replay  # noqa: PLC0415
     from csc.segments import load_segments  # noqa: PLC0415
 
-    data, profiles = DEMO / "data", DEMO / "profiles"
-    if not (data / "segments.geojson").is_file():
+    ws = Workspace.at(DEMO)
+    data, profiles = ws.data, ws.profiles
+    if not ws.segments_file.is_file():
         return None
     base = Config()
-    segments = load_segments(data / "segments.geojson")
+    segments = load_segments(ws.segments_file)
     settings = {
         "paper alone": dataclasses.replace(base.controller, both_layers=False),
         "path alone": dataclasses.replace(base.controller, proximity="path", both_layers=False),

@@ -33,10 +33,10 @@ from csc.controller.replay import context_table, load_inputs
 from csc.controller.timeline import paper_layer, track_of
 from csc.segments import load_segments
 from csc.settings import resolve
-from csc.tables import extracted_drives
 from csc.tune.report import target_line
 from csc.tune.run import run_tune
 from csc.tune.search import TuneResult
+from csc.workspace import Workspace
 
 ROOT = Path(".bench") / "tune"
 TARGET_S = 60.0
@@ -109,11 +109,12 @@ def law_drives(
 
 def timed_tune(data: Path, profiles: Path, out: Path) -> tuple[TuneResult, float]:
     """`csc tune` on DATA end to end (as the command runs it) and its wall time (s)."""
+    ws = Workspace.of_data(data, profiles=profiles, tune=out)
     loaded = discover(None, environ={}, cwd=out.parent)
     start = time.perf_counter()
-    zones = load_segments(data / "segments.geojson")
-    front = resolve(extracted_drives(data), loaded).front_camera
-    result, _ = run_tune(data, profiles, zones, out, loaded.config, camera=front)
+    zones = load_segments(ws.segments_file)
+    front = resolve(ws.drives(), loaded).front_camera
+    result, _ = run_tune(ws.data, ws.profiles, zones, ws.tune, loaded.config, camera=front)
     return result, time.perf_counter() - start
 
 
@@ -133,7 +134,7 @@ def show(result: TuneResult, seconds: float) -> None:
 
 def bench_set(name: str, data: Path, profiles: Path, *, target_s: float | None) -> None:
     """Tune one set of extracted drives, print its figures."""
-    if not data.is_dir() or not (data / "segments.geojson").is_file():
+    if not data.is_dir() or not Workspace.of_data(data).segments_file.is_file():
         print(f"{name}: skipped ({data} has no extracted drives with segments.geojson)")
         return
     out = ROOT / name
@@ -152,8 +153,9 @@ def bench_law(k_star: float) -> None:
     """The known law: a driver following the paper's layer at K_STAR."""
     root = ROOT / "law"
     shutil.rmtree(root, ignore_errors=True)
-    data = root / "data"
-    zones = zones_file(data / "segments.geojson")
+    ws = Workspace.at(root)
+    data = ws.data
+    zones = zones_file(ws.segments_file)
     law_drives(data, zones, k_star, (1, 2, 3))
     result, seconds = timed_tune(data, root / "no-profiles", root / "out")
     paper = [f for f in result.fits if f.layer == "paper" and f.road == "shared"]
@@ -171,8 +173,8 @@ def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench tune", description=__doc__)
     parser.add_argument("--k-star", type=float, default=4.0, help="the known law's k")
     args = parser.parse_args(list(argv))
-    bench_set("demo", Path("demo/data"), Path("demo/profiles"), target_s=TARGET_S)
-    validity = Path(".bench") / "validity"
-    bench_set("unseen-seeds", validity / "data", validity / "profiles", target_s=None)
+    demo, validity = Workspace.at(Path("demo")), Workspace.at(Path(".bench") / "validity")
+    bench_set("demo", demo.data, demo.profiles, target_s=TARGET_S)
+    bench_set("unseen-seeds", validity.data, validity.profiles, target_s=None)
     bench_law(args.k_star)
     return 0

@@ -74,15 +74,18 @@ from csc.controller.events import (
 )
 from csc.controller.metrics import replay_metrics
 from csc.detect.decode import iou_matrix
+from csc.figures.build import DEFAULT_SCALES
 from csc.figures.findings import SHARED_ROADS, profile_against_paper, sweep_summary
 from csc.profile.binning import DensityBins
 from csc.profile.table import build_profile
+from csc.workspace import Workspace
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / ".bench" / "validity"
 LOOP_STARTS_M = (0.0, 260.0, 520.0)  # as csc.demo.DRIVES
 DEFAULT_SEEDS = (101, 102, 103)
-SCALES = (1.0, 2.0, 3.0, 5.0, 8.0)
+WORKSPACE = Workspace.at(CACHE)  # data, profiles, replay as `csc run` lays them out
+SCALES = DEFAULT_SCALES
 RANGE_2D_M = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0)  # the table's bins
 JUDGED_2D_M = (5.0, 25.0)  # the target's range
 IOU_MATCH = 0.5
@@ -420,7 +423,7 @@ def prune(folder: Path, keep: set[str]) -> None:
 def extract_all(stems: set[str], config: Config, workers: int, timings: Timings) -> Path:
     from csc.extract import extract_drives  # noqa: PLC0415
 
-    data = CACHE / "data"
+    data = WORKSPACE.data
     prune(data, stems)
     start = time.perf_counter()
     results = extract_drives([CACHE / "bags"], out=data, config=config, workers=workers)
@@ -446,48 +449,26 @@ class Built:
     segments: Path  # the segments file the replay labelled them with
 
 
-def profile_and_replay(data: Path, bag: Path, config: Config, timings: Timings) -> Built:
-    """`csc figures`' chain without the figures: profiles, sanity fit, replay."""
-    from csc.controller.replay import load_inputs, replay, write_replay  # noqa: PLC0415
-    from csc.figures.build import PROFILE_GROUPS  # noqa: PLC0415
-    from csc.profile.store import (  # noqa: PLC0415
-        ProfileError,
-        load_samples,
-        profile_for,
-        write_profile,
-    )
-    from csc.sanity import all_matches, sanity_check  # noqa: PLC0415
+def profile_and_replay(ws: Workspace, bag: Path, config: Config, timings: Timings) -> Built:
+    """`csc figures`' chain without the figures (csc.figures.build.rebuild): profiles,
+    sanity fit, replay, into the workspace WS."""
+    from csc.figures.build import rebuild  # noqa: PLC0415
     from csc.segments import load_segments  # noqa: PLC0415
 
-    shutil.copyfile(bag.with_name(f"{bag.stem}.segments.geojson"), data / "segments.geojson")
-    segments = load_segments(data / "segments.geojson")
-    profiles, replay_dir = CACHE / "profiles", CACHE / "replay"
-    for old in (profiles, replay_dir):
+    shutil.copyfile(bag.with_name(f"{bag.stem}.segments.geojson"), ws.segments_file)
+    segments = load_segments(ws.segments_file)
+    for old in (ws.profiles, ws.replay):
         shutil.rmtree(old, ignore_errors=True)
     start = time.perf_counter()
-    samples = load_samples(data, segments, config.topics.front_camera)
-    tables = {}
-    for label, roads in PROFILE_GROUPS:
-        try:
-            prof = profile_for(samples, roads, config, data)
-        except ProfileError as err:  # as csc figures: a road type the drives never visit
-            print(f"  no {label} profile: {err}")
-            continue
-        write_profile(prof, profiles)
-        tables[label] = prof.table
-    fit = sanity_check(all_matches(data), config, profiles, refit=True).fit
+    built = rebuild(ws, segments, config, scales=SCALES, say=lambda m: print(f"  {m}"))
+    timings.add("profiles + sanity fit + replay (5 scales)", time.perf_counter() - start)
+    fit = built.inputs.sanity.fit
     if fit is not None:
         print(f"  sanity fit over {fit.n_matches} matches: {fit.n_rejected} rejected")
-    timings.add("profile + sanity fit", time.perf_counter() - start)
-    start = time.perf_counter()
-    result = replay(load_inputs(data, profiles, segments, config), config, SCALES)
-    write_replay(result, replay_dir)
-    timings.add("replay (5 scales)", time.perf_counter() - start)
-    for note in result.notes:
-        print(f"  note: {note}")
-    timelines = result.all_timelines()
+    tables = {label: prof.table for label, prof in built.profiles}
     empty = pd.DataFrame({"density_bin": [], "n_samples": [], "mean_kph": []})
-    return Built(tables.get("shared", empty), timelines, profiles, data, data / "segments.geojson")
+    timelines = built.result.all_timelines()
+    return Built(tables.get("shared", empty), timelines, ws.profiles, ws.data, ws.segments_file)
 
 
 @dataclass(frozen=True)
@@ -967,7 +948,7 @@ def run(args: argparse.Namespace) -> int:
     prune(CACHE / "bags", {s.stem for s in specs})
     bags = synth_all(specs, args.minutes, args.workers, timings)
     data = extract_all(set(bags), config, args.workers, timings)
-    built = profile_and_replay(data, next(iter(bags.values())), config, timings)
+    built = profile_and_replay(WORKSPACE, next(iter(bags.values())), config, timings)
     start = time.perf_counter()
     drives = [read_drive(s, b, data, built.profiles, config) for s, b in sorted(bags.items())]
     rep = replayed(built, config)

@@ -441,31 +441,16 @@ ScalesOption = Annotated[
     list[float] | None,
     typer.Option("--scale", "-k", help="Lateral scaling factor k; repeat to sweep."),
 ]
+ProfilesOption = Annotated[
+    Path | None,
+    typer.Option("--profiles", "-p", help="Built profiles (default: DATA/../profiles)."),
+]
 
 
-def _segments_file(segments: Path | None, data: Path) -> Path:
-    """The segments file given, else DATA/segments.geojson; else an error listing the
-    `*.segments.geojson` files beside the drives' bags (their manifests say where)."""
-    if segments is not None:
-        return segments
-    default = data / "segments.geojson"
-    if default.is_file():
-        return default
-    found: set[Path] = set()
-    if data.is_dir():
-        from csc.settings import drive_settings
-
-        for folder in sorted(p for p in data.iterdir() if p.is_dir()):
-            settings = drive_settings(folder)
-            if settings is not None and settings.bag is not None:
-                found |= set(settings.bag.parent.glob("*.segments.geojson"))
-    beside = (
-        f"; beside the drives' bags: {', '.join(str(f) for f in sorted(found))}" if found else ""
-    )
-    raise CscError(
-        f"no segments file: give --segments FILE (GeoJSON road-type zones), or put one at "
-        f"{default}{beside}"
-    )
+def _zones(segments: Path | None, ws: Any) -> Any:
+    """The road-type zones of a command that needs them: the segments file given, else the
+    workspace's DATA/segments.geojson (csc.workspace: missing, an error saying where)."""
+    return ws.segments(segments, required=True).load()
 
 
 def _check_roads(roads: list[str]) -> None:
@@ -478,12 +463,11 @@ def _check_roads(roads: list[str]) -> None:
             )
 
 
-def _resolve(data: Path, loaded: config_mod.LoadedConfig, camera: str | None, mixed: bool) -> str:
-    """The front camera for a command over DATA's drives (settings from their manifests)."""
+def _resolve(ws: Any, loaded: config_mod.LoadedConfig, camera: str | None, mixed: bool) -> str:
+    """The front camera for a command over the workspace's drives (from their manifests)."""
     from csc.settings import resolve
-    from csc.tables import extracted_drives
 
-    settings = resolve(extracted_drives(data), loaded, camera=camera, mixed=mixed)
+    settings = resolve(ws.drives(), loaded, camera=camera, mixed=mixed)
     for note in settings.notes:
         typer.echo(f"note: {note}", err=True)
     return settings.front_camera
@@ -503,7 +487,10 @@ def profile(
     ],
     data: DataOption = Path("data"),
     segments: SegmentsOption = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("profiles"),
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Output folder (default: DATA/../profiles)."),
+    ] = None,
     config: ConfigOption = None,
     camera: CameraOption = None,
     mixed: MixedOption = False,
@@ -512,14 +499,16 @@ def profile(
     """Build the context layer's speed profile of a road type."""
     from csc.profile.store import camera_gaps, load_samples, profile_for, write_profile
     from csc.sanity import SANITY_JSON, SANITY_PNG, all_matches, sanity_check
-    from csc.segments import load_segments
+    from csc.workspace import Workspace
 
     _check_roads(road)
+    ws = Workspace.of_data(data, profiles=out)
     loaded = config_mod.discover(config)
-    zones = load_segments(_segments_file(segments, data))
-    front = _resolve(data, loaded, camera, mixed)
+    zones = _zones(segments, ws)
+    front = _resolve(ws, loaded, camera, mixed)
     samples = load_samples(data, zones, front)
     prof = profile_for(samples, road, loaded.config, data)
+    out = ws.profiles
     files = write_profile(prof, out, pdf=pdf)
     typer.echo(f"profile {prof.road_type}: {samples['drive'].nunique()} drive(s)")
     for line in camera_gaps(data, front):
@@ -547,17 +536,20 @@ def profile(
 def segments_show(
     segments: SegmentsOption = None,
     data: DataOption = Path("data"),
-    out: Annotated[Path, typer.Option("--out", "-o", help="PNG to write.")] = Path(
-        "figures/segments.png"
-    ),
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="PNG to write (default: DATA/../figures/segments.png)."),
+    ] = None,
 ) -> None:
     """Draw the zones over the extracted drives' GPS tracks, to check them by eye."""
     from csc.profile.plot import zones_figure
-    from csc.segments import load_segments
     from csc.style import save
     from csc.tables import ODOMETRY, extracted_drives, read_table
+    from csc.workspace import Workspace
 
-    zones = load_segments(_segments_file(segments, data))
+    ws = Workspace.of_data(data)
+    out = out if out is not None else ws.figures / "segments.png"
+    zones = _zones(segments, ws)
     tracks = {}
     if data.is_dir():
         for folder in extracted_drives(data):
@@ -573,11 +565,12 @@ def segments_show(
 def replay(
     scale: ScalesOption = None,
     data: DataOption = Path("data"),
-    profiles: Annotated[
-        Path, typer.Option("--profiles", "-p", help="Folder of built profiles (csc profile).")
-    ] = Path("profiles"),
+    profiles: ProfilesOption = None,
     segments: SegmentsOption = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("replay"),
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Output folder (default: DATA/../replay)."),
+    ] = None,
     config: ConfigOption = None,
     camera: CameraOption = None,
     mixed: MixedOption = False,
@@ -587,16 +580,17 @@ def replay(
     Without --scale, the config's [controller] scale (3).
     """
     from csc.controller.replay import check_scales, load_inputs, replay, write_replay
-    from csc.segments import load_segments
+    from csc.workspace import Workspace
 
+    ws = Workspace.of_data(data, profiles=profiles, replay=out)
     loaded = config_mod.discover(config)
     scales = check_scales(scale or [loaded.config.controller.scale])
-    zones = load_segments(_segments_file(segments, data))
-    front = _resolve(data, loaded, camera, mixed)
-    inputs = load_inputs(data, profiles, zones, loaded.config, camera=front)
+    zones = _zones(segments, ws)
+    front = _resolve(ws, loaded, camera, mixed)
+    inputs = load_inputs(ws.data, ws.profiles, zones, loaded.config, camera=front)
     say = functools.partial(typer.echo, err=True)
     result = replay(inputs, loaded.config, scales, progress=lambda name: say(f"replaying {name}"))
-    files = write_replay(result, out)
+    files = write_replay(result, ws.replay)
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
     sources = ", ".join(
@@ -656,12 +650,20 @@ def figures(
     data: DataOption = Path("demo/data"),
     segments: SegmentsOption = None,
     profiles: Annotated[
-        Path, typer.Option("--profiles", "-p", help="Where the profiles are rebuilt.")
-    ] = Path("demo/profiles"),
+        Path | None,
+        typer.Option(
+            "--profiles", "-p", help="Where the profiles are rebuilt (default: DATA/../profiles)."
+        ),
+    ] = None,
     replay_dir: Annotated[
-        Path, typer.Option("--replay", "-r", help="Where the replay is rewritten.")
-    ] = Path("demo/replay"),
-    out: Annotated[Path, typer.Option("--out", "-o", help="Figures folder.")] = Path("figures"),
+        Path | None,
+        typer.Option(
+            "--replay", "-r", help="Where the replay is rewritten (default: DATA/../replay)."
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Figures folder (default: DATA/../figures).")
+    ] = None,
     scale: ScalesOption = None,
     config: ConfigOption = None,
     camera: CameraOption = None,
@@ -682,16 +684,16 @@ def figures(
 ) -> None:
     """Rebuild every figure and table of the paper's results."""
     from csc.controller.replay import check_scales
-    from csc.figures.build import DEFAULT_SCALES, FigureDirs, build_figures
-    from csc.segments import load_segments
+    from csc.figures.build import DEFAULT_SCALES, build_figures
+    from csc.workspace import Workspace
 
+    ws = Workspace.of_data(data, profiles=profiles, replay=replay_dir, figures=out, tune=tune)
     scales = check_scales(scale or DEFAULT_SCALES)
     loaded = config_mod.discover(config)
-    zones = load_segments(_segments_file(segments, data))
-    front = _resolve(data, loaded, camera, mixed)
-    dirs = FigureDirs(data, profiles, replay_dir, out, tune or data.parent / "tune")
+    zones = _zones(segments, ws)
+    front = _resolve(ws, loaded, camera, mixed)
     written = build_figures(
-        dirs,
+        ws,
         zones,
         loaded.config,
         camera=front,
@@ -700,7 +702,7 @@ def figures(
         evaluation=evaluation,
         say=lambda m: typer.echo(m, err=True),
     )
-    typer.echo(f"wrote {len(written)} figures and tables into {out}:")
+    typer.echo(f"wrote {len(written)} figures and tables into {ws.figures}:")
     for path in written:
         typer.echo(f"  {path}")
 
@@ -716,10 +718,10 @@ def tune(
         Path | None, typer.Option("--data", "-d", help="The same as DATA.", show_default=False)
     ] = None,
     segments: SegmentsOption = None,
-    profiles: Annotated[
-        Path, typer.Option("--profiles", "-p", help="Folder of built profiles (csc profile).")
-    ] = Path("profiles"),
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("tune"),
+    profiles: ProfilesOption = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Output folder (default: DATA/../tune).")
+    ] = None,
     config: ConfigOption = None,
     camera: CameraOption = None,
     mixed: MixedOption = False,
@@ -729,19 +731,19 @@ def tune(
 
     Writes OUT/tuned.toml (a config for csc replay --config), tune.csv, tune.md, tune.png.
     """
-    from csc.segments import load_segments
     from csc.tune.report import target_line
     from csc.tune.run import run_tune
+    from csc.workspace import Workspace
 
     if data_arg is not None and data is not None and data_arg != data:
         raise CscError(f"give the data folder once: DATA {data_arg} or --data {data}, not both")
-    folder = data_arg or data or Path("data")
+    ws = Workspace.of_data(data_arg or data or Path("data"), profiles=profiles, tune=out)
     loaded = config_mod.discover(config)
-    zones = load_segments(_segments_file(segments, folder))
-    front = _resolve(folder, loaded, camera, mixed)
+    zones = _zones(segments, ws)
+    front = _resolve(ws, loaded, camera, mixed)
     say = functools.partial(typer.echo, err=True)
     result, files = run_tune(
-        folder, profiles, zones, out, loaded.config, camera=front, pdf=pdf, say=say
+        ws.data, ws.profiles, zones, ws.tune, loaded.config, camera=front, pdf=pdf, say=say
     )
     typer.echo(f"tuned on {len(result.drives)} drive(s), {result.n_evaluations} settings evaluated")
     for fit in result.fits:
@@ -796,7 +798,7 @@ def run(
         workers=workers,
         say=lambda m: typer.echo(m, err=True),
     )
-    _print_folders(result.data, result.profiles, result.replay, result.figures)
+    _print_folders(result.ws)
 
 
 def _segments_beside(path: Path) -> list[Path]:
@@ -806,12 +808,12 @@ def _segments_beside(path: Path) -> list[Path]:
     return sorted(path.parent.glob("*.segments.geojson"))
 
 
-def _print_folders(data: Path, profiles: Path, replay_dir: Path, figures_dir: Path) -> None:
+def _print_folders(ws: Any) -> None:
     for label, path in (
-        ("extracted tables", data),
-        ("speed profiles and the sanity fit", profiles),
-        ("replay timelines and metrics", replay_dir),
-        ("figures", figures_dir),
+        ("extracted tables", ws.data),
+        ("speed profiles and the sanity fit", ws.profiles),
+        ("replay timelines and metrics", ws.replay),
+        ("figures", ws.figures),
     ):
         typer.echo(f"  {label:<40} {path}")
 
@@ -836,8 +838,8 @@ def demo(
     )
     typer.echo(f"demo done in {result.seconds / 60:.1f} min")
     typer.echo(f"  {'bags (synthetic drives + ground truth)':<40} {result.bags}")
-    _print_folders(result.data, result.profiles, result.replay, result.figures)
-    typer.echo(f"  {'the controller tuned to the driver':<40} {out / 'tune'}")
+    _print_folders(result.ws)
+    typer.echo(f"  {'the controller tuned to the driver':<40} {result.ws.tune}")
 
 
 # --- playback: render and export (watching a drive) -------------------------------------------
@@ -892,7 +894,7 @@ def render(
     from csc.playback.render import render_drive
 
     view = load_drive_view(
-        drive, config_mod.load(config), scale, profiles_dir=profiles, segments_path=segments
+        drive, config_mod.discover(config), scale, profiles_dir=profiles, segments_path=segments
     )
     for note in view.notes:
         typer.echo(f"note: {note}", err=True)
@@ -934,7 +936,7 @@ def export(
     from csc.playback.inputs import load_drive_view
 
     view = load_drive_view(
-        drive, config_mod.load(config), scale, profiles_dir=profiles, segments_path=segments
+        drive, config_mod.discover(config), scale, profiles_dir=profiles, segments_path=segments
     )
     for note in view.notes:
         typer.echo(f"note: {note}", err=True)

@@ -20,6 +20,7 @@ from pathlib import Path
 from csc import assets
 from csc.config import LoadedConfig
 from csc.run import RunResult
+from csc.workspace import Workspace
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,10 +51,7 @@ class DemoResult:
     """Where each stage of the demo wrote, the files `csc figures` wrote, and the wall time (s)."""
 
     bags: Path
-    data: Path
-    profiles: Path
-    replay: Path
-    figures: Path
+    ws: Workspace
     written: tuple[Path, ...]
     seconds: float
 
@@ -120,40 +118,32 @@ def run_demo(
         steps=(3, 5),
     )
     say("5/5 tune: k and the path layer's margins fitted to the driver, per road type")
-    written = result.written + tuned_into(out, result, loaded, say)
-    return DemoResult(
-        bags,
-        result.data,
-        result.profiles,
-        result.replay,
-        result.figures,
-        written,
-        time.perf_counter() - start,
-    )
+    written = result.written + tuned_into(result, loaded, say)
+    return DemoResult(bags, result.ws, written, time.perf_counter() - start)
 
 
 def tuned_into(
-    out: Path, run: RunResult, loaded: LoadedConfig, say: Callable[[str], None]
+    run: RunResult, loaded: LoadedConfig, say: Callable[[str], None]
 ) -> tuple[Path, ...]:
-    """`csc tune` on the drives RUN extracted into OUT/tune, its files included in RUN's
-    figures."""
+    """`csc tune` on the drives RUN extracted, into its workspace's tune folder, its files
+    included in RUN's figures."""
     from csc.figures.build import include_tune  # noqa: PLC0415
     from csc.segments import load_segments  # noqa: PLC0415
     from csc.settings import resolve  # noqa: PLC0415
-    from csc.tables import extracted_drives  # noqa: PLC0415
     from csc.tune.report import target_line  # noqa: PLC0415
     from csc.tune.run import run_tune  # noqa: PLC0415
 
-    zones = load_segments(run.data / "segments.geojson")
-    front = resolve(extracted_drives(run.data), loaded).front_camera
+    ws = run.ws
+    zones = load_segments(ws.segments_file)
+    front = resolve(ws.drives(), loaded).front_camera
     result, _ = run_tune(
-        run.data,
-        run.profiles,
+        ws.data,
+        ws.profiles,
         zones,
-        out / "tune",
+        ws.tune,
         loaded.config,
         camera=front,
         say=lambda m: say("  " + m),
     )
     say(f"  {target_line(result)}")
-    return tuple(include_tune(out / "tune", run.data, run.figures))
+    return tuple(include_tune(ws.tune, ws.data, ws.figures))

@@ -9,6 +9,8 @@ figure, into one output folder:
     OUT/replay/      the controller's timelines and metrics
     OUT/figures/     the paper's figures and tables, findings.md
 
+(csc.workspace's layout; `csc tune` writes OUT/tune.)
+
 An interrupted run resumes: extraction skips the drives whose manifest matches; the rest
 is rebuilt from the tables (seconds). `csc demo` is this on synthetic drives.
 """
@@ -24,16 +26,14 @@ from pathlib import Path
 from csc.config import LoadedConfig
 from csc.errors import CscError
 from csc.segments import load_segments
+from csc.workspace import Workspace
 
 
 @dataclass(frozen=True)
 class RunResult:
     """The folders `run_method` filled and the figures it wrote."""
 
-    data: Path
-    profiles: Path
-    replay: Path
-    figures: Path
+    ws: Workspace
     written: tuple[Path, ...]
 
 
@@ -56,35 +56,34 @@ def run_method(
     from csc.extract import extract_drives  # noqa: PLC0415
     from csc.extract.progress import make_view, print_summary  # noqa: PLC0415
     from csc.extract.report import FAILED  # noqa: PLC0415
-    from csc.figures.build import FigureDirs, build_figures  # noqa: PLC0415
+    from csc.figures.build import build_figures  # noqa: PLC0415
     from csc.settings import resolve  # noqa: PLC0415
-    from csc.tables import extracted_drives  # noqa: PLC0415
 
+    ws = Workspace.at(out)
     zones = load_segments(segments)  # a bad segments file fails before hours of extraction
     first, total = steps
-    data = out / "data"
     say(f"{first}/{total} extract: detector + fusion over every drive, one pass each")
     results = extract_drives(
-        list(bags), out=data, config=loaded.config, workers=workers, view=make_view(sys.stderr)
+        list(bags), out=ws.data, config=loaded.config, workers=workers, view=make_view(sys.stderr)
     )
     print_summary(results, sys.stderr)
     failed = [r for r in results if r.status == FAILED]
     if failed:
         raise CscError("extraction failed: " + "; ".join(f"{r.drive}: {r.error}" for r in failed))
-    if segments.resolve() != (data / "segments.geojson").resolve():
-        shutil.copyfile(segments, data / "segments.geojson")
+    if segments.resolve() != ws.segments_file.resolve():
+        shutil.copyfile(segments, ws.segments_file)
     ks = ", ".join(f"{k:g}" for k in scales)
     say(f"{first + 1}/{total} figures: profiles, sanity check, replay over k = {ks}, every figure")
-    settings = resolve(extracted_drives(data), loaded)
+    settings = resolve(ws.drives(), loaded)
     for note in settings.notes:
         say("  " + note)
-    dirs = FigureDirs(data, out / "profiles", out / "replay", out / "figures")
     written = build_figures(
-        dirs,
+        ws,
         zones,
         loaded.config,
         camera=settings.front_camera,
         scales=scales,
+        tune=False,
         say=lambda m: say("  " + m),
     )
-    return RunResult(data, dirs.profiles, dirs.replay, dirs.out, tuple(written))
+    return RunResult(ws, tuple(written))

@@ -12,19 +12,25 @@ no `--config` afterwards. They are resolved once per command (`resolve`):
 * drives extracted with different detectors or rates are not pooled silently: that is an
   error listing them, unless `--mixed` is given.
 
-Drive folders without a manifest (tables made by hand) follow the config.
+Drive folders without a manifest (tables made by hand) follow the config. `csc render`
+and `csc export` read the bag again, so they take every setting extraction read from the
+manifest (`follow_drive`), by the same rule: unset follows the drive, set to another value
+is an error naming the drive and both values.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from csc.config import LoadedConfig, camera_name
-from csc.errors import CscError
-from csc.extract import manifest
+from csc import workspace
+from csc.config import Config, LoadedConfig, camera_name, from_mapping
+from csc.errors import ConfigError, CscError
+from csc.workspace import Manifest, manifest_path
 
 
 class SettingsError(CscError):
@@ -61,26 +67,76 @@ def _detector_label(section: dict[str, Any]) -> str:
     return f"{section.get('model', '?')} @ {section.get('input_size', '?')} px"
 
 
+def _recorded(manifest: Manifest, folder: Path) -> Config:
+    """The extraction's settings as FOLDER's manifest recorded them (keys this csc does not
+    know are left out: they cannot matter to it)."""
+    defaults = _json(Config())
+    sections = {
+        name: {k: v for k, v in values.items() if k in defaults[name]}
+        for name, values in manifest.config.items()
+        if name in defaults and isinstance(values, dict)
+    }
+    try:
+        return from_mapping(sections, source=str(manifest_path(folder)))
+    except ConfigError as err:
+        raise SettingsError(
+            f"{err}; re-extract the drive (csc extract --force) to record this csc's settings"
+        ) from None
+
+
+def _json(config: Config) -> dict[str, dict[str, Any]]:
+    normalised: dict[str, dict[str, Any]] = json.loads(json.dumps(asdict(config)))
+    return normalised
+
+
 def drive_settings(folder: Path) -> DriveSettings | None:
-    """The settings in FOLDER's manifest (None without a readable manifest)."""
-    data = manifest.read(folder)
-    if data is None:
+    """The settings in FOLDER's manifest (None without a manifest)."""
+    data = workspace.read(folder)
+    if data is None or not isinstance(data.config.get("topics"), dict):
         return None
-    config = data.get("config", {})
-    topics, detector = config.get("topics", {}), config.get("detector", {})
-    namespaces = topics.get("cameras") or []
-    if not namespaces or "camera_hz" not in detector:
+    recorded = _recorded(data, folder)
+    cameras = tuple(camera_name(ns) for ns in recorded.topics.cameras)
+    if not cameras:
         return None
-    cameras = tuple(camera_name(ns) for ns in namespaces)
-    bag = data.get("path")
+    d = recorded.detector
     return DriveSettings(
         drive=folder.name,
         front_camera=cameras[0],
         cameras=cameras,
-        camera_hz=float(detector["camera_hz"]),
-        detector=_detector_label(detector),
-        bag=Path(bag) if isinstance(bag, str) else None,
+        camera_hz=d.camera_hz,
+        detector=_detector_label({"model": d.model, "input_size": d.input_size}),
+        bag=Path(data.path),
     )
+
+
+def follow_drive(folder: Path, manifest: Manifest, loaded: LoadedConfig) -> Config:
+    """LOADED's config with every setting FOLDER's drive was extracted with as its manifest
+    recorded it (playback reads the bag and fuses again as extraction did).
+
+    The rule of `resolve`, over every recorded setting: one the config file leaves unset
+    follows the drive; one it sets to another value is a SettingsError naming the drive
+    and both values.
+    """
+    then = _recorded(manifest, folder)
+    recorded, current = _json(then), _json(loaded.config)
+    for section, values in recorded.items():
+        if section not in manifest.config:
+            continue
+        for key, value in values.items():
+            name = f"{section}.{key}"
+            if (
+                key in manifest.config[section]
+                and loaded.sets(name)
+                and current[section][key] != value
+            ):
+                raise SettingsError(
+                    f"{folder.name}: extracted with {name} = {json.dumps(value)}, but "
+                    f"{loaded.path} ({loaded.origin}) sets {name} = "
+                    f"{json.dumps(current[section][key])}; use the config the drive was "
+                    "extracted with, or re-extract it with this one"
+                )
+    sections = {name: getattr(then, name) for name in recorded if name in manifest.config}
+    return dataclasses.replace(loaded.config, **sections)
 
 
 def _config_detector(loaded: LoadedConfig) -> str:

@@ -86,3 +86,46 @@ def test_only_csc_tables_names_the_extracted_tables_and_reads_parquet() -> None:
         for text in _code_strings(tree):  # a table's name, alone or at the end of a path
             assert not any(text.split("/")[-1] == name for name in owned), (path, text)
         assert not _calls(tree) & {"read_parquet", "read_schema", "ParquetFile"}, path
+
+
+def _names(tree: ast.AST, name: str) -> list[ast.AST]:
+    """The uses of NAME in TREE: `NAME` and `module.NAME`."""
+    return [
+        node
+        for node in ast.walk(tree)
+        if (isinstance(node, ast.Name) and node.id == name)
+        or (isinstance(node, ast.Attribute) and node.attr == name)
+        or (isinstance(node, ast.alias) and node.name == name)
+    ]
+
+
+def test_only_csc_workspace_reads_and_writes_the_manifest() -> None:
+    """The manifest has one owner: no other module names `manifest.json` or `MANIFEST`,
+    but csc.tables, which defines the name and removes a stale manifest when it replaces
+    a drive's tables (so they are not sealed by it)."""
+    from csc.tables import MANIFEST
+
+    for path in CSC.rglob("*.py"):
+        if path == CSC / "workspace.py":
+            continue
+        tree = ast.parse(path.read_text())
+        uses = _names(tree, "MANIFEST")
+        if path != CSC / "tables.py":
+            assert not uses, path
+            assert not any(text.split("/")[-1] == MANIFEST for text in _code_strings(tree)), path
+            continue
+        unlinked = {
+            id(node)
+            for call in ast.walk(tree)
+            if isinstance(call, ast.Call)
+            and isinstance(call.func, ast.Attribute)
+            and call.func.attr == "unlink"
+            for node in ast.walk(call.func.value)
+        }
+        defined = {
+            id(t)
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Assign)
+            for t in node.targets
+        }
+        assert all(id(u) in unlinked | defined for u in uses), "csc.tables reads the manifest"

@@ -1,28 +1,24 @@
-"""A drive's `manifest.json`: what it was extracted from, with what, and what came out.
+"""A drive's key: what it was extracted from and with what (its manifest records it).
 
 A rerun skips a drive whose manifest has the same key: the inputs (name, size, mtime and
 a SHA-256 of their first and last MiB), the config sections extraction reads, the csc
-version and the detector. The manifest is written last, so its presence means the
-tables beside it are complete.
+version and the detector. The manifest itself is csc.workspace's.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from csc import __version__
-from csc.atomic import write_text
 from csc.bags.usyd import find_videos
 from csc.config import Config, camera_name
-from csc.tables import INCOMPLETE, MANIFEST, TABLES
 
 MIB = 1 << 20
-KEY_FIELDS = ("csc_version", "inputs", "config", "detector")
 CONFIG_SECTIONS = ("topics", "detector", "reader", "extract", "fusion")
 
 
@@ -77,29 +73,3 @@ def drive_key(
     }
     normalised: dict[str, Any] = json.loads(json.dumps(key))
     return normalised
-
-
-def read(folder: Path) -> dict[str, Any] | None:
-    """The drive's manifest, or None when there is none (or it is unreadable)."""
-    try:
-        data = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
-
-
-def is_current(folder: Path, key: Mapping[str, Any]) -> dict[str, Any] | None:
-    """The manifest if it matches `key` and every table it names is there, else None."""
-    manifest = read(folder)
-    if manifest is None or any(manifest.get(k) != key[k] for k in KEY_FIELDS):
-        return None
-    if (folder / INCOMPLETE).exists():
-        return None
-    names = [*TABLES, *manifest.get("tables", {})]
-    return manifest if all((folder / name).is_file() for name in names) else None
-
-
-def write(folder: Path, manifest: Mapping[str, Any]) -> None:
-    """Write MANIFEST as FOLDER's `manifest.json`, atomically; DataError if it cannot be written."""
-    text = json.dumps(manifest, indent=2, sort_keys=False) + "\n"
-    write_text(folder / MANIFEST, text, sync=True)

@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, ParamSpec, TypeVar
 
-from csc import tables
+from csc import tables, workspace
 from csc.bags import find_drives
 from csc.bags.drive import drive_name
 from csc.config import ClusterConfig, Config, DetectorConfig
@@ -47,6 +47,7 @@ from csc.extract.threads import (
     slurm_job,
     thread_budget,
 )
+from csc.workspace import Manifest, ThreadsUsed
 
 log = logging.getLogger(__name__)
 
@@ -185,49 +186,47 @@ def _scan_stage(options: ExtractOptions, config: Config) -> ScanStage | None:
 
 def _manifest(
     task: DriveTask, key: dict[str, Any], out: DriveOutput, budget: ThreadBudget
-) -> dict[str, Any]:
-    return {
-        **key,
-        "drive": out.name,
-        "layout": out.layout,
-        "path": str(task.path),
-        "input_paths": [str(p) for p in manifest.input_files(task.path, task.config)],
-        "start_s": out.start_s,
-        "end_s": out.end_s,
-        "duration_s": out.end_s - out.start_s,
-        "counts": out.counts,
-        "skipped": out.skipped,
-        "notes": out.notes,
-        "messages": out.messages,
-        "tables": out.tables,
-        "recovered": out.recovered,
-        "timings": vars(out.timings),
-        "threads": {"per_drive": budget.threads, "source": budget.source},
-        "slurm_job": slurm_job() or None,
-        "extracted_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-
-
-def _result_from(task: DriveTask, data: dict[str, Any], status: str) -> DriveResult:
-    counts = data.get("counts", {})
-    recorded = data.get("threads")
-    budget = (
-        ThreadBudget(int(recorded["per_drive"]), str(recorded["source"]))
-        if isinstance(recorded, dict) and {"per_drive", "source"} <= set(recorded)
-        else None
+) -> Manifest:
+    return Manifest(
+        csc_version=key["csc_version"],
+        inputs=tuple(key["inputs"]),
+        config=key["config"],
+        detector=key["detector"],
+        drive=out.name,
+        layout=out.layout,
+        path=str(task.path),
+        input_paths=tuple(str(p) for p in manifest.input_files(task.path, task.config)),
+        start_s=out.start_s,
+        end_s=out.end_s,
+        duration_s=out.end_s - out.start_s,
+        counts=out.counts,
+        skipped=out.skipped,
+        notes=tuple(out.notes),
+        messages=out.messages,
+        tables=out.tables,
+        recovered=out.recovered,
+        timings=vars(out.timings),
+        threads=ThreadsUsed(budget.threads, budget.source),
+        slurm_job=slurm_job() or None,
+        extracted_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     )
+
+
+def _result_from(task: DriveTask, data: Manifest, status: str) -> DriveResult:
+    counts, recorded = data.counts, data.threads
+    budget = None if recorded is None else ThreadBudget(recorded.per_drive, recorded.source)
     return DriveResult(
         drive=drive_name(task.path),
         path=str(task.path),
         status=status,
-        duration_s=float(data.get("duration_s", 0.0)),
-        frames=int(counts.get("frames", 0)),
-        persons=int(counts.get("persons", 0)),
-        scans=int(counts.get("scans", 0)),
-        seconds=float(data.get("timings", {}).get("total_s", 0.0)),
-        recovered=bool(data.get("recovered")),
+        duration_s=data.duration_s,
+        frames=counts.get("frames", 0),
+        persons=counts.get("persons", 0),
+        scans=counts.get("scans", 0),
+        seconds=data.timings.get("total_s", 0.0),
+        recovered=bool(data.recovered),
         threads=budget.describe() if status == DONE and budget else "",
-        slurm_job=str(data.get("slurm_job") or "") if status == DONE else "",
+        slurm_job=(data.slurm_job or "") if status == DONE else "",
     )
 
 
@@ -285,7 +284,7 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
         detector=options.detector_name(config),
         detector_files=options.detector_files(config),
     )
-    if not options.force and (current := manifest.is_current(task.folder, key)):
+    if not options.force and (current := workspace.is_current(task.folder, key)):
         return _result_from(task, current, SKIPPED)
     reporter(0.0)
     budget = thread_budget(options.threads_per_drive)
@@ -309,7 +308,7 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
         loading.ready()  # a drive without frames still fails on a detector that cannot load
     data = _manifest(task, key, out, budget)
     tables.mark_complete(task.folder)  # every table is in place; the manifest seals them
-    manifest.write(task.folder, data)
+    workspace.write(task.folder, data)
     return _result_from(task, data, DONE)
 
 

@@ -30,7 +30,7 @@ import pandas as pd
 from csc.atomic import write_csv, write_text
 from csc.config import Config
 from csc.controller.plot import histogram_figure, timeline_figure
-from csc.controller.replay import load_inputs, replay, write_replay
+from csc.controller.replay import ReplayInputs, ReplayResult, load_inputs, replay, write_replay
 from csc.figures.findings import (
     findings_markdown,
     layers_summary,
@@ -41,10 +41,12 @@ from csc.figures.plots import binding_figure, evaluation_figure
 from csc.figures.tables import lookup_table, to_latex, to_markdown
 from csc.profile.plot import profile_figure
 from csc.profile.store import ProfileError, group_name, load_samples, profile_for, write_profile
+from csc.profile.table import Profile
 from csc.sanity.plot import sanity_figure
 from csc.segments import Segments
 from csc.style import save
-from csc.tables import MANIFEST, OVERLAY, PEDESTRIANS, count_rows, extracted_drives, has_table
+from csc.tables import OVERLAY, PEDESTRIANS, count_rows, extracted_drives, has_table
+from csc.workspace import Workspace, sealed_mtime
 
 # The paper's groupings: its "shared" figures pool shared and semi-shared stretches.
 PROFILE_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -58,18 +60,52 @@ WINDOW_MAX_S = 90.0
 
 
 @dataclass(frozen=True)
-class FigureDirs:
-    """The folders of `csc figures`: extracted drives in; profiles, replay, figures (`out`) out."""
+class Rebuilt:
+    """What `rebuild` made: each group's profile (label, profile), the number of drives
+    sampled, the replay's inputs (with the sanity check) and its result."""
 
-    data: Path
-    profiles: Path
-    replay: Path
-    out: Path
-    tune: Path | None = None  # csc tune's output, included when present
+    profiles: tuple[tuple[str, Profile], ...]
+    n_drives: int
+    inputs: ReplayInputs
+    result: ReplayResult
+
+
+def rebuild(
+    ws: Workspace,
+    segments: Segments,
+    config: Config,
+    *,
+    camera: str | None = None,
+    scales: Sequence[float] = DEFAULT_SCALES,
+    say: Callable[[str], None] = lambda _m: None,
+) -> Rebuilt:
+    """`csc figures`' chain before the figures: from `ws.data`, the profiles of
+    PROFILE_GROUPS and the sanity fit into `ws.profiles`, the replay over SCALES into
+    `ws.replay`. CAMERA is the front camera (None: the config's)."""
+    front = camera if camera is not None else config.topics.front_camera
+    samples = load_samples(ws.data, segments, front)
+    profiles = []
+    for label, roads in PROFILE_GROUPS:
+        try:
+            prof = profile_for(samples, roads, config, ws.data)
+        except ProfileError as err:
+            say(f"no {label} profile: {err}")
+            continue
+        write_profile(prof, ws.profiles)
+        profiles.append((label, prof))
+    # one read of the drives: the sanity fit over their matches is saved, then applied
+    inputs = load_inputs(ws.data, ws.profiles, segments, config, camera=front, refit=True)
+    ks = ", ".join(f"{k:g}" for k in scales)
+    say(f"replaying {len(inputs.drives)} drive(s) at k = {ks}")
+    result = replay(inputs, config, scales)
+    write_replay(result, ws.replay)
+    for note in result.notes:
+        say(note)
+    return Rebuilt(tuple(profiles), int(samples["drive"].nunique()), inputs, result)
 
 
 def build_figures(
-    dirs: FigureDirs,
+    ws: Workspace,
     segments: Segments,
     config: Config,
     *,
@@ -77,80 +113,60 @@ def build_figures(
     scales: Sequence[float] = DEFAULT_SCALES,
     pdf: bool = False,
     evaluation: Path | None = None,
+    tune: bool = True,
     say: Callable[[str], None] = lambda _m: None,
 ) -> list[Path]:
-    """Every figure and table; returns the files written under `dirs.out`.
+    """`rebuild`, then every figure and table; returns the files written under `ws.figures`.
 
     CAMERA is the front camera (None: the config's; csc.settings resolves it from the
     drives' manifests). EVALUATION, if given, is `bench.pedestrians`' `per_bin.csv` (3D
     precision and recall against range on synthetic ground truth), drawn as
-    `pedestrians_eval.png`.
+    `pedestrians_eval.png`. TUNE: include `csc tune`'s output from `ws.tune`, if there.
     """
+    out = ws.figures
+    built = rebuild(ws, segments, config, camera=camera, scales=scales, say=say)
     written: list[Path] = []
-    front = camera if camera is not None else config.topics.front_camera
-    samples = load_samples(dirs.data, segments, front)
     tables: dict[str, pd.DataFrame] = {}
-    for label, roads in PROFILE_GROUPS:
-        try:
-            prof = profile_for(samples, roads, config, dirs.data)
-        except ProfileError as err:
-            say(f"no {label} profile: {err}")
-            continue
-        write_profile(prof, dirs.profiles)
+    for label, prof in built.profiles:
         tables[prof.road_type] = prof.table
-        title = f"Speed profile: {' + '.join(roads)} ({samples['drive'].nunique()} drives)"
-        written.append(
-            save(profile_figure(prof, title), dirs.out / f"profile_{label}.png", pdf=pdf)
-        )
+        roads = dict(PROFILE_GROUPS)[label]
+        title = f"Speed profile: {' + '.join(roads)} ({built.n_drives} drives)"
+        written.append(save(profile_figure(prof, title), out / f"profile_{label}.png", pdf=pdf))
     if tables:
         lut = lookup_table(tables)
         written += [
-            write_csv(dirs.out / "lookup_table.csv", lut),
-            write_text(dirs.out / "lookup_table.md", to_markdown(lut)),
+            write_csv(out / "lookup_table.csv", lut),
+            write_text(out / "lookup_table.md", to_markdown(lut)),
             write_text(
-                dirs.out / "lookup_table.tex",
+                out / "lookup_table.tex",
                 to_latex(lut, "density (persons in view) -> mean speed (km/h) per road type"),
             ),
         ]
-    # one read of the drives: the sanity fit over their matches is saved, then applied
-    inputs = load_inputs(dirs.data, dirs.profiles, segments, config, camera=front, refit=True)
-    check = inputs.sanity
+    check = built.inputs.sanity
     if check.fit is not None:
-        figure = sanity_figure(check.matches, check.fit)
-        written.append(save(figure, dirs.out / "sanity.png", pdf=pdf))
+        written.append(save(sanity_figure(check.matches, check.fit), out / "sanity.png", pdf=pdf))
     else:
         say("no 3D matches in the drives: no sanity-check figure")
-    ks = ", ".join(f"{k:g}" for k in scales)
-    say(f"replaying {len(inputs.drives)} drive(s) at k = {ks}")
-    result = replay(inputs, config, scales)
-    write_replay(result, dirs.replay)
-    for note in result.notes:
-        say(note)
+    result = built.result
     timelines = result.all_timelines()
-    written += timeline_windows(timelines, scales, dirs.out, pdf=pdf, say=say)
-    written.append(save(histogram_figure(timelines, scales), dirs.out / "histogram.png", pdf=pdf))
-    metrics = result.metrics
-    written.append(save(binding_figure(metrics), dirs.out / "binding.png", pdf=pdf))
+    written += timeline_windows(timelines, scales, out, pdf=pdf, say=say)
+    written.append(save(histogram_figure(timelines, scales), out / "histogram.png", pdf=pdf))
+    written.append(save(binding_figure(result.metrics), out / "binding.png", pdf=pdf))
     shared = tables.get(group_name(PROFILE_GROUPS[0][1]))
     findings = findings_markdown(
         profile_against_paper(shared) if shared is not None else None,
-        sweep_summary(metrics),
+        sweep_summary(result.metrics),
         layers_summary(result.layers),
     )
-    written.append(write_text(dirs.out / "findings.md", findings))
+    written.append(write_text(out / "findings.md", findings))
     if evaluation is not None:
-        written.append(
-            save(
-                evaluation_figure(_read_evaluation(evaluation)),
-                dirs.out / "pedestrians_eval.png",
-                pdf=pdf,
-            )
-        )
-    overlay = best_overlay(dirs.data)
+        figure = evaluation_figure(_read_evaluation(evaluation))
+        written.append(save(figure, out / "pedestrians_eval.png", pdf=pdf))
+    overlay = best_overlay(ws.data)
     if overlay is not None:
-        written.append(_jpeg_to_png(overlay, dirs.out / "overlay.png"))
-    if dirs.tune is not None:
-        written += include_tune(dirs.tune, dirs.data, dirs.out, say=say)
+        written.append(_jpeg_to_png(overlay, out / "overlay.png"))
+    if tune:
+        written += include_tune(ws.tune, ws.data, out, say=say)
     return written
 
 
@@ -166,8 +182,8 @@ def include_tune(
     if not all(f.is_file() for f in files):
         return []
     tuned = min(f.stat().st_mtime for f in files)
-    manifests = [d / MANIFEST for d in extracted_drives(data)]
-    if any(m.is_file() and m.stat().st_mtime > tuned for m in manifests):
+    sealed = [sealed_mtime(d) for d in extracted_drives(data)]
+    if any(t is not None and t > tuned for t in sealed):
         say(f"{tune_dir} is older than the drives of {data}: rerun csc tune to update it")
     return [write_bytes(out / f.name, f.read_bytes()) for f in files]
 

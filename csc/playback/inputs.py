@@ -21,29 +21,28 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from csc.config import Config, from_mapping
+from csc import workspace
+from csc.config import Config, LoadedConfig
 from csc.controller.replay import ReplayInputs, built_profiles, load_drive, replay
 from csc.controller.timeline import DriveInputs
-from csc.errors import ConfigError, CscError
-from csc.extract import manifest as manifest_mod
-from csc.extract.manifest import CONFIG_SECTIONS
+from csc.errors import CscError
 from csc.sanity import SanityCheck, SanityFit, all_matches, apply_sanity, sanity_check
-from csc.segments import Segments, load_segments
+from csc.segments import Segments
+from csc.settings import follow_drive
 from csc.tables import (
     DETECTIONS,
     FRAMES,
     INCOMPLETE,
-    MANIFEST,
     ODOMETRY,
     SCANS,
     read_table,
 )
 from csc.track import empty_tracks
+from csc.workspace import Manifest, Workspace, manifest_path
 
 DETECTION_COLUMNS = ("t", "camera", "frame_index", "x1", "y1", "x2", "y2", "score")
 FRAME_COLUMNS = ("t", "frame_index", "width", "height", "n_persons")
@@ -84,7 +83,7 @@ class DriveView:
     odometry: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
-def read_manifest(folder: Path) -> dict[str, Any]:
+def read_manifest(folder: Path) -> Manifest:
     """The drive folder's manifest; a folder that is not a finished extraction is an error."""
     if not (folder / FRAMES).is_file() or not (folder / ODOMETRY).is_file():
         raise PlaybackError(
@@ -96,38 +95,25 @@ def read_manifest(folder: Path) -> dict[str, Any]:
             f"{folder}: its extraction was interrupted while writing the tables; re-run "
             "`csc extract` on it"
         )
-    found = manifest_mod.read(folder)
-    if found is None or not isinstance(found.get("path"), str):
+    found = workspace.read(folder)
+    if found is None:
         raise PlaybackError(
-            f"{folder / MANIFEST}: missing or unreadable, so the drive's bag is unknown; "
+            f"{manifest_path(folder)}: missing, so the drive's bag is unknown; "
             "re-run `csc extract` on the bag"
         )
     return found
 
 
-def recorded_bag(folder: Path, manifest: dict[str, Any]) -> Path:
+def recorded_bag(folder: Path, manifest: Manifest) -> Path:
     """The bag the drive was extracted from; it must still be at the recorded path."""
-    bag = Path(manifest["path"])
+    bag = Path(manifest.path)
     if not bag.exists():
         raise PlaybackError(
-            f"{folder}: its bag is not at {bag} (the path recorded in {MANIFEST}); put the "
-            "bag (and its camera videos) back there, or re-extract it from where it is now"
+            f"{folder}: its bag is not at {bag} (the path recorded in "
+            f"{manifest_path(folder).name}); put the bag (and its camera videos) back there, "
+            "or re-extract it from where it is now"
         )
     return bag
-
-
-def extraction_config(manifest: dict[str, Any], config: Config) -> Config:
-    """CONFIG with the sections extraction read (topics, fusion, ...) as the drive's
-    manifest recorded them, so the bag is read and fused again as it was then."""
-    recorded = manifest.get("config")
-    if not isinstance(recorded, dict):
-        return config
-    sections = {k: v for k, v in recorded.items() if k in CONFIG_SECTIONS}
-    try:
-        then = from_mapping(sections, source=MANIFEST)
-    except ConfigError:  # written by another csc version: the config given is the guess
-        return config
-    return dataclasses.replace(config, **{k: getattr(then, k) for k in sections})
 
 
 def replay_sanity(profiles_dir: Path, data_dir: Path, config: Config) -> SanityCheck:
@@ -166,7 +152,7 @@ def drive_timeline(
 
 def load_drive_view(
     drive_dir: Path,
-    config: Config,
+    config: LoadedConfig | Config,
     k: float | None = None,
     *,
     profiles_dir: Path | None = None,
@@ -174,25 +160,28 @@ def load_drive_view(
 ) -> DriveView:
     """Read one extracted drive and replay it at scale K (default `[controller] scale`).
 
-    PROFILES_DIR defaults to `profiles` beside the data folder, SEGMENTS_PATH to the data
-    folder's `segments.geojson`; without one the road type is unknown (noted).
+    The settings extraction read follow the drive (csc.settings.follow_drive: a CONFIG
+    that sets one to another value is an error; a plain Config sets none). PROFILES_DIR
+    defaults to `profiles` beside the data folder, SEGMENTS_PATH to the data folder's
+    `segments.geojson`; without one the road type is unknown (noted).
     """
     folder = drive_dir
+    ws = Workspace.of_drive(folder, profiles=profiles_dir)
     manifest = read_manifest(folder)
     bag = recorded_bag(folder, manifest)
-    cfg = extraction_config(manifest, config)
+    loaded = (
+        config
+        if isinstance(config, LoadedConfig)
+        else LoadedConfig(config, "caller", None, frozenset())
+    )
+    cfg = follow_drive(folder, manifest, loaded)
     scale = cfg.controller.scale if k is None else float(k)
     if not (np.isfinite(scale) and scale > 0):
         raise PlaybackError(f"-k {scale:g}: the lateral scaling factor must be > 0")
-    data_dir = folder.parent
-    profiles = profiles_dir if profiles_dir is not None else data_dir.parent / "profiles"
-    notes: list[str] = []
-    segments_file = segments_path or data_dir / "segments.geojson"
-    segments = None
-    if segments_file.is_file() or segments_path is not None:
-        segments = load_segments(segments_file)
-    else:
-        notes.append(f"no {segments_file}: road type unknown (give --segments FILE)")
+    data_dir, profiles = ws.data, ws.profiles
+    found = ws.segments(segments_path, required=False)
+    notes: list[str] = [] if found.note is None else [found.note]
+    segments = found.load()
     camera = cfg.topics.front_camera
     frames = read_table(folder / FRAMES, FRAME_COLUMNS, ("camera", "t_receive"))
     if "camera" in frames:
@@ -211,8 +200,7 @@ def load_drive_view(
     tl, tracks = drive_timeline(
         drive, segments, profiles, cfg, scale=scale, sanity=sanity, notes=notes
     )
-    start_s = float(manifest.get("start_s", frames["t"].min() if len(frames) else 0.0))
-    end_s = float(manifest.get("end_s", frames["t"].max() if len(frames) else start_s))
+    start_s, end_s = manifest.start_s, manifest.end_s
     return DriveView(
         name=folder.name,
         folder=folder,

@@ -12,13 +12,13 @@ import pandas as pd
 from csc.atomic import write_csv, write_parquet
 from csc.config import Config
 from csc.errors import CscError
-from csc.extract.manifest import read
 from csc.profile.plot import profile_figure
 from csc.profile.samples import DriveSamples, sample_arrays, samples_frame
 from csc.profile.table import Profile, build_profile
 from csc.segments import PROFILE_ROADS, UNLABELLED, Segments
 from csc.style import save
 from csc.tables import FRAMES, ODOMETRY, extracted_drives, read_table
+from csc.workspace import read
 
 READ_THREADS = 2  # drives read at once: decoding overlaps the other drive's numpy work
 
@@ -70,13 +70,13 @@ def camera_gaps(data_dir: Path, camera: str) -> list[str]:
     `recovered.videos`): the profile uses the frames that are there."""
     lines = []
     for folder in extracted_drives(data_dir):
-        videos = ((read(folder) or {}).get("recovered") or {}).get("videos") or {}
-        lack = videos.get(camera)
-        if not isinstance(lack, dict):
+        manifest = read(folder)
+        lack = None if manifest is None else manifest.video_gap(camera)
+        if lack is None:
             continue
-        line = f"{folder.name}: camera {camera} lacks {lack['frames_missing']} of its frames"
-        if lack.get("missing_from_s") is not None:
-            line += f", missing from t = {lack['missing_from_s']:.3f} s"
+        line = f"{folder.name}: camera {camera} lacks {lack.frames_missing} of its frames"
+        if lack.missing_from_s is not None:
+            line += f", missing from t = {lack.missing_from_s:.3f} s"
         lines.append(line + "; the profile uses the frames that are there")
     return lines
 
