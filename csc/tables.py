@@ -459,10 +459,14 @@ stage reads through (`csc.tables.read_table` checks the columns it reads against
 
 Besides the tables, each drive folder holds `overlay.jpg` (the frame with the most 3D
 matches, the projected points of each matched cluster over its box) and `manifest.json`
-(csc version, inputs with size, mtime and hashes, config, detector, layout, time span,
-counts incl. skipped records and why, rows per table, timings, the thread budget, and
-`slurm_job`: the SLURM job it was extracted in, or null). `manifest.json` is
-written last: a folder without it (or with `.csc-incomplete`) is redone by `csc extract`.
+(`version`: its layout, 1; csc version, inputs with size, mtime and hashes, config,
+detector, layout, time span, counts incl. skipped records and why, rows per table,
+timings, the thread budget, and `slurm_job`: the SLURM job it was extracted in, or null;
+csc.workspace reads and writes it). `manifest.json` is written last: a folder without it
+(or with `.csc-incomplete`) is redone by `csc extract`. A manifest without `version`
+(written by an older csc) is read as version 0; a newer version, or a field that does not
+parse, is refused with one line naming the file and saying to re-extract the drive
+(`csc extract --force`).
 
 `profiles/` (`csc profile`), `replay/` (`csc replay`) and `figures/` (`csc figures`) are
 described with their commands.

@@ -512,3 +512,39 @@ def test_an_unwritable_output_is_one_line(drive: Drive, tmp_path: Path) -> None:
 def test_a_folder_that_is_not_an_extracted_drive(tmp_path: Path) -> None:
     result = runner.invoke(app, ["render", str(tmp_path), "-o", str(tmp_path / "x.mp4")])
     _one_line_error(result, "not an extracted drive")
+
+
+def test_playback_settings_follow_the_drive_by_the_rule_of_csc_profile(
+    drive: Drive, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import dataclasses
+
+    from csc.config import discover
+    from csc.settings import follow_drive
+    from csc.workspace import read
+
+    manifest = read(drive.folder)
+    assert manifest is not None
+    # a setting the config leaves unset follows the drive; one extraction did not read is
+    # the config's
+    (tmp_path / "csc.toml").write_text("[controller]\nscale = 5.0\n")
+    loaded = discover(None, environ={}, cwd=tmp_path)
+    loaded = dataclasses.replace(
+        loaded, config=dataclasses.replace(loaded.config, fusion=dataclasses.replace(
+            loaded.config.fusion, max_range_m=12.0))
+    )  # fmt: skip
+    cfg = follow_drive(drive.folder, manifest, loaded)
+    assert cfg.fusion.max_range_m == manifest.config["fusion"]["max_range_m"] == 40.0
+    assert cfg.controller.scale == 5.0
+    # a config that sets an extraction setting to another value is an error naming both;
+    # render and export find ./csc.toml as every command does
+    (tmp_path / "csc.toml").write_text("[detector]\ncamera_hz = 2.0\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("CSC_CONFIG", raising=False)
+    for command in (["render", str(drive.folder), "-o", str(tmp_path / "a.mp4")],
+                    ["export", str(drive.folder), "--mcap", str(tmp_path / "a.mcap")]):  # fmt: skip
+        _one_line_error(
+            runner.invoke(app, command),
+            f"{STEM}: extracted with detector.camera_hz = 5.0, but csc.toml (./csc.toml) sets "
+            "detector.camera_hz = 2.0",
+        )
