@@ -123,9 +123,6 @@ def test_only_csc_workspace_reads_and_writes_the_manifest() -> None:
             for node in ast.walk(call.func.value)
         }
         defined = {
-            id(t)
-            for node in ast.walk(tree)
-            if isinstance(node, ast.Assign)
-            for t in node.targets
+            id(t) for node in ast.walk(tree) if isinstance(node, ast.Assign) for t in node.targets
         }
         assert all(id(u) in unlinked | defined for u in uses), "csc.tables reads the manifest"

@@ -177,11 +177,12 @@ def test_tracks_follow_the_true_walkers_and_the_path_layer_holds_back_less(
 
 
 def test_figures_from_the_drive(pipeline: Pipeline, tmp_path: Path) -> None:
-    from csc.figures.build import FigureDirs, build_figures
+    from csc.figures.build import build_figures
+    from csc.workspace import Workspace
 
-    dirs = FigureDirs(pipeline.data, tmp_path / "p", tmp_path / "r", tmp_path / "f")
+    ws = Workspace(pipeline.data, tmp_path / "p", tmp_path / "r", tmp_path / "f", tmp_path / "t")
     notes: list[str] = []
-    written = build_figures(dirs, pipeline.segments, Config(), scales=[2, 5], say=notes.append)
+    written = build_figures(ws, pipeline.segments, Config(), scales=[2, 5], say=notes.append)
     names = {p.name for p in written}
     assert {
         "profile_shared.png", "lookup_table.md", "lookup_table.tex", "sanity.png",
@@ -189,7 +190,7 @@ def test_figures_from_the_drive(pipeline: Pipeline, tmp_path: Path) -> None:
     } <= names  # fmt: skip
     assert any("no regular profile" in n for n in notes)  # the drive stays in shared space
     assert all(p.stat().st_size > 50 for p in written)
-    assert r"\begin{tabular}" in (dirs.out / "lookup_table.tex").read_text()
+    assert r"\begin{tabular}" in (ws.figures / "lookup_table.tex").read_text()
 
 
 def test_the_notebook_runs_on_the_drive(
@@ -199,13 +200,13 @@ def test_the_notebook_runs_on_the_drive(
     import jupytext
     from nbclient import NotebookClient
 
-    from csc.figures.build import FigureDirs, build_figures
+    from csc.figures.build import build_figures
+    from csc.workspace import Workspace
 
     demo = tmp_path / "demo"
     demo.mkdir()
     (demo / "data").symlink_to(pipeline.data, target_is_directory=True)
-    dirs = FigureDirs(demo / "data", demo / "profiles", demo / "replay", demo / "figures")
-    build_figures(dirs, pipeline.segments, Config(), scales=[1, 5])
+    build_figures(Workspace.at(demo), pipeline.segments, Config(), scales=[1, 5])
     notebook = jupytext.read(Path(__file__).resolve().parents[1] / "notebooks" / "tour.py")
     client = NotebookClient(
         notebook,

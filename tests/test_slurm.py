@@ -25,13 +25,13 @@ import pytest
 
 from bench.local_slurm import SHORT_PARTITION, LocalSlurm
 from csc.config import ClusterConfig, Config
-from csc.extract import manifest
 from csc.extract.report import FAILED, DriveResult
 from csc.extract.runner import DriveTask, ExtractOptions, _Channel, _collect, run_drive
 from csc.extract.slurm import JobState, parse_squeue, slurm_cluster
 from csc.extract.threads import _slurm_budget
 from csc.synth import SynthParams, synthesize
 from csc.tables import INCOMPLETE, MANIFEST, PEDESTRIANS, validate
+from csc.workspace import read
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -152,8 +152,8 @@ def csc(slurm: LocalSlurm | None, *args: str, timeout_s: float = 600) -> Any:
 
 
 def _jobs_of(folder: Path) -> str:
-    data = manifest.read(folder) or {}
-    return str(data.get("slurm_job"))
+    data = read(folder)
+    return str(None if data is None else data.slurm_job)
 
 
 def test_the_slurm_path_gives_the_tables_of_a_local_extraction(
