@@ -114,7 +114,7 @@ def timed_tune(data: Path, profiles: Path, out: Path) -> tuple[TuneResult, float
     start = time.perf_counter()
     zones = load_segments(ws.segments_file)
     front = resolve(ws.drives(), loaded).front_camera
-    result, _ = run_tune(ws.data, ws.profiles, zones, ws.tune, loaded.config, camera=front)
+    result, _ = run_tune(ws, zones, loaded.config, camera=front)
     return result, time.perf_counter() - start
 
 

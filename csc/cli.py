@@ -11,13 +11,16 @@ import functools
 import logging
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
 from csc import __version__
 from csc import config as config_mod
 from csc.errors import CscError
+
+if TYPE_CHECKING:
+    from csc.workspace import Workspace
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -447,12 +450,6 @@ ProfilesOption = Annotated[
 ]
 
 
-def _zones(segments: Path | None, ws: Any) -> Any:
-    """The road-type zones of a command that needs them: the segments file given, else the
-    workspace's DATA/segments.geojson (csc.workspace: missing, an error saying where)."""
-    return ws.segments(segments, required=True).load()
-
-
 def _check_roads(roads: list[str]) -> None:
     from csc.segments import PROFILE_ROADS
 
@@ -463,7 +460,9 @@ def _check_roads(roads: list[str]) -> None:
             )
 
 
-def _resolve(ws: Any, loaded: config_mod.LoadedConfig, camera: str | None, mixed: bool) -> str:
+def _resolve(
+    ws: Workspace, loaded: config_mod.LoadedConfig, camera: str | None, mixed: bool
+) -> str:
     """The front camera for a command over the workspace's drives (from their manifests)."""
     from csc.settings import resolve
 
@@ -504,7 +503,7 @@ def profile(
     _check_roads(road)
     ws = Workspace.of_data(data, profiles=out)
     loaded = config_mod.discover(config)
-    zones = _zones(segments, ws)
+    zones = ws.zones(segments)
     front = _resolve(ws, loaded, camera, mixed)
     samples = load_samples(data, zones, front)
     prof = profile_for(samples, road, loaded.config, data)
@@ -549,7 +548,7 @@ def segments_show(
 
     ws = Workspace.of_data(data)
     out = out if out is not None else ws.figures / "segments.png"
-    zones = _zones(segments, ws)
+    zones = ws.zones(segments)
     tracks = {}
     if data.is_dir():
         for folder in extracted_drives(data):
@@ -585,7 +584,7 @@ def replay(
     ws = Workspace.of_data(data, profiles=profiles, replay=out)
     loaded = config_mod.discover(config)
     scales = check_scales(scale or [loaded.config.controller.scale])
-    zones = _zones(segments, ws)
+    zones = ws.zones(segments)
     front = _resolve(ws, loaded, camera, mixed)
     inputs = load_inputs(ws.data, ws.profiles, zones, loaded.config, camera=front)
     say = functools.partial(typer.echo, err=True)
@@ -690,7 +689,7 @@ def figures(
     ws = Workspace.of_data(data, profiles=profiles, replay=replay_dir, figures=out, tune=tune)
     scales = check_scales(scale or DEFAULT_SCALES)
     loaded = config_mod.discover(config)
-    zones = _zones(segments, ws)
+    zones = ws.zones(segments)
     front = _resolve(ws, loaded, camera, mixed)
     written = build_figures(
         ws,
@@ -739,12 +738,10 @@ def tune(
         raise CscError(f"give the data folder once: DATA {data_arg} or --data {data}, not both")
     ws = Workspace.of_data(data_arg or data or Path("data"), profiles=profiles, tune=out)
     loaded = config_mod.discover(config)
-    zones = _zones(segments, ws)
+    zones = ws.zones(segments)
     front = _resolve(ws, loaded, camera, mixed)
     say = functools.partial(typer.echo, err=True)
-    result, files = run_tune(
-        ws.data, ws.profiles, zones, ws.tune, loaded.config, camera=front, pdf=pdf, say=say
-    )
+    result, files = run_tune(ws, zones, loaded.config, camera=front, pdf=pdf, say=say)
     typer.echo(f"tuned on {len(result.drives)} drive(s), {result.n_evaluations} settings evaluated")
     for fit in result.fits:
         held = [fo.held.wasserstein_kph for fo in fit.folds if fo.held is not None]
@@ -785,7 +782,9 @@ def run(
 
     scales = check_scales(scale or DEFAULT_SCALES)
     if segments is None:
-        found = sorted({f for b in bags for f in _segments_beside(b)})
+        from csc.workspace import segments_beside
+
+        found = sorted({f for b in bags for f in segments_beside(b)})
         listed = f"; found: {', '.join(str(f) for f in found)}" if found else ""
         raise CscError(f"give --segments FILE (GeoJSON road-type zones){listed}")
     loaded = config_mod.discover(config)
@@ -801,14 +800,7 @@ def run(
     _print_folders(result.ws)
 
 
-def _segments_beside(path: Path) -> list[Path]:
-    """The `*.segments.geojson` files in PATH (a folder, searched recursively) or beside it."""
-    if path.is_dir():
-        return sorted(path.rglob("*.segments.geojson"))
-    return sorted(path.parent.glob("*.segments.geojson"))
-
-
-def _print_folders(ws: Any) -> None:
+def _print_folders(ws: Workspace) -> None:
     for label, path in (
         ("extracted tables", ws.data),
         ("speed profiles and the sanity fit", ws.profiles),

@@ -136,14 +136,6 @@ def tuned_into(
     ws = run.ws
     zones = load_segments(ws.segments_file)
     front = resolve(ws.drives(), loaded).front_camera
-    result, _ = run_tune(
-        ws.data,
-        ws.profiles,
-        zones,
-        ws.tune,
-        loaded.config,
-        camera=front,
-        say=lambda m: say("  " + m),
-    )
+    result, _ = run_tune(ws, zones, loaded.config, camera=front, say=lambda m: say("  " + m))
     say(f"  {target_line(result)}")
     return tuple(include_tune(ws.tune, ws.data, ws.figures))

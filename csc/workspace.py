@@ -19,7 +19,6 @@ complete. This module is the only one that reads or writes it.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -119,7 +118,15 @@ class Workspace:
             None, f"no {self.segments_file}: road type unknown (give --segments FILE){listed}"
         )
 
+    def zones(self, given: Path | None) -> Segments:
+        """The zones of a command that needs road types: `segments(GIVEN, required=True)`,
+        loaded (a bad file is a SegmentsError naming it)."""
+        from csc.segments import load_segments  # noqa: PLC0415  (shapely only when needed)
+
+        return load_segments(self.segments(given, required=True).path or self.segments_file)
+
     def _segments_beside_bags(self) -> list[Path]:
+        """The `*.segments.geojson` files beside the bags the drives' manifests name."""
         found: set[Path] = set()
         for folder in (
             sorted(p for p in self.data.iterdir() if p.is_dir()) if self.data.is_dir() else []
@@ -145,6 +152,14 @@ class SegmentsFound:
         from csc.segments import load_segments  # noqa: PLC0415  (shapely only when needed)
 
         return load_segments(self.path) if self.path is not None else None
+
+
+def segments_beside(path: Path) -> list[Path]:
+    """The `*.segments.geojson` files in PATH (a folder, searched recursively) or beside it
+    (`csc synth` writes one beside each bag)."""
+    if path.is_dir():
+        return sorted(path.rglob(f"*.{SEGMENTS}"))
+    return sorted(path.parent.glob(f"*.{SEGMENTS}"))
 
 
 # -- the manifest ----------------------------------------------------------------------------
@@ -204,12 +219,11 @@ class Manifest:
 
     def video_gap(self, camera: str) -> VideoGap | None:
         """What CAMERA's video lacked (None: every frame was there)."""
-        videos = (self.recovered or {}).get("videos") or {}
-        lack = videos.get(camera)
-        if not isinstance(lack, dict):
+        lack = ((self.recovered or {}).get("videos") or {}).get(camera)
+        if lack is None:
             return None
         frm = lack.get("missing_from_s")
-        return VideoGap(int(lack["frames_missing"]), None if frm is None else float(frm))
+        return VideoGap(lack["frames_missing"], None if frm is None else float(frm))
 
     def to_json(self) -> dict[str, Any]:
         """The manifest as written: `version` first, then the fields in the runner's order."""
@@ -233,12 +247,24 @@ def _refuse(path: Path, why: str) -> ManifestError:
 
 
 def _is_num(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 def _map_of(value: object, check: Any) -> bool:
     return isinstance(value, dict) and all(
         isinstance(k, str) and check(v) for k, v in value.items()
+    )
+
+
+def _videos_ok(videos: object) -> bool:
+    """Whether `recovered.videos` maps cameras to what their videos lacked."""
+    return _map_of(
+        videos,
+        lambda lack: (
+            isinstance(lack, dict)
+            and _is_int(lack.get("frames_missing"))
+            and (lack.get("missing_from_s") is None or _is_num(lack["missing_from_s"]))
+        ),
     )
 
 
@@ -271,7 +297,7 @@ CHECKS: Mapping[str, Any] = {
     "notes": lambda v: _list_of(v, _is_str),
     "messages": lambda v: _map_of(v, _is_int),
     "tables": lambda v: _map_of(v, _is_int),
-    "recovered": lambda v: v is None or isinstance(v, dict),
+    "recovered": lambda v: v is None or (isinstance(v, dict) and _videos_ok(v.get("videos", {}))),
     "timings": lambda v: _map_of(v, _is_num),
     "threads": lambda v: (
         v is None

@@ -4,7 +4,6 @@ demo call)."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 
 from csc.config import Config
 from csc.segments import Segments
@@ -12,23 +11,23 @@ from csc.tune.evaluate import Candidate
 from csc.tune.inputs import load_tune_drives
 from csc.tune.report import TuneFiles, write_tune
 from csc.tune.search import TuneResult, tune
+from csc.workspace import Workspace
 
 PROGRESS_EVERY = 10  # settings between progress lines
 
 
 def run_tune(
-    data: Path,
-    profiles: Path,
+    ws: Workspace,
     segments: Segments,
-    out: Path,
     config: Config,
     *,
     camera: str,
     pdf: bool = False,
     say: Callable[[str], None] = lambda _m: None,
 ) -> tuple[TuneResult, TuneFiles]:
-    """Tune on DATA's drives (PROFILES: the context layer, as csc replay) into OUT."""
-    drives, notes = load_tune_drives(data, profiles, segments, config, camera)
+    """Tune on the drives of `ws.data` (`ws.profiles`: the context layer, as csc replay)
+    into `ws.tune`."""
+    drives, notes = load_tune_drives(ws.data, ws.profiles, segments, config, camera)
     for note in notes:
         say(f"note: {note}")
     count = 0
@@ -40,4 +39,4 @@ def run_tune(
             say(f"  {count} settings evaluated (last: {candidate.layer}, {candidate.label()})")
 
     result = tune(drives, config, progress=progress, say=say)
-    return result, write_tune(result, out, pdf=pdf)
+    return result, write_tune(result, ws.tune, pdf=pdf)
