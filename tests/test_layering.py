@@ -126,3 +126,20 @@ def test_only_csc_workspace_reads_and_writes_the_manifest() -> None:
             id(t) for node in ast.walk(tree) if isinstance(node, ast.Assign) for t in node.targets
         }
         assert all(id(u) in unlinked | defined for u in uses), "csc.tables reads the manifest"
+
+
+def _long_functions(limit: int) -> list[str]:
+    found = []
+    for path in sorted(CSC.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                lines = (node.end_lineno or node.lineno) - node.lineno + 1
+                if lines > limit:
+                    found.append(
+                        f"{path.relative_to(CSC.parent)}:{node.lineno} {node.name} ({lines})"
+                    )
+    return found
+
+
+def test_no_function_in_csc_is_over_80_lines() -> None:
+    assert _long_functions(80) == []
