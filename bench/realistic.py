@@ -280,7 +280,7 @@ def _write(spec: RealisticSpec, clip: Path) -> int:
 
 
 # -- the benchmark ------------------------------------------------------------------------
-TARGET_RTF, TARGET_OF_BOUND, TARGET_PEAK_MB = 3.0, 1.2, 1.5 * 1024
+TARGET_RTF, TARGET_OF_BOUND, TARGET_PEAK_MB = 2.5, 1.2, 1.5 * 1024  # issue 29, at the defaults
 CAMERA_HZ = DetectorConfig().camera_hz  # the default a user gets
 
 
@@ -527,7 +527,7 @@ def report(
     print(f"  {'sum of the parts':<40} {total_wall:7.1f}s {total_work:8.1f}s")
     print(
         f"  critical path on {cores} cores = max(one-thread sum / {cores}, longest part) "
-        f"= {bound:.1f} s"
+        f"= {bound:.1f} s: at best {spec.duration_s / bound:.2f}x real time on these cores"
     )
     rtf = spec.duration_s / run.wall_s
     of_bound = run.wall_s / bound

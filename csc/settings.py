@@ -7,8 +7,10 @@ read them from each drive's `manifest.json`, so a drive extracted with `--config
 no `--config` afterwards. They are resolved once per command (`resolve`):
 
 * the front camera is `--camera` where given, else the manifests' (all drives alike);
-* a config file that sets one of these settings to another value than a manifest is an
-  error naming the drive and both values, unless that setting is given on the command;
+* a config file that sets one of these settings, or any other setting extraction read
+  (the manifest records them all), to another value than a manifest is an error naming
+  the drive and both values, unless that setting is given on the command (`--camera`):
+  the tables were made with the drive's, so the file's would silently not apply;
 * drives extracted with different detectors or rates are not pooled silently: that is an
   error listing them, unless `--mixed` is given.
 
@@ -109,14 +111,12 @@ def drive_settings(folder: Path) -> DriveSettings | None:
     )
 
 
-def follow_drive(folder: Path, manifest: Manifest, loaded: LoadedConfig) -> Config:
-    """LOADED's config with every setting FOLDER's drive was extracted with as its manifest
-    recorded it (playback reads the bag and fuses again as extraction did).
-
-    The rule of `resolve`, over every recorded setting: one the config file leaves unset
-    follows the drive; one it sets to another value is a SettingsError naming the drive
-    and both values.
-    """
+def _check_recorded(
+    folder: Path, manifest: Manifest, loaded: LoadedConfig, *, skip: frozenset[str] = frozenset()
+) -> Config:
+    """The drive's recorded extraction settings (`_recorded`), after checking that LOADED's
+    file sets none of them (but the `section.key` names in SKIP) to another value: a
+    SettingsError naming the drive and both values."""
     then = _recorded(manifest, folder)
     recorded, current = _json(then), _json(loaded.config)
     for section, values in recorded.items():
@@ -125,7 +125,8 @@ def follow_drive(folder: Path, manifest: Manifest, loaded: LoadedConfig) -> Conf
         for key, value in values.items():
             name = f"{section}.{key}"
             if (
-                key in manifest.config[section]
+                name not in skip
+                and key in manifest.config[section]
                 and loaded.sets(name)
                 and current[section][key] != value
             ):
@@ -135,6 +136,19 @@ def follow_drive(folder: Path, manifest: Manifest, loaded: LoadedConfig) -> Conf
                     f"{json.dumps(current[section][key])}; use the config the drive was "
                     "extracted with, or re-extract it with this one"
                 )
+    return then
+
+
+def follow_drive(folder: Path, manifest: Manifest, loaded: LoadedConfig) -> Config:
+    """LOADED's config with every setting FOLDER's drive was extracted with as its manifest
+    recorded it (playback reads the bag and fuses again as extraction did).
+
+    The rule of `resolve`, over every recorded setting: one the config file leaves unset
+    follows the drive; one it sets to another value is a SettingsError naming the drive
+    and both values.
+    """
+    then = _check_recorded(folder, manifest, loaded)
+    recorded = _json(then)
     sections = {name: getattr(then, name) for name in recorded if name in manifest.config}
     return dataclasses.replace(loaded.config, **sections)
 
@@ -182,6 +196,9 @@ def _check_config(
                 )
 
 
+_FRONT_CAMERA = frozenset({"topics.cameras"})  # its own rule: --camera, or the drives'
+
+
 def resolve(
     folders: Sequence[Path],
     loaded: LoadedConfig,
@@ -196,6 +213,9 @@ def resolve(
     settings = tuple(drive_settings(f) for f in folders)
     known = [s for s in settings if s is not None]
     _check_config(known, loaded, camera)
+    for folder, drive in zip(folders, settings, strict=True):
+        if drive is not None and (found := workspace.read(folder)) is not None:
+            _check_recorded(folder, found, loaded, skip=_FRONT_CAMERA)
     _check_pooled(known, mixed)
     notes = []
     if camera is not None:

@@ -96,6 +96,25 @@ def test_a_config_that_disagrees_with_the_manifest_names_both(front_cam_data: Pa
     )
 
 
+def test_a_config_that_changes_any_extraction_setting_is_refused_later(
+    front_cam_data: Path,
+) -> None:
+    """The tables were made with the drive's fusion settings, so a file that sets another
+    would silently not apply: an error naming the key; a later stage's key is the file's."""
+    (front_cam_data / "fusion.toml").write_text("[fusion]\nground_cell_m = 2.0\n")
+    args = ["profile", "--data", "data", "--road", "shared", "--segments", "zones.geojson"]
+    done = csc(*args, "--config", "fusion.toml", cwd=front_cam_data)
+    assert done.returncode == 1
+    assert done.stderr == (
+        "csc: error: 2018-03-22-10-00-00_Dataset_year: extracted with fusion.ground_cell_m = "
+        "1.0, but fusion.toml (--config) sets fusion.ground_cell_m = 2.0; use the config the "
+        "drive was extracted with, or re-extract it with this one\n"
+    )
+    (front_cam_data / "sanity.toml").write_text("[sanity]\nz_limit = 3.0\n")
+    done = csc(*args, "--config", "sanity.toml", cwd=front_cam_data)
+    assert done.returncode == 0, done.stderr
+
+
 def test_csc_toml_in_the_folder_is_the_config_and_sources_say_so(front_cam_data: Path) -> None:
     (front_cam_data / "csc.toml").write_text("[controller]\nscale = 5.0\n")
     try:
