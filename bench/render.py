@@ -30,9 +30,11 @@ def drive_folder(seconds: float) -> Path:
     from csc.extract import extract_drives  # noqa: PLC0415
     from csc.synth import SynthParams  # noqa: PLC0415
     from csc.synth.cache import synthesized  # noqa: PLC0415
+    from csc.workspace import Workspace  # noqa: PLC0415
 
     root = CACHE / f"{seconds:g}s"
-    bags, data = root / "bags", root / "data"
+    bags, ws = root / "bags", Workspace.at(root)
+    data = ws.data
     drive = synthesized(
         bags,
         minutes=seconds / 60,
@@ -43,7 +45,7 @@ def drive_folder(seconds: float) -> Path:
     (done,) = extract_drives([drive.bag], out=data, config=Config())
     if done.status not in ("done", "skipped"):
         raise SystemExit(f"bench.render: extraction failed: {done.error}")
-    shutil.copyfile(drive.segments, data / "segments.geojson")
+    shutil.copyfile(drive.segments, ws.segments_file)
     return data / STEM
 
 
