@@ -341,7 +341,9 @@ def test_replay_cli_errors(tmp_path: Path) -> None:
     args = [*base, "--profiles", str(tmp_path / "profiles"), "--out", str(tmp_path / "r")]
     bad = runner.invoke(app, [*args, "--scale", "3"])
     assert bad.exit_code == 1 and "no speed profile for road type shared" in bad.stderr
-    ok = runner.invoke(app, [*base, "--scale", "3", "--out", str(tmp_path / "r2")])
+    # no profiles built (DATA/../profiles is the default, so name an empty folder): the paper's
+    none = ["--profiles", str(tmp_path / "none")]
+    ok = runner.invoke(app, [*base, *none, "--scale", "3", "--out", str(tmp_path / "r2")])
     assert ok.exit_code == 0, ok.output
     assert "shared from paper" in ok.stdout
 
