@@ -149,7 +149,11 @@ class DetectorConfig:
         _multiple_of_32,
     )
     camera_hz: float = _key(5.0, "frames per second fed to the detector", _positive)
-    batch_size: int = _key(8, "frames per detector batch", _positive)
+    batch_size: int = _key(
+        4,
+        "frames per detector batch (4: as fast as 8 on a CPU, 350 MB less at 608 px)",
+        _positive,
+    )
     device: str = _key("cpu", "cpu or cuda", _one_of("cpu", "cuda"))
     classes: list[str] = _key(
         ["person"], "class names kept (from the model's names file, coco.names)", _non_empty
