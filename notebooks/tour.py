@@ -25,9 +25,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import pandas as pd
 
-demo = Path(os.environ.get("CSC_DEMO", "../demo"))
-data, profiles, replay = demo / "data", demo / "profiles", demo / "replay"
-drives = sorted(p.parent for p in data.glob("*/manifest.json"))
+from csc.workspace import Workspace
+
+ws = Workspace.at(Path(os.environ.get("CSC_DEMO", "../demo")))  # demo/data, demo/profiles, ...
+data, profiles, replay = ws.data, ws.profiles, ws.replay
+drives = ws.drives()  # the extracted drive folders, sorted
 print(f"{len(drives)} extracted drives under {data}")
 
 # %% [markdown]
