@@ -103,6 +103,7 @@ def test_cli_help_stays_torch_free() -> None:
 
 
 def test_detect_info_names_the_cpu_and_the_path_the_network_takes() -> None:
+    from csc.config import DetectorConfig
     from csc.detect.capability import cpu_info
 
     result = runner.invoke(app, ["detect", "--info"])
@@ -110,7 +111,10 @@ def test_detect_info_names_the_cpu_and_the_path_the_network_takes() -> None:
     cpu, libs, path = result.stdout.splitlines()
     assert cpu.startswith(f"cpu: {cpu_info().model} (")
     assert libs.startswith("torch ") and "OpenCV" in libs
-    assert path.startswith("detector: yolov3-tiny at 608 px, batch 8: ")
+    defaults = DetectorConfig()
+    assert path.startswith(
+        f"detector: yolov3-tiny at {defaults.input_size} px, batch {defaults.batch_size}: "
+    )
     assert path.endswith(("fp32", "bf16"))
 
 

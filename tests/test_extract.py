@@ -241,7 +241,7 @@ def test_scans_table(topics_drive: tuple[Path, Path]) -> None:
 
 def test_reduced_decoding_gives_boxes_in_original_pixels(tmp_path: Path) -> None:
     bag = write_topics_drive(tmp_path / "bags", seconds=1.0)
-    config = Config(extract=ExtractConfig(decode_reduce=2))
+    config = Config(detector=DetectorConfig(batch_size=8), extract=ExtractConfig(decode_reduce=2))
     detector = FakeDetector()
     extract_drive(bag, folder=tmp_path / "out", config=config, detector=detector)
     det = read(tmp_path / "out", "detections.parquet")
