@@ -93,7 +93,11 @@ def _json(config: Config) -> dict[str, dict[str, Any]]:
 
 def drive_settings(folder: Path) -> DriveSettings | None:
     """The settings in FOLDER's manifest (None without a manifest)."""
-    data = workspace.read(folder)
+    return _settings_of(folder, workspace.read(folder))
+
+
+def _settings_of(folder: Path, data: Manifest | None) -> DriveSettings | None:
+    """The settings in DATA, FOLDER's manifest (None without one, or without cameras)."""
     if data is None or not isinstance(data.config.get("topics"), dict):
         return None
     recorded = _recorded(data, folder)
@@ -210,11 +214,12 @@ def resolve(
 
     CAMERA is `--camera` (None: not given); MIXED is `--mixed`.
     """
-    settings = tuple(drive_settings(f) for f in folders)
+    manifests = [workspace.read(f) for f in folders]
+    settings = tuple(_settings_of(f, m) for f, m in zip(folders, manifests, strict=True))
     known = [s for s in settings if s is not None]
     _check_config(known, loaded, camera)
-    for folder, drive in zip(folders, settings, strict=True):
-        if drive is not None and (found := workspace.read(folder)) is not None:
+    for folder, found, drive in zip(folders, manifests, settings, strict=True):
+        if drive is not None and found is not None:
             _check_recorded(folder, found, loaded, skip=_FRONT_CAMERA)
     _check_pooled(known, mixed)
     notes = []
