@@ -85,7 +85,7 @@ def to_image_xyxy(
     net = cxcywh * size_px
     half = net[:, 2:4] / 2
     x1y1, x2y2 = net[:, :2] - half, net[:, :2] + half
-    boxes = np.concatenate([x1y1, x2y2], axis=1)
+    boxes = np.concatenate([x1y1, x2y2], axis=1).astype(np.float32, copy=False)
     boxes[:, 0::2] = (boxes[:, 0::2] - placement.offset_x) / placement.scale_x
     boxes[:, 1::2] = (boxes[:, 1::2] - placement.offset_y) / placement.scale_y
     if clip:

@@ -413,7 +413,7 @@ def _gps_out(
     params: SynthParams,
 ) -> np.ndarray:
     """A NavSatFix with a slowly wandering bias plus white noise (metres)."""
-    bias = 0.995 * bias + rng.normal(0.0, 0.1, 2)
+    bias = np.asarray(0.995 * bias + rng.normal(0.0, 0.1, 2))
     noise = bias + rng.normal(0.0, params.gps_noise_m, 2)
     lat, lon = to_lat_lon(x + noise[0], y + noise[1])
     sigma2 = 1.5**2
