@@ -7,11 +7,13 @@ What it measures, and why:
   (`torch.set_num_threads(2)`, `cv2.setNumThreads(2)`), over real photos (bus.jpg,
   person.jpg, cycled). Each engine does the whole job from BGR frames to person boxes:
   OpenCV = `blobFromImages` + `forward` + person scores + `NMSBoxes`; csc =
-  `Detector.detect` (resize, network, decoding, NMS). Batch 1 and batch 8; csc in fp32,
-  and in bf16 where the CPU has native bf16 (`--bf16` forces it elsewhere: it is emulated
-  there, ten times slower). Passes are interleaved, best of `--runs`. The ratio csc /
-  OpenCV is the figure of merit; the target (issue 29) for fp32 at both batches is >= 2
-  on a CPU with AVX-512 (or AMX) and >= 1.5 on an AVX2-only one (bf16 is shown without
+  `Detector.detect` (resize, network, decoding, NMS). Batch 1 and batch 8; csc in fp32
+  (its default: the wide 3x3 convolutions as Winograd F(4x4, 3x3); "direct": oneDNN's
+  direct convolutions only, `[detector] winograd = false`), and in bf16 where the CPU has
+  native bf16 (`--bf16` forces it elsewhere: it is emulated there, ten times slower).
+  Passes are interleaved, best of `--runs`. The ratio csc / OpenCV is the figure of
+  merit; the target (issue 29) for fp32 at both batches is >= 2 on a CPU with AVX-512 (or
+  AMX) and >= 1.5 on an AVX2-only one (bf16 is shown without
   a target).
 * Full YOLOv3 (the paper's detector; `yolov3.cfg` with random Darknet weights, heads
   biased to "nothing here" as a trained network's are almost everywhere; written
@@ -174,6 +176,8 @@ def build_engines(
     base = DetectorConfig(batch_size=batch, device=device, input_size=input_px)
     half = DetectorConfig(batch_size=batch, device=device, bf16="force", input_size=input_px)
     ours = {"csc fp32": load_detector(base)}
+    if device == "cpu":  # the same without Winograd F(4x4, 3x3): oneDNN's direct convs only
+        ours["csc fp32 direct"] = load_detector(dataclasses.replace(base, winograd=False))
     if bf16:
         ours["csc bf16"] = load_detector(half)
     if eager:  # plain torch convs, without oneDNN's packed, fused kernels

@@ -170,6 +170,12 @@ class DetectorConfig:
         _bf16_choice,
     )
     channels_last: bool = _key(True, "NHWC memory layout (faster convolutions on CPU)")
+    winograd: bool = _key(
+        True,
+        "the wide 3x3 convolutions (>= 128 channels) as Winograd F(4x4, 3x3) on the CPU in "
+        "fp32: a quarter of the products, the same persons (scores within 1e-5); false: "
+        "oneDNN's direct convolutions only",
+    )
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ from csc.detect.cfg import (
     maxpool_out,
 )
 from csc.detect.weights import ConvWeights, DarknetWeights
+from csc.detect.winograd import WinogradConv, winograd_fits
 
 log = logging.getLogger(__name__)
 
@@ -122,6 +123,8 @@ _FUSED_ACTIVATIONS: dict[str, tuple[str, list[float]]] = {
     "relu": ("relu", []),
     "linear": ("none", []),
 }
+# the activations a Winograd convolution applies itself: leaky ReLU slopes (None: linear)
+_WINOGRAD_SLOPES: dict[str, float | None] = {"leaky": LEAKY_SLOPE, "relu": 0.0, "linear": None}
 
 
 # A batch's first layers run frame by frame while one frame's output is larger than this:
@@ -225,8 +228,9 @@ class Darknet(nn.Module):
             elif isinstance(spec, YoloSpec):
                 self.reads[index] = frozenset({index - 1})
         self.referenced = frozenset().union(*self.reads.values())
-        self.packed: dict[str, PackedConv] = {}
+        self.packed: dict[str, nn.Module] = {}  # PackedConv or WinogradConv
         self.pruned: dict[str, PackedConv] = {}  # head convs computing the kept classes only
+        self.winograd_layers: tuple[int, ...] = ()  # the convs `pack` made Winograd ones
         self.input_dtype = torch.float32
         self.stem = 0  # leading layers run frame by frame in a batch (set by `pack`)
         self.pack_problem: str | None = None  # why `pack` left eager torch on, if it did
@@ -253,13 +257,15 @@ class Darknet(nn.Module):
         width: int,
         dtype: torch.dtype,
         head_classes: Sequence[int] | None = None,
+        winograd: bool = False,
     ) -> bool:
         """Switch the convs to oneDNN's packed, fused ones (CPU, channels_last input).
 
         With HEAD_CLASSES, the convs feeding the yolo layers are also packed computing only
-        the channels of those classes (`forward(x, kept_classes=True)`). A self-check on a
-        random input must agree with the eager network (float32), else nothing changes;
-        returns whether the packed path is on.
+        the channels of those classes (`forward(x, kept_classes=True)`). With WINOGRAD
+        (float32 only), the wide 3 x 3 convs run as Winograd F(4x4, 3x3)
+        (`csc.detect.winograd`). A self-check on a random input must agree with the eager
+        network (float32), else nothing changes; returns whether the packed path is on.
         """
         problem = packed_conv_problem(dtype)
         if problem is not None:  # this CPU (or torch) cannot: eager torch, said once
@@ -275,16 +281,18 @@ class Darknet(nn.Module):
             if batch > 1
             else 0
         )
+        winograd = winograd and dtype == torch.float32
         try:
-            packed, pruned = {}, {}
+            packed: dict[str, nn.Module] = {}
+            pruned: dict[str, PackedConv] = {}
             with torch.no_grad():
                 for index, spec in enumerate(self.cfg.layers):
                     conv = self.convs[str(index)] if isinstance(spec, ConvSpec) else None
                     if isinstance(spec, ConvSpec) and isinstance(conv, nn.Conv2d):
                         frames = 1 if index < stem else batch
                         shape = (frames, channels[index], *sizes[index])
-                        packed[str(index)] = PackedConv(
-                            conv, spec.activation, input_shape=shape, dtype=dtype
+                        packed[str(index)] = _fast_conv(
+                            spec, conv, input_shape=shape, dtype=dtype, winograd=winograd
                         )
                         if head_classes is not None and index + 1 in self.head_inputs:
                             pruned[str(index)] = PackedConv(
@@ -306,6 +314,9 @@ class Darknet(nn.Module):
             log.warning("oneDNN packed convolutions disagree with eager torch; not used")
             return False
         self.packed, self.pruned, self.input_dtype, self.stem = packed, pruned, dtype, stem
+        self.winograd_layers = tuple(
+            int(k) for k, m in packed.items() if isinstance(m, WinogradConv)
+        )
         return True
 
     @property
@@ -315,7 +326,7 @@ class Darknet(nn.Module):
 
     def _agrees_with_eager(
         self,
-        packed: dict[str, PackedConv],
+        packed: dict[str, nn.Module],
         pruned: dict[str, PackedConv],
         head_classes: Sequence[int] | None,
         *,
@@ -422,6 +433,33 @@ class Darknet(nn.Module):
             if index in self.referenced:
                 kept[index] = x
         return x, kept, heads
+
+
+def _fast_conv(
+    spec: ConvSpec,
+    conv: nn.Conv2d,
+    *,
+    input_shape: tuple[int, int, int, int],
+    dtype: torch.dtype,
+    winograd: bool,
+) -> nn.Module:
+    """The packed module of a conv: Winograd F(4x4, 3x3) where WINOGRAD and it pays
+    (`winograd_fits`), else oneDNN's direct, fused convolution."""
+    if (
+        winograd
+        and spec.activation in _WINOGRAD_SLOPES
+        and winograd_fits(
+            size=spec.size,
+            stride=spec.stride,
+            padding=spec.padding,
+            groups=spec.groups,
+            in_channels=spec.in_channels,
+            filters=spec.filters,
+        )
+    ):
+        slope = _WINOGRAD_SLOPES[spec.activation]
+        return WinogradConv(conv, slope=slope, input_shape=input_shape)
+    return PackedConv(conv, spec.activation, input_shape=input_shape, dtype=dtype)
 
 
 def _conv_module(spec: ConvSpec, layer: ConvWeights) -> nn.Conv2d:

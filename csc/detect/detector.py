@@ -106,6 +106,7 @@ class Detector:
                 width=self.input_size,
                 dtype=torch.bfloat16 if self.bf16 else torch.float32,
                 head_classes=self.keep_class_ids.tolist(),
+                winograd=config.winograd,
             )
         )
         # the packed heads compute only the kept classes: box, objectness, then class k
@@ -126,8 +127,10 @@ class Detector:
         else:
             kernels = "eager torch"
         stem = f", first {self.network.stem} layers frame by frame" if self.network.stem else ""
+        wide = self.network.winograd_layers if self.packed else ()
+        winograd = f", {len(wide)} wide 3x3 as Winograd F(4x4, 3x3)" if wide else ""
         note = f"; {self.bf16_note}" if self.bf16_note else ""
-        return f"{kernels}{stem}, {precision}{note}"
+        return f"{kernels}{winograd}{stem}, {precision}{note}"
 
     def detect(self, frames: Sequence[NDArray[np.uint8]]) -> list[Detections]:
         """Persons (or the configured classes) in each BGR frame, in batches."""

@@ -1,0 +1,158 @@
+"""Winograd F(4x4, 3x3) convolutions (csc.detect.winograd) against the direct convolution.
+
+The matrices are checked against the definition (a 1-D correlation of 6 inputs with 3 taps
+gives 4 outputs, in float64 to 1e-12), the module against torch's own conv2d on shapes
+that do and do not divide into tiles, and the detector with and without it on real photos.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F  # noqa: N812
+from numpy.typing import NDArray
+
+from csc.assets import asset_path
+from csc.config import DetectorConfig
+from csc.detect import Detector, load_detector
+from csc.detect.darknet import onednn_available
+from csc.detect.decode import iou_matrix
+from csc.detect.preprocess import read_image
+from csc.detect.winograd import (
+    INPUT_T,
+    KERNEL,
+    OUTPUT_T,
+    WinogradConv,
+    tile_bias,
+    transformed_kernel,
+    winograd_fits,
+)
+
+needs_onednn = pytest.mark.skipif(
+    not onednn_available(), reason="oneDNN's packed convolutions do not run here"
+)
+
+
+def test_the_matrices_compute_a_correlation_of_4_outputs_with_3_taps() -> None:
+    """A^T [(G g) * (B^T d)] = the 4 outputs of d (6) correlated with g (3), for any d, g."""
+    bt, g, at = (torch.tensor(m, dtype=torch.float64) for m in (INPUT_T, KERNEL, OUTPUT_T))
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(20):
+        d = torch.randn(6, generator=gen, dtype=torch.float64)
+        taps = torch.randn(3, generator=gen, dtype=torch.float64)
+        want = torch.stack([d[i : i + 3] @ taps for i in range(4)])
+        got = at @ ((g @ taps) * (bt @ d))
+        torch.testing.assert_close(got, want, rtol=0, atol=1e-12)
+
+
+def test_the_tile_bias_reaches_every_output_pixel_once() -> None:
+    """The bias sits at tile position (1, 1), whose output transform is all ones."""
+    at = torch.tensor(OUTPUT_T, dtype=torch.float64)
+    tiled = tile_bias(torch.tensor([2.0, -3.0], dtype=torch.float64)).view(6, 6, 2)
+    for k, value in enumerate((2.0, -3.0)):
+        ones = torch.full((4, 4), value, dtype=torch.float64)
+        torch.testing.assert_close(at @ tiled[..., k] @ at.T, ones)
+
+
+def test_the_transformed_kernel_is_position_major() -> None:
+    """(36 K, C, 1, 1): position (a, b) of filter k, channel c at row (6 a + b) K + k."""
+    weight = torch.randn(3, 2, 3, 3)
+    u = transformed_kernel(weight)
+    assert u.shape == (36 * 3, 2, 1, 1)
+    g = torch.tensor(KERNEL, dtype=torch.float64)
+    want = g @ weight[2, 1].double() @ g.T  # filter 2, channel 1
+    got = u.view(6, 6, 3, 2)[:, :, 2, 1]
+    torch.testing.assert_close(got, want.float(), rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("conv", "fits"),
+    [
+        ((3, 1, 1, 1, 128, 256), True),  # size, stride, padding, groups, in, out
+        ((3, 1, 1, 1, 512, 1024), True),
+        ((3, 1, 1, 1, 64, 128), False),  # narrow: bound by memory, direct wins
+        ((3, 1, 1, 1, 256, 64), False),
+        ((3, 2, 1, 1, 256, 256), False),  # stride 2
+        ((1, 1, 0, 1, 512, 256), False),  # 1 x 1
+        ((3, 1, 0, 1, 256, 256), False),  # no padding
+        ((3, 1, 1, 2, 256, 256), False),  # grouped
+    ],
+)
+def test_winograd_is_chosen_for_wide_3x3_stride_1_convolutions_only(
+    conv: tuple[int, int, int, int, int, int], fits: bool
+) -> None:
+    size, stride, padding, groups, in_channels, filters = conv
+    chosen = winograd_fits(
+        size=size,
+        stride=stride,
+        padding=padding,
+        groups=groups,
+        in_channels=in_channels,
+        filters=filters,
+    )
+    assert chosen is fits
+
+
+@needs_onednn
+@pytest.mark.parametrize(
+    "shape",  # frames, channels in, filters, height, width
+    [(1, 128, 256, 38, 38), (3, 130, 128, 19, 21), (2, 128, 160, 16, 12), (1, 256, 128, 5, 7)],
+)
+@pytest.mark.parametrize("slope", [0.1, 0.0, None], ids=["leaky", "relu", "linear"])
+def test_a_winograd_convolution_equals_the_direct_one(
+    shape: tuple[int, int, int, int, int], slope: float | None
+) -> None:
+    frames, channels, filters, height, width = shape
+    gen = torch.Generator().manual_seed(frames * height + width)
+    conv = torch.nn.Conv2d(channels, filters, 3, padding=1)
+    with torch.no_grad():
+        conv.weight.copy_(torch.randn(conv.weight.shape, generator=gen) / (3 * channels**0.5))
+        assert conv.bias is not None
+        conv.bias.copy_(torch.randn(filters, generator=gen))
+    x = torch.randn(frames, channels, height, width, generator=gen)
+    x = x.contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode():
+        want = conv(x)
+        want = want if slope is None else F.leaky_relu(want, slope)
+        got = WinogradConv(conv, slope=slope, input_shape=tuple(x.shape))(x)  # type: ignore[arg-type]
+    assert got.shape == want.shape and got.dtype == torch.float32
+    assert got.is_contiguous(memory_format=torch.channels_last)
+    scale = float(want.abs().max())
+    assert float((got - want).abs().max()) <= 1e-4 * scale  # about 1e-5 measured
+
+
+@pytest.fixture(scope="module")
+def detectors() -> dict[bool, Detector]:
+    """The detector at 416 px with Winograd (the default) and without."""
+    return {w: load_detector(DetectorConfig(input_size=416, winograd=w)) for w in (True, False)}
+
+
+@needs_onednn
+def test_the_detector_finds_the_same_persons_with_and_without_winograd(
+    detectors: dict[bool, Detector],
+) -> None:
+    photo: NDArray[np.uint8] = read_image(asset_path("bus.jpg"))
+    (wide,) = detectors[True].detect([photo])
+    (direct,) = detectors[False].detect([photo])
+    assert len(wide) == len(direct) == 3
+    np.testing.assert_allclose(wide.scores, direct.scores, atol=1e-4)
+    assert float(iou_matrix(wide.boxes_xyxy, direct.boxes_xyxy).diagonal().min()) > 0.999
+
+
+@needs_onednn
+def test_the_path_names_the_winograd_layers(detectors: dict[bool, Detector]) -> None:
+    """YOLOv3-tiny has 5 wide 3x3 convolutions (layers 8, 10, 12, 14, 21)."""
+    assert detectors[True].network.winograd_layers == (8, 10, 12, 14, 21)
+    assert "5 wide 3x3 as Winograd F(4x4, 3x3)" in detectors[True].path
+    assert detectors[False].network.winograd_layers == ()
+    assert "Winograd" not in detectors[False].path
+
+
+@needs_onednn
+def test_bf16_runs_no_winograd_layers() -> None:
+    """The transformed tiles would round in bf16: the wide layers stay direct there."""
+    half = load_detector(DetectorConfig(input_size=416, bf16="force"))
+    if not half.packed:
+        pytest.skip("oneDNN packed bf16 does not run here")
+    assert half.network.winograd_layers == ()
