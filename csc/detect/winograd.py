@@ -73,12 +73,18 @@ def winograd_fits(
 
 
 def transformed_kernel(weight: Tensor) -> Tensor:
-    """G g G^T for each (K, C) kernel of WEIGHT (K, C, 3, 3), in float64 then float32:
-    (36 K, C, 1, 1), position-major, the grouped 1 x 1 convolution's kernel."""
+    """G g G^T for each (K, C) kernel of WEIGHT (K, C, 3, 3), position-major: (36 K, C, 1,
+    1) float32, the grouped 1 x 1 convolution's kernel.
+
+    One product (G kron G) @ the kernels' 9 taps, computed straight into that layout: the
+    largest layer's transformed kernel is 75 MB (YOLOv3-tiny's 512 -> 1024), and no float64
+    or permuted copy of it is made.
+    """
     filters, channels = weight.shape[:2]
     g = torch.tensor(KERNEL, dtype=torch.float64)
-    u = torch.einsum("ai,kcij,bj->abkc", g, weight.detach().double(), g)
-    return u.reshape(POSITIONS * filters, channels, 1, 1).float()
+    both = torch.kron(g, g).float()  # (36, 9): position (a, b) from tap (i, j)
+    taps = weight.detach().float().permute(2, 3, 0, 1).reshape(9, filters * channels)
+    return (both @ taps).view(POSITIONS * filters, channels, 1, 1)
 
 
 def tile_bias(bias: Tensor) -> Tensor:
