@@ -7,6 +7,12 @@ that do and do not divide into tiles, and the detector with and without it on re
 
 from __future__ import annotations
 
+import json
+import os
+import platform
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
@@ -156,3 +162,44 @@ def test_bf16_runs_no_winograd_layers() -> None:
     if not half.packed:
         pytest.skip("oneDNN packed bf16 does not run here")
     assert half.network.winograd_layers == ()
+
+
+AVX2_RUN = """
+import json, sys, torch
+from csc.assets import asset_path
+from csc.config import DetectorConfig
+from csc.detect import load_detector
+from csc.detect.capability import packed_conv_problem
+from csc.detect.preprocess import read_image
+photo = read_image(asset_path("bus.jpg"))
+out = {"bf16_problem": packed_conv_problem(torch.bfloat16)}
+for winograd in (True, False):
+    detector = load_detector(DetectorConfig(input_size=416, winograd=winograd))
+    (found,) = detector.detect([photo])
+    out[str(winograd)] = {"path": detector.path, "scores": found.scores.tolist()}
+json.dump(out, sys.stdout)
+"""
+
+
+@needs_onednn
+@pytest.mark.skipif(
+    platform.machine().lower() not in ("x86_64", "amd64"), reason="oneDNN's x86 ISA limit"
+)
+def test_onednns_avx2_kernels_give_the_same_persons(detectors: dict[bool, Detector]) -> None:
+    """oneDNN held to AVX2 (`ONEDNN_MAX_CPU_ISA`, read when it starts: a fresh process)
+    runs the AVX2-only CPUs' kernels on any x86 CPU: Winograd and direct find this
+    process's persons, and packed bf16 is refused there as on an AVX2-only CPU."""
+    done = subprocess.run(
+        [sys.executable, "-c", AVX2_RUN],
+        env={**os.environ, "ONEDNN_MAX_CPU_ISA": "AVX2"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    got = json.loads(done.stdout)
+    assert got["bf16_problem"] is not None
+    (want,) = detectors[True].detect([read_image(asset_path("bus.jpg"))])
+    for winograd in ("True", "False"):
+        assert ("Winograd" in got[winograd]["path"]) is (winograd == "True")
+        np.testing.assert_allclose(got[winograd]["scores"], want.scores, atol=1e-4)
