@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from csc.assets import asset_path
 from csc.config import DetectorConfig
 from csc.detect import Detector, load_detector
+from csc.detect.cfg import ConvSpec
 from csc.detect.darknet import onednn_available
 from csc.detect.decode import iou_matrix
 from csc.detect.preprocess import read_image
@@ -89,15 +90,8 @@ def test_winograd_is_chosen_for_wide_3x3_stride_1_convolutions_only(
     conv: tuple[int, int, int, int, int, int], fits: bool
 ) -> None:
     size, stride, padding, groups, in_channels, filters = conv
-    chosen = winograd_fits(
-        size=size,
-        stride=stride,
-        padding=padding,
-        groups=groups,
-        in_channels=in_channels,
-        filters=filters,
-    )
-    assert chosen is fits
+    spec = ConvSpec(in_channels, filters, size, stride, padding, groups, True, "leaky")
+    assert winograd_fits(spec) is fits
 
 
 @needs_onednn

@@ -445,18 +445,7 @@ def _fast_conv(
 ) -> nn.Module:
     """The packed module of a conv: Winograd F(4x4, 3x3) where WINOGRAD and it pays
     (`winograd_fits`), else oneDNN's direct, fused convolution."""
-    if (
-        winograd
-        and spec.activation in _WINOGRAD_SLOPES
-        and winograd_fits(
-            size=spec.size,
-            stride=spec.stride,
-            padding=spec.padding,
-            groups=spec.groups,
-            in_channels=spec.in_channels,
-            filters=spec.filters,
-        )
-    ):
+    if winograd and spec.activation in _WINOGRAD_SLOPES and winograd_fits(spec):
         slope = _WINOGRAD_SLOPES[spec.activation]
         return WinogradConv(conv, slope=slope, input_shape=input_shape)
     return PackedConv(conv, spec.activation, input_shape=input_shape, dtype=dtype)

@@ -28,6 +28,8 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from csc.detect.cfg import ConvSpec
+
 OUT_PX = 4  # output block per tile: F(4 x 4, 3 x 3)
 TILE_PX = OUT_PX + 2  # input tile
 POSITIONS = TILE_PX * TILE_PX  # independent matrix products
@@ -58,17 +60,15 @@ OUTPUT_T = (
 )
 
 
-def winograd_fits(
-    *, size: int, stride: int, padding: int, groups: int, in_channels: int, filters: int
-) -> bool:
+def winograd_fits(spec: ConvSpec) -> bool:
     """Whether a convolution is one this module computes, and where it pays: 3 x 3, stride
     1, padding 1, ungrouped, both sides >= MIN_CHANNELS wide."""
     return (
-        size == 3
-        and stride == 1
-        and padding == 1
-        and groups == 1
-        and min(in_channels, filters) >= MIN_CHANNELS
+        spec.size == 3
+        and spec.stride == 1
+        and spec.padding == 1
+        and spec.groups == 1
+        and min(spec.in_channels, spec.filters) >= MIN_CHANNELS
     )
 
 
