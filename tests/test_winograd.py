@@ -197,3 +197,28 @@ def test_onednns_avx2_kernels_give_the_same_persons(detectors: dict[bool, Detect
     for winograd in ("True", "False"):
         assert ("Winograd" in got[winograd]["path"]) is (winograd == "True")
         np.testing.assert_allclose(got[winograd]["scores"], want.scores, atol=1e-4)
+
+
+@needs_onednn
+@pytest.mark.parametrize("fault", ["fails to build", "gives wrong answers"])
+def test_a_winograd_fault_falls_back_to_the_direct_packed_convolutions(
+    detectors: dict[bool, Detector], monkeypatch: pytest.MonkeyPatch, fault: str
+) -> None:
+    """Where the Winograd convs cannot be built or disagree with eager torch (forced
+    here), the network keeps oneDNN's direct packed convs, not eager torch."""
+    if fault == "fails to build":
+
+        def refuse(*_args: object, **_kwargs: object) -> None:
+            raise RuntimeError("no grouped convolution here")
+
+        monkeypatch.setattr(WinogradConv, "__init__", refuse)
+    else:
+        monkeypatch.setattr(WinogradConv, "forward", lambda _self, x: torch.zeros_like(x))
+    fallen = load_detector(DetectorConfig(input_size=416))
+    assert fallen.packed
+    assert fallen.network.winograd_layers == ()
+    assert "Winograd" not in fallen.path
+    photo = read_image(asset_path("bus.jpg"))
+    (got,) = fallen.detect([photo])
+    (want,) = detectors[False].detect([photo])
+    np.testing.assert_allclose(got.scores, want.scores, atol=1e-5)

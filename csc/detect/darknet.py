@@ -11,6 +11,7 @@ lives in `csc.detect.decode`.
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Sequence
 
@@ -264,14 +265,47 @@ class Darknet(nn.Module):
         With HEAD_CLASSES, the convs feeding the yolo layers are also packed computing only
         the channels of those classes (`forward(x, kept_classes=True)`). With WINOGRAD
         (float32 only), the wide 3 x 3 convs run as Winograd F(4x4, 3x3)
-        (`csc.detect.winograd`). A self-check on a random input must agree with the eager
-        network (float32), else nothing changes; returns whether the packed path is on.
+        (`csc.detect.winograd`); where those fail to build or to agree, the direct packed
+        convs are tried. A self-check on a random input must agree with the eager network
+        (float32), else nothing changes; returns whether the packed path is on.
         """
         problem = packed_conv_problem(dtype)
         if problem is not None:  # this CPU (or torch) cannot: eager torch, said once
             log.debug("oneDNN packed convolutions unavailable (%s); using eager torch", problem)
             self.pack_problem = problem
             return False
+        attempt = functools.partial(
+            self._pack_checked,
+            batch=batch,
+            height=height,
+            width=width,
+            dtype=dtype,
+            head_classes=head_classes,
+        )
+        if winograd and dtype == torch.float32:
+            problem = attempt(winograd=True)
+            if problem is None:
+                return True
+            log.debug("Winograd convolutions not used (%s); direct ones instead", problem)
+        problem = attempt(winograd=False)
+        if problem is not None:
+            self.pack_problem = problem
+            log.warning("oneDNN packed convolutions not used (%s); using eager torch", problem)
+            return False
+        return True
+
+    def _pack_checked(
+        self,
+        *,
+        batch: int,
+        height: int,
+        width: int,
+        dtype: torch.dtype,
+        head_classes: Sequence[int] | None,
+        winograd: bool,
+    ) -> str | None:
+        """Build the packed convs and switch to them if they agree with eager torch; None
+        where they do, else why not (one line)."""
         shapes = layer_shapes(self.cfg, height=height, width=width)
         channels = [self.cfg.net.channels, *(s.channels for s in shapes)]
         sizes = [(height, width), *((s.height, s.width) for s in shapes)]
@@ -281,7 +315,6 @@ class Darknet(nn.Module):
             if batch > 1
             else 0
         )
-        winograd = winograd and dtype == torch.float32
         try:
             packed: dict[str, nn.Module] = {}
             pruned: dict[str, PackedConv] = {}
@@ -306,18 +339,14 @@ class Darknet(nn.Module):
                 packed, pruned, head_classes, height=height, width=width, dtype=dtype, stem=stem
             )
         except (RuntimeError, TypeError) as err:
-            self.pack_problem = str(err).strip().splitlines()[0]
-            log.warning("oneDNN packed convolutions unavailable (%s); using eager torch", err)
-            return False
+            return str(err).strip().splitlines()[0]
         if not agrees:
-            self.pack_problem = "the packed network disagrees with eager torch"
-            log.warning("oneDNN packed convolutions disagree with eager torch; not used")
-            return False
+            return "the packed network disagrees with eager torch"
         self.packed, self.pruned, self.input_dtype, self.stem = packed, pruned, dtype, stem
         self.winograd_layers = tuple(
             int(k) for k, m in packed.items() if isinstance(m, WinogradConv)
         )
-        return True
+        return None
 
     @property
     def head_inputs(self) -> frozenset[int]:
