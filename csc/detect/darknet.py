@@ -231,7 +231,6 @@ class Darknet(nn.Module):
         self.referenced = frozenset().union(*self.reads.values())
         self.packed: dict[str, nn.Module] = {}  # PackedConv or WinogradConv
         self.pruned: dict[str, PackedConv] = {}  # head convs computing the kept classes only
-        self.winograd_layers: tuple[int, ...] = ()  # the convs `pack` made Winograd ones
         self.input_dtype = torch.float32
         self.stem = 0  # leading layers run frame by frame in a batch (set by `pack`)
         self.pack_problem: str | None = None  # why `pack` left eager torch on, if it did
@@ -343,10 +342,12 @@ class Darknet(nn.Module):
         if not agrees:
             return "the packed network disagrees with eager torch"
         self.packed, self.pruned, self.input_dtype, self.stem = packed, pruned, dtype, stem
-        self.winograd_layers = tuple(
-            int(k) for k, m in packed.items() if isinstance(m, WinogradConv)
-        )
         return None
+
+    @property
+    def winograd_layers(self) -> tuple[int, ...]:
+        """The convs running as Winograd F(4x4, 3x3) (none unless packed)."""
+        return tuple(int(k) for k, m in self.packed.items() if isinstance(m, WinogradConv))
 
     @property
     def head_inputs(self) -> frozenset[int]:

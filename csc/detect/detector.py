@@ -127,7 +127,7 @@ class Detector:
         else:
             kernels = "eager torch"
         stem = f", first {self.network.stem} layers frame by frame" if self.network.stem else ""
-        wide = self.network.winograd_layers if self.packed else ()
+        wide = self.network.winograd_layers
         winograd = f", {len(wide)} wide 3x3 as Winograd F(4x4, 3x3)" if wide else ""
         note = f"; {self.bf16_note}" if self.bf16_note else ""
         return f"{kernels}{winograd}{stem}, {precision}{note}"
