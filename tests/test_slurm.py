@@ -27,7 +27,7 @@ from bench.local_slurm import SHORT_PARTITION, LocalSlurm
 from csc.config import ClusterConfig, Config
 from csc.extract.report import FAILED, DriveResult
 from csc.extract.runner import DriveTask, ExtractOptions, _Channel, _collect, run_drive
-from csc.extract.slurm import JobState, parse_squeue, slurm_cluster
+from csc.extract.slurm import JobState, cancel_left, job_states, parse_squeue, slurm_cluster
 from csc.extract.threads import _slurm_budget
 from csc.synth import SynthParams, synthesize
 from csc.tables import INCOMPLETE, MANIFEST, PEDESTRIANS, validate
@@ -185,7 +185,34 @@ def test_the_slurm_path_gives_the_tables_of_a_local_extraction(
         )
         assert f"{name} in job {job}" in ran.stdout
     assert persons > 0  # the detector and the fusion ran
-    assert slurm.jobs() == []  # the jobs are cancelled when the run ends
+    assert _queued_after(slurm) == [], _squeue(slurm)  # the jobs are cancelled when the run ends
+
+
+def _queued_after(slurm: LocalSlurm, *, but: str | None = None, wait_s: float = 30.0) -> list[str]:
+    """The jobs (but BUT) SLURM still lists once none is left or WAIT_S have passed: a
+    cancelled job stays listed (COMPLETING) while its processes end."""
+    deadline = time.monotonic() + wait_s
+    while [j for j in slurm.jobs() if j != but] and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return [j for j in slurm.jobs() if j != but]
+
+
+def _squeue(slurm: LocalSlurm) -> str:
+    return slurm.run("squeue", "--states=all", "-o", "%i|%j|%T|%r", check=False).stdout
+
+
+def test_a_job_left_queued_after_the_run_is_cancelled(
+    slurm: LocalSlurm, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """cancel_left: what the cluster's close missed is scancelled; an ended job is left."""
+    monkeypatch.setenv("SLURM_CONF", str(slurm.conf))
+    done = slurm.run("sbatch", "--parsable", "-c", "1", "--mem", "100", "-o", "/dev/null",
+                     "--wrap", "sleep 300")  # fmt: skip
+    job = done.stdout.strip().split(";")[0]
+    assert cancel_left([job]) == [job]
+    assert _queued_after(slurm) == [], _squeue(slurm)
+    assert job_states([job])[job].ended
+    assert cancel_left([job]) == []
 
 
 def _slurm_job_of(pid: str) -> str | None:
@@ -310,10 +337,7 @@ def test_a_job_that_never_starts_is_one_line_after_a_bounded_wait(
     assert lines[-1].startswith("csc: error: --cluster slurm: no worker started within 8 s")
     assert f"PENDING ({reason}" in lines[-1] and "Traceback" not in ran.stderr
     assert seconds < 60
-    deadline = time.monotonic() + 15
-    while [j for j in slurm.jobs() if j != blocker] and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert [j for j in slurm.jobs() if j != blocker] == []  # its jobs are cancelled
+    assert _queued_after(slurm, but=blocker) == [], _squeue(slurm)  # its jobs are cancelled
 
 
 def test_a_job_sbatch_refuses_is_one_line_before_any_job(
@@ -327,7 +351,7 @@ def test_a_job_sbatch_refuses_is_one_line_before_any_job(
     assert last.startswith("csc: error: --cluster slurm: sbatch refuses the job (")
     assert "Requested node configuration is not available" in last  # SLURM's own words
     assert "check [cluster] partition, cores, memory" in last
-    assert slurm.jobs() == []
+    assert slurm.jobs() == [], _squeue(slurm)
 
 
 def test_a_bag_the_node_cannot_see_fails_that_drive_in_one_line(

@@ -15,6 +15,8 @@ Faults:
 * a job cancelled, pre-empted or out of time mid-drive: Dask gives its drive to another
   worker, which redoes it whole; when every job has ended, the drives left fail, naming
   the jobs and how they ended, and a rerun redoes only those.
+* the run's end, however it ends: the cluster's close cancels its jobs, then one `squeue`
+  checks, and any still queued or running is cancelled (`cancel_left`).
 """
 
 from __future__ import annotations
@@ -254,8 +256,26 @@ def slurm_cluster(
         )
         yield jobs
     finally:
-        cluster.close()  # scancel of every job it submitted
-        quiet()
+        ids = submitted(cluster)
+        try:
+            cluster.close()  # scancel of every job it submitted
+        finally:
+            cancel_left(ids)
+            quiet()
+
+
+def cancel_left(job_ids: Sequence[str]) -> list[str]:
+    """scancel those of JOB_IDS that SLURM still has queued or running (none, once the
+    cluster's close has cancelled them; COMPLETING ones are cancelled already and ending);
+    returns them. A `csc extract` that ends never leaves a job of its own holding a node."""
+    left = [
+        s.job_id for s in job_states(job_ids).values() if not s.ended and s.state != "COMPLETING"
+    ]
+    if left:
+        log.warning("slurm: cancelling job(s) %s, still queued after the run", ", ".join(left))
+        subprocess.run([_client_program("scancel"), *left], capture_output=True, timeout=30,
+                       check=False)  # fmt: skip
+    return left
 
 
 def _quiet_dask() -> Callable[[], None]:
