@@ -21,6 +21,10 @@ What it measures, and why:
   batch 1: csc against OpenCV 4 DNN on the same file, target >= 1.5 at each size.
 * Agreement. The persons (score >= 0.25) each engine finds on each photo: the same count,
   and the worst IoU of a csc box with its OpenCV counterpart.
+* Darknet itself (Debian's `darknet`, where installed: `bench.darknet`), batch 1, timed by
+  its own clock (the network pass) over the photos resized to the input size; and its
+  person count on them against csc fp32's on the same pixels. Its build runs one thread
+  and its own C gemm: it shows where the paper's engine stands, it is not a target.
 
 `--device cuda` times csc on a GPU (OpenCV stays on the CPU, as the reference).
 """
@@ -32,6 +36,7 @@ import dataclasses
 import os
 import platform
 import re
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -43,6 +48,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from bench import darknet
 from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import Detections, Detector, load_detector
@@ -219,17 +225,53 @@ def run(
         best = time_engines(engines, frames, runs)
         rows += [Row(name, batch, seconds, n_frames) for name, seconds in best.items()]
         if batch == 1:
+            fp32 = ours["csc fp32"]
             ref = engines["OpenCV 4 DNN"](photos)
             for name, det in ours.items():
                 agree[name] = [
                     f"{photo} {agreement(o, r)}"
                     for photo, o, r in zip(PHOTOS, det.detect(photos), ref, strict=True)
                 ]
+    darknet_said = time_darknet(photos, input_px) if darknet.available() else None
+    if darknet_said is not None:
+        rows.insert(1, darknet_said[0])  # after OpenCV at batch 1
     print_table(rows, targets={"csc fp32": target})
     print("\npersons at score >= 0.25, csc vs OpenCV")
     for name, lines in agree.items():
         print(f"  {name:<14} " + "; ".join(lines))
+    if darknet_said is None:
+        print(f"\nDarknet: not timed ({darknet.INSTALL})")
+    else:
+        sized = [np.asarray(cv2.resize(p, (input_px, input_px)), dtype=np.uint8) for p in photos]
+        ours_n = [len(d) for d in fp32.detect(sized)]
+        same = "the same" if ours_n == darknet_said[1] else "DIFFERENT"
+        counts = "; ".join(
+            f"{photo} {a} vs {b}"
+            for photo, a, b in zip(PHOTOS, ours_n, darknet_said[1], strict=True)
+        )
+        print(
+            f"persons on the photos resized to {input_px}², csc fp32 vs Darknet: {counts} ({same})"
+        )
     return rows
+
+
+DARKNET_FRAMES = 4  # timed frames (after one warm-up); about a second each at 608 px
+
+
+def time_darknet(photos: Sequence[U8], input_px: int) -> tuple[Row, list[int]]:
+    """Debian's Darknet at batch 1: the median of its own per-frame clock over
+    DARKNET_FRAMES photos resized to INPUT_PX (after a warm-up), and its person count on
+    each photo."""
+    with tempfile.TemporaryDirectory(prefix="csc-darknet-") as tmp:
+        folder = Path(tmp)
+        sized = darknet.write_frames(photos, input_px, folder)
+        timed = [sized[i % len(sized)] for i in range(DARKNET_FRAMES + 1)]
+        cfg = darknet.sized_cfg(asset_path("yolov3-tiny.cfg"), input_px, folder)
+        weights = asset_path("yolov3-tiny.weights")
+        said = darknet.run_darknet([*sized, *timed], cfg, weights, folder, threads=THREADS)
+    per_frame_s = float(np.median([image.predict_s for image in said[len(sized) + 1 :]]))
+    row = Row("Darknet (Debian)", 1, per_frame_s * DARKNET_FRAMES, DARKNET_FRAMES)
+    return row, [image.persons for image in said[: len(sized)]]
 
 
 def print_table(
@@ -240,7 +282,7 @@ def print_table(
     targets: dict[str, float] | None = None,
 ) -> None:
     """Each engine against OpenCV at the same batch (or input size): ratio and verdict."""
-    print(f"\n  {'engine':<18} {'batch':>5} {'ms/frame':>9} {'frames/s':>9} {'csc/OpenCV':>11}")
+    print(f"\n  {'engine':<18} {'batch':>5} {'ms/frame':>9} {'frames/s':>9} {'x OpenCV':>11}")
     reference = {by(r): r for r in rows if r.name.startswith("OpenCV")}
     for row in rows:
         ref = reference[by(row)]

@@ -11,10 +11,6 @@ every frame. Skips where the `darknet` binary is not installed (`.ci/run` instal
 
 from __future__ import annotations
 
-import os
-import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import cv2
@@ -22,20 +18,16 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from bench.darknet import INSTALL, available, run_darknet, sized_cfg, write_frames
 from csc.assets import asset_path, is_fetched
 from csc.config import DetectorConfig
 from csc.detect import load_detector
 
-DARKNET = shutil.which("darknet")
-COCO_DATA = Path("/usr/share/darknet/cfg/coco.data")
 SIZE_PX = 608
 N_FRAMES, EVERY = 24, 33  # spread over the video's 795 frames
 
 pytestmark = [
-    pytest.mark.skipif(
-        DARKNET is None or not COCO_DATA.is_file(),
-        reason="Debian's darknet is not installed: apt-get install darknet",
-    ),
+    pytest.mark.skipif(not available(), reason=INSTALL),
     pytest.mark.skipif(not is_fetched("vtest.avi"), reason="vtest.avi not fetched"),
 ]
 
@@ -55,47 +47,13 @@ def vtest_frames(n: int, every: int, size_px: int) -> list[NDArray[np.uint8]]:
     return frames
 
 
-def darknet_person_counts(paths: list[Path], cfg: Path, weights: Path, cwd: Path) -> list[int]:
-    """Darknet's person count on each image, one process for all of them."""
-    assert DARKNET is not None
-    command = [DARKNET, "detector", "test", str(COCO_DATA), str(cfg), str(weights)]
-    command += ["-thresh", "0.25", "-out", str(cwd / "predictions")]
-    done = subprocess.run(
-        command,
-        input="".join(f"{p}\n" for p in paths),
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env={**os.environ, "QT_QPA_PLATFORM": "offscreen"},
-        timeout=600,
-        check=False,
-    )
-    counts: dict[str, int] = {}
-    current = None
-    for line in done.stdout.splitlines():
-        if match := re.search(r"(\S+): Predicted in", line):
-            current = match.group(1)
-            counts[current] = 0
-        elif current is not None and line.startswith("person:"):
-            counts[current] += 1
-    missing = [p for p in paths if str(p) not in counts]
-    assert not missing, (missing[:3], done.stdout[-2000:], done.stderr[-2000:])
-    return [counts[str(p)] for p in paths]
-
-
 def test_person_counts_equal_darknets_on_real_footage(tmp_path: Path) -> None:
     frames = vtest_frames(N_FRAMES, EVERY, SIZE_PX)
     assert len(frames) == N_FRAMES
-    paths = []
-    for k, frame in enumerate(frames):
-        paths.append(tmp_path / f"frame{k:02d}.png")  # lossless: the same pixels
-        cv2.imwrite(str(paths[-1]), frame)
-    cfg_text = asset_path("yolov3-tiny.cfg").read_text(encoding="utf-8")
-    for key in ("width", "height"):
-        cfg_text = re.sub(rf"^{key}\s*=\s*\d+", f"{key}={SIZE_PX}", cfg_text, flags=re.M)
-    cfg = tmp_path / "yolov3-tiny-608.cfg"
-    cfg.write_text(cfg_text, encoding="utf-8")
-    theirs = darknet_person_counts(paths, cfg, asset_path("yolov3-tiny.weights"), tmp_path)
+    paths = write_frames(frames, SIZE_PX, tmp_path)  # lossless: the same pixels
+    cfg = sized_cfg(asset_path("yolov3-tiny.cfg"), SIZE_PX, tmp_path)
+    said = run_darknet(paths, cfg, asset_path("yolov3-tiny.weights"), tmp_path)
+    theirs = [image.persons for image in said]
     ours = [len(d) for d in load_detector(DetectorConfig(input_size=SIZE_PX)).detect(frames)]
     assert sum(theirs) > 5 * N_FRAMES  # a crowd: the comparison means something
     assert ours == theirs
