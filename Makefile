@@ -19,7 +19,9 @@ $(STAMP): pyproject.toml constraints.txt $(wildcard csc/assets/*.py)
 	$(BIN)/python -m csc.assets
 	touch $(STAMP)
 
+# The CPU, its flags and the detector's path first: the machine the tests ran on, in the log.
 test: setup
+	@$(BIN)/csc detect --info || echo "csc detect --info failed; the tests say why"
 	$(BIN)/python -m pytest -q
 
 lint: setup
