@@ -52,12 +52,16 @@ def sized_cfg(cfg: Path, size_px: int, folder: Path) -> Path:
     return path
 
 
-def write_frames(frames: Sequence[NDArray[np.uint8]], size_px: int, folder: Path) -> list[Path]:
-    """FRAMES (BGR) resized to SIZE_PX square, as lossless PNGs in FOLDER."""
-    paths = []
-    for k, frame in enumerate(frames):
-        paths.append(folder / f"frame{k:03d}.png")
-        cv2.imwrite(str(paths[-1]), cv2.resize(frame, (size_px, size_px)))
+def square_frames(frames: Sequence[NDArray[np.uint8]], size_px: int) -> list[NDArray[np.uint8]]:
+    """FRAMES (BGR) resized to SIZE_PX square: what both engines are given."""
+    return [np.asarray(cv2.resize(f, (size_px, size_px)), dtype=np.uint8) for f in frames]
+
+
+def write_frames(frames: Sequence[NDArray[np.uint8]], folder: Path) -> list[Path]:
+    """FRAMES (BGR, already at the network's size) as lossless PNGs in FOLDER."""
+    paths = [folder / f"frame{k:03d}.png" for k in range(len(frames))]
+    for path, frame in zip(paths, frames, strict=True):
+        cv2.imwrite(str(path), frame)
     return paths
 
 

@@ -232,7 +232,8 @@ def run(
                     f"{photo} {agreement(o, r)}"
                     for photo, o, r in zip(PHOTOS, det.detect(photos), ref, strict=True)
                 ]
-    darknet_said = time_darknet(photos, input_px) if darknet.available() else None
+    sized = darknet.square_frames(photos, input_px) if darknet.available() else []
+    darknet_said = time_darknet(sized, input_px) if sized else None
     if darknet_said is not None:
         rows.insert(1, darknet_said[0])  # after OpenCV at batch 1
     print_table(rows, targets={"csc fp32": target})
@@ -242,7 +243,6 @@ def run(
     if darknet_said is None:
         print(f"\nDarknet: not timed ({darknet.INSTALL})")
     else:
-        sized = [np.asarray(cv2.resize(p, (input_px, input_px)), dtype=np.uint8) for p in photos]
         ours_n = [len(d) for d in fp32.detect(sized)]
         same = "the same" if ours_n == darknet_said[1] else "DIFFERENT"
         counts = "; ".join(
@@ -258,17 +258,17 @@ def run(
 DARKNET_FRAMES = 4  # timed frames (after one warm-up); about a second each at 608 px
 
 
-def time_darknet(photos: Sequence[U8], input_px: int) -> tuple[Row, list[int]]:
-    """Debian's Darknet at batch 1: the median of its own per-frame clock over
-    DARKNET_FRAMES photos resized to INPUT_PX (after a warm-up), and its person count on
-    each photo."""
+def time_darknet(sized: Sequence[U8], input_px: int) -> tuple[Row, list[int]]:
+    """Debian's Darknet at batch 1 on the photos SIZED to INPUT_PX square: the median of
+    its own per-frame clock over DARKNET_FRAMES of them (after a warm-up), and its person
+    count on each."""
     with tempfile.TemporaryDirectory(prefix="csc-darknet-") as tmp:
         folder = Path(tmp)
-        sized = darknet.write_frames(photos, input_px, folder)
-        timed = [sized[i % len(sized)] for i in range(DARKNET_FRAMES + 1)]
+        paths = darknet.write_frames(sized, folder)
+        timed = [paths[i % len(paths)] for i in range(DARKNET_FRAMES + 1)]
         cfg = darknet.sized_cfg(asset_path("yolov3-tiny.cfg"), input_px, folder)
         weights = asset_path("yolov3-tiny.weights")
-        said = darknet.run_darknet([*sized, *timed], cfg, weights, folder, threads=THREADS)
+        said = darknet.run_darknet([*paths, *timed], cfg, weights, folder, threads=THREADS)
     per_frame_s = float(np.median([image.predict_s for image in said[len(sized) + 1 :]]))
     row = Row("Darknet (Debian)", 1, per_frame_s * DARKNET_FRAMES, DARKNET_FRAMES)
     return row, [image.persons for image in said[: len(sized)]]

@@ -50,7 +50,7 @@ def vtest_frames(n: int, every: int, size_px: int) -> list[NDArray[np.uint8]]:
 def test_person_counts_equal_darknets_on_real_footage(tmp_path: Path) -> None:
     frames = vtest_frames(N_FRAMES, EVERY, SIZE_PX)
     assert len(frames) == N_FRAMES
-    paths = write_frames(frames, SIZE_PX, tmp_path)  # lossless: the same pixels
+    paths = write_frames(frames, tmp_path)  # lossless: the same pixels
     cfg = sized_cfg(asset_path("yolov3-tiny.cfg"), SIZE_PX, tmp_path)
     said = run_darknet(paths, cfg, asset_path("yolov3-tiny.weights"), tmp_path)
     theirs = [image.persons for image in said]
