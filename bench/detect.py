@@ -237,6 +237,7 @@ def run(
     if darknet_said is not None:
         rows.insert(1, darknet_said[0])  # after OpenCV at batch 1
     print_table(rows, targets={"csc fp32": target})
+    print(f"\ncsc fp32 at batch 1: {fp32.path}")
     print("\npersons at score >= 0.25, csc vs OpenCV")
     for name, lines in agree.items():
         print(f"  {name:<14} " + "; ".join(lines))

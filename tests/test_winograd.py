@@ -25,12 +25,14 @@ from csc.detect import Detector, load_detector
 from csc.detect.cfg import ConvSpec
 from csc.detect.darknet import onednn_available
 from csc.detect.decode import iou_matrix
+from csc.detect.native import TileKernels
 from csc.detect.preprocess import read_image
 from csc.detect.winograd import (
     INPUT_T,
     KERNEL,
     OUTPUT_T,
     WinogradConv,
+    native_tiles,
     tile_bias,
     transformed_kernel,
     winograd_fits,
@@ -39,6 +41,15 @@ from csc.detect.winograd import (
 needs_onednn = pytest.mark.skipif(
     not onednn_available(), reason="oneDNN's packed convolutions do not run here"
 )
+NATIVE = native_tiles()  # the C tile transforms, or why there are none here
+TRANSFORMS = [
+    pytest.param(None, id="torch-transforms"),
+    pytest.param(
+        NATIVE if isinstance(NATIVE, TileKernels) else None,
+        id="c-transforms",
+        marks=pytest.mark.skipif(isinstance(NATIVE, str), reason=f"no C transforms: {NATIVE}"),
+    ),
+]
 
 
 def test_the_matrices_compute_a_correlation_of_4_outputs_with_3_taps() -> None:
@@ -74,34 +85,44 @@ def test_the_transformed_kernel_is_position_major() -> None:
 
 
 @pytest.mark.parametrize(
-    ("conv", "fits"),
+    ("conv", "fits", "fits_native"),
     [
-        ((3, 1, 1, 1, 128, 256), True),  # size, stride, padding, groups, in, out
-        ((3, 1, 1, 1, 512, 1024), True),
-        ((3, 1, 1, 1, 64, 128), False),  # narrow: bound by memory, direct wins
-        ((3, 1, 1, 1, 256, 64), False),
-        ((3, 2, 1, 1, 256, 256), False),  # stride 2
-        ((1, 1, 0, 1, 512, 256), False),  # 1 x 1
-        ((3, 1, 0, 1, 256, 256), False),  # no padding
-        ((3, 1, 1, 2, 256, 256), False),  # grouped
+        ((3, 1, 1, 1, 128, 256), True, True),  # size, stride, padding, groups, in, out
+        ((3, 1, 1, 1, 512, 1024), True, True),
+        ((3, 1, 1, 1, 64, 128), False, True),  # narrow: torch's transforms cost too much
+        ((3, 1, 1, 1, 256, 64), False, True),
+        ((3, 1, 1, 1, 32, 64), False, False),  # narrower: bound by memory, direct wins
+        ((3, 1, 1, 1, 256, 32), False, False),
+        ((3, 2, 1, 1, 256, 256), False, False),  # stride 2
+        ((1, 1, 0, 1, 512, 256), False, False),  # 1 x 1
+        ((3, 1, 0, 1, 256, 256), False, False),  # no padding
+        ((3, 1, 1, 2, 256, 256), False, False),  # grouped
     ],
 )
 def test_winograd_is_chosen_for_wide_3x3_stride_1_convolutions_only(
-    conv: tuple[int, int, int, int, int, int], fits: bool
+    conv: tuple[int, int, int, int, int, int], fits: bool, fits_native: bool
 ) -> None:
     size, stride, padding, groups, in_channels, filters = conv
     spec = ConvSpec(in_channels, filters, size, stride, padding, groups, True, "leaky")
     assert winograd_fits(spec) is fits
+    assert winograd_fits(spec, native=True) is fits_native
 
 
 @needs_onednn
 @pytest.mark.parametrize(
     "shape",  # frames, channels in, filters, height, width
-    [(1, 128, 256, 38, 38), (3, 130, 128, 19, 21), (2, 128, 160, 16, 12), (1, 256, 128, 5, 7)],
+    [
+        (1, 128, 256, 38, 38),
+        (3, 130, 128, 19, 21),
+        (2, 128, 160, 16, 12),
+        (1, 256, 128, 5, 7),
+        (1, 64, 65, 3, 2),  # smaller than one tile; channels not a multiple of the C block
+    ],
 )
 @pytest.mark.parametrize("slope", [0.1, 0.0, None], ids=["leaky", "relu", "linear"])
+@pytest.mark.parametrize("kernels", TRANSFORMS)
 def test_a_winograd_convolution_equals_the_direct_one(
-    shape: tuple[int, int, int, int, int], slope: float | None
+    shape: tuple[int, int, int, int, int], slope: float | None, kernels: TileKernels | None
 ) -> None:
     frames, channels, filters, height, width = shape
     gen = torch.Generator().manual_seed(frames * height + width)
@@ -115,7 +136,8 @@ def test_a_winograd_convolution_equals_the_direct_one(
     with torch.inference_mode():
         want = conv(x)
         want = want if slope is None else F.leaky_relu(want, slope)
-        got = WinogradConv(conv, slope=slope, input_shape=tuple(x.shape))(x)  # type: ignore[arg-type]
+        shape4 = (frames, channels, height, width)
+        got = WinogradConv(conv, slope=slope, input_shape=shape4, kernels=kernels)(x)
     assert got.shape == want.shape and got.dtype == torch.float32
     assert got.is_contiguous(memory_format=torch.channels_last)
     scale = float(want.abs().max())
@@ -142,9 +164,14 @@ def test_the_detector_finds_the_same_persons_with_and_without_winograd(
 
 @needs_onednn
 def test_the_path_names_the_winograd_layers(detectors: dict[bool, Detector]) -> None:
-    """YOLOv3-tiny has 5 wide 3x3 convolutions (layers 8, 10, 12, 14, 21)."""
-    assert detectors[True].network.winograd_layers == (8, 10, 12, 14, 21)
-    assert "5 wide 3x3 as Winograd F(4x4, 3x3)" in detectors[True].path
+    """YOLOv3-tiny has 5 wide 3x3 convolutions (layers 8, 10, 12, 14, 21) and, with the C
+    tile transforms, a sixth (layer 6, 64 -> 128)."""
+    if isinstance(NATIVE, TileKernels):
+        assert detectors[True].network.winograd_layers == (6, 8, 10, 12, 14, 21)
+        assert "6 wide 3x3 as Winograd F(4x4, 3x3) (tile transforms in C: " in detectors[True].path
+    else:
+        assert detectors[True].network.winograd_layers == (8, 10, 12, 14, 21)
+        assert f"(tile transforms in torch: {NATIVE})" in detectors[True].path
     assert detectors[False].network.winograd_layers == ()
     assert "Winograd" not in detectors[False].path
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import functools
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -32,8 +32,9 @@ from csc.detect.cfg import (
     layer_shapes,
     maxpool_out,
 )
+from csc.detect.native import TileKernels
 from csc.detect.weights import ConvWeights, DarknetWeights
-from csc.detect.winograd import WinogradConv, winograd_fits
+from csc.detect.winograd import WinogradConv, native_tiles, winograd_fits
 
 log = logging.getLogger(__name__)
 
@@ -234,6 +235,8 @@ class Darknet(nn.Module):
         self.input_dtype = torch.float32
         self.stem = 0  # leading layers run frame by frame in a batch (set by `pack`)
         self.pack_problem: str | None = None  # why `pack` left eager torch on, if it did
+        self.tile_kernels: TileKernels | None = None  # Winograd's C transforms, if used
+        self.tiles_problem: str | None = None  # why Winograd's transforms are torch's
 
     def set_memory_format(self, memory_format: torch.memory_format) -> None:
         """Lay the kernels out as the inputs will be (channels_last: NHWC)."""
@@ -258,14 +261,16 @@ class Darknet(nn.Module):
         dtype: torch.dtype,
         head_classes: Sequence[int] | None = None,
         winograd: bool = False,
+        native: bool = True,
     ) -> bool:
         """Switch the convs to oneDNN's packed, fused ones (CPU, channels_last input).
 
         With HEAD_CLASSES, the convs feeding the yolo layers are also packed computing only
         the channels of those classes (`forward(x, kept_classes=True)`). With WINOGRAD
         (float32 only), the wide 3 x 3 convs run as Winograd F(4x4, 3x3)
-        (`csc.detect.winograd`); where those fail to build or to agree, the direct packed
-        convs are tried. A self-check on a random input must agree with the eager network
+        (`csc.detect.winograd`), with the C tile transforms where NATIVE and they build
+        here; where those fail to build or to agree, torch's transforms, then the direct
+        packed convs are tried. A self-check on a random input must agree with the eager network
         (float32), else nothing changes; returns whether the packed path is on.
         """
         problem = packed_conv_problem(dtype)
@@ -281,17 +286,30 @@ class Darknet(nn.Module):
             dtype=dtype,
             head_classes=head_classes,
         )
-        if winograd and dtype == torch.float32:
-            problem = attempt(winograd=True)
-            if problem is None:
-                return True
-            log.debug("Winograd convolutions not used (%s); direct ones instead", problem)
-        problem = attempt(winograd=False)
+        if winograd and dtype == torch.float32 and self._pack_winograd(attempt, native=native):
+            return True
+        problem = attempt(winograd=False, kernels=None)
         if problem is not None:
             self.pack_problem = problem
             log.warning("oneDNN packed convolutions not used (%s); using eager torch", problem)
             return False
         return True
+
+    def _pack_winograd(self, attempt: Callable[..., str | None], *, native: bool) -> bool:
+        """Pack with Winograd convs by ATTEMPT: the C tile transforms first where NATIVE
+        and available, else (or where they disagree) torch's; whether either worked."""
+        kernels = native_tiles() if native else "not asked for"
+        self.tile_kernels = None
+        self.tiles_problem = kernels if isinstance(kernels, str) else None
+        if not isinstance(kernels, str):
+            if (problem := attempt(winograd=True, kernels=kernels)) is None:
+                self.tile_kernels = kernels
+                return True
+            self.tiles_problem = problem
+        if (problem := attempt(winograd=True, kernels=None)) is None:
+            return True
+        log.debug("Winograd convolutions not used (%s); direct ones instead", problem)
+        return False
 
     def _pack_checked(
         self,
@@ -302,6 +320,7 @@ class Darknet(nn.Module):
         dtype: torch.dtype,
         head_classes: Sequence[int] | None,
         winograd: bool,
+        kernels: TileKernels | None,
     ) -> str | None:
         """Build the packed convs and switch to them if they agree with eager torch; None
         where they do, else why not (one line)."""
@@ -324,7 +343,12 @@ class Darknet(nn.Module):
                         frames = 1 if index < stem else batch
                         shape = (frames, channels[index], *sizes[index])
                         packed[str(index)] = _fast_conv(
-                            spec, conv, input_shape=shape, dtype=dtype, winograd=winograd
+                            spec,
+                            conv,
+                            input_shape=shape,
+                            dtype=dtype,
+                            winograd=winograd,
+                            kernels=kernels,
                         )
                         if head_classes is not None and index + 1 in self.head_inputs:
                             pruned[str(index)] = PackedConv(
@@ -472,12 +496,15 @@ def _fast_conv(
     input_shape: tuple[int, int, int, int],
     dtype: torch.dtype,
     winograd: bool,
+    kernels: TileKernels | None,
 ) -> nn.Module:
     """The packed module of a conv: Winograd F(4x4, 3x3) where WINOGRAD and it pays
-    (`winograd_fits`), else oneDNN's direct, fused convolution."""
-    if winograd and spec.activation in _WINOGRAD_SLOPES and winograd_fits(spec):
+    (`winograd_fits`; its tile transforms by KERNELS, else torch), else oneDNN's direct,
+    fused convolution."""
+    native = kernels is not None
+    if winograd and spec.activation in _WINOGRAD_SLOPES and winograd_fits(spec, native=native):
         slope = _WINOGRAD_SLOPES[spec.activation]
-        return WinogradConv(conv, slope=slope, input_shape=input_shape)
+        return WinogradConv(conv, slope=slope, input_shape=input_shape, kernels=kernels)
     return PackedConv(conv, spec.activation, input_shape=input_shape, dtype=dtype)
 
 

@@ -128,9 +128,18 @@ class Detector:
             kernels = "eager torch"
         stem = f", first {self.network.stem} layers frame by frame" if self.network.stem else ""
         wide = self.network.winograd_layers
-        winograd = f", {len(wide)} wide 3x3 as Winograd F(4x4, 3x3)" if wide else ""
+        winograd = (
+            f", {len(wide)} wide 3x3 as Winograd F(4x4, 3x3) ({self._tiles()})" if wide else ""
+        )
         note = f"; {self.bf16_note}" if self.bf16_note else ""
         return f"{kernels}{winograd}{stem}, {precision}{note}"
+
+    def _tiles(self) -> str:
+        """Where the Winograd tile transforms run: in C (which compiler), else torch (why)."""
+        kernels = self.network.tile_kernels
+        if kernels is not None:
+            return f"tile transforms in C: {kernels.compiler}"
+        return f"tile transforms in torch: {self.network.tiles_problem}"
 
     def detect(self, frames: Sequence[NDArray[np.uint8]]) -> list[Detections]:
         """Persons (or the configured classes) in each BGR frame, in batches."""

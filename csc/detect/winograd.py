@@ -11,29 +11,41 @@ for a kernel g (3 x 3), an input tile d (6 x 6) and the matrices below (the poin
 +-2, infinity). Summed over the input channels, the elementwise product becomes 36
 independent matrix products, (tiles x C) @ (C x K), one per tile position: csc runs them
 as one grouped 1 x 1 oneDNN convolution (36 groups), whose packed kernels reach the CPU's
-fp32 peak. The tile transforms are small matrix products over the 6-long axes.
+fp32 peak. The tile transforms are a few adds per value: in C where csc could build its
+kernels on this machine (`csc.detect.native`: one pass each), else as torch's batched 6 x 6
+matrix products.
 
 Where it pays: oneDNN's direct convolutions already run at the CPU's fp32 peak, so only
 fewer products make a layer faster, and they do where the products dominate, in the wide
-layers (3 x 3 with >= 128 channels in and out; YOLOv3-tiny's 512 -> 1024 layer at 19 x 19
-at 608 px: 1.70 G multiply-adds direct, 0.47 G as Winograd). Narrow layers on large images
-are bound by memory, where the transforms' extra passes cost more than they save. In
-float32 it agrees with the direct convolution to about 1e-5 of the output's range; bfloat16
-would round the transformed tiles, so csc uses it in float32 only.
+layers (3 x 3 with >= 128 channels in and out, >= 64 with the C transforms; YOLOv3-tiny's
+512 -> 1024 layer at 19 x 19 at 608 px: 1.70 G multiply-adds direct, 0.47 G as Winograd).
+Narrow layers on large images are bound by memory, where the transforms' extra passes cost
+more than they save. In float32 it agrees with the direct convolution to about 1e-5 of the
+output's range; bfloat16 would round the transformed tiles, so csc uses it in float32 only.
 """
 
 from __future__ import annotations
+
+import functools
+import logging
 
 import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from csc.detect.cfg import ConvSpec
+from csc.detect.native import TileKernels, tile_kernels
+
+log = logging.getLogger(__name__)
 
 OUT_PX = 4  # output block per tile: F(4 x 4, 3 x 3)
 TILE_PX = OUT_PX + 2  # input tile
 POSITIONS = TILE_PX * TILE_PX  # independent matrix products
-MIN_CHANNELS = 128  # narrower layers are bound by memory, where direct convolution wins
+# Narrower layers are bound by memory, where the direct convolution wins: below 128
+# channels with torch's transforms, below 64 with the C ones (at 608 px on AVX-512, the
+# 64 -> 128 layer at 76 x 76 is then 1.1x faster than direct, the 32 -> 64 one slower).
+MIN_CHANNELS = 128
+MIN_CHANNELS_NATIVE = 64
 
 # B^T (input), G (kernel), A^T (output), Lavin & Gray's F(4, 3) with points 0, +-1, +-2.
 INPUT_T = (
@@ -60,15 +72,16 @@ OUTPUT_T = (
 )
 
 
-def winograd_fits(spec: ConvSpec) -> bool:
+def winograd_fits(spec: ConvSpec, *, native: bool = False) -> bool:
     """Whether a convolution is one this module computes, and where it pays: 3 x 3, stride
-    1, padding 1, ungrouped, both sides >= MIN_CHANNELS wide."""
+    1, padding 1, ungrouped, both sides >= MIN_CHANNELS wide (MIN_CHANNELS_NATIVE with the
+    C transforms, NATIVE)."""
     return (
         spec.size == 3
         and spec.stride == 1
         and spec.padding == 1
         and spec.groups == 1
-        and min(spec.in_channels, spec.filters) >= MIN_CHANNELS
+        and min(spec.in_channels, spec.filters) >= (MIN_CHANNELS_NATIVE if native else MIN_CHANNELS)
     )
 
 
@@ -101,7 +114,8 @@ class WinogradConv(nn.Module):
     linear) on channels_last float32 input of INPUT_SHAPE (N, C, H, W), as F(4 x 4, 3 x 3).
 
     A batch runs frame by frame into one output: one frame's tiles stay in the caches,
-    where a batch's would not (at 608 px, batch 4 was 1.2x slower per frame).
+    where a batch's would not (at 608 px, batch 4 was 1.2x slower per frame). KERNELS: the
+    C tile transforms (`native_tiles`), else torch's.
     """
 
     def __init__(
@@ -110,8 +124,10 @@ class WinogradConv(nn.Module):
         *,
         slope: float | None,
         input_shape: tuple[int, int, int, int],
+        kernels: TileKernels | None = None,
     ) -> None:
         super().__init__()
+        self.kernels = kernels
         assert conv.bias is not None
         _, channels, height, width = input_shape
         self.filters, self.channels = conv.out_channels, channels
@@ -130,17 +146,33 @@ class WinogradConv(nn.Module):
         """The convolution of X (N, C, H, W, channels_last), channels_last (N, K, H, W)."""
         out = torch.empty(x.shape[0], self.height, self.width, self.filters)  # NHWC
         for frame in range(x.shape[0]):
-            products = torch.ops.mkldnn._convolution_pointwise(
-                self._input_tiles(x[frame : frame + 1]),
-                self.packed,
-                self.bias,
-                *self.args,
-                "none",
-                [],
-                "",
-            )
-            self._output_blocks(products, out[frame])
+            if self.kernels is None:
+                tiles = self._input_tiles(x[frame : frame + 1])
+            else:
+                tiles = self._native_input_tiles(x[frame])
+            products = self._products(tiles)
+            if self.kernels is None:
+                self._output_blocks(products, out[frame])
+            else:
+                blocks = products[0].permute(1, 2, 0)  # no copy: the products are NHWC
+                self.kernels.output_blocks(blocks.contiguous(), out[frame], self.slope)
         return out.permute(0, 3, 1, 2)
+
+    def _products(self, tiles: Tensor) -> Tensor:
+        """The 36 matrix products of transformed TILES (1, 36 C, tiles_h, tiles_w) with the
+        transformed kernel, plus the bias: (1, 36 K, tiles_h, tiles_w), channels_last."""
+        products: Tensor = torch.ops.mkldnn._convolution_pointwise(
+            tiles, self.packed, self.bias, *self.args, "none", [], ""
+        )
+        return products
+
+    def _native_input_tiles(self, frame: Tensor) -> Tensor:
+        """`_input_tiles` of FRAME (C, H, W) by the C kernel."""
+        assert self.kernels is not None
+        tiles = torch.empty(self.tiles_h, self.tiles_w, POSITIONS * self.channels)
+        image = frame.permute(1, 2, 0).contiguous()  # no copy on channels_last
+        self.kernels.input_tiles(image, tiles, (self.tiles_h, self.tiles_w))
+        return tiles.unsqueeze(0).permute(0, 3, 1, 2)
 
     def _input_tiles(self, x: Tensor) -> Tensor:
         """B^T d B of every 6 x 6 tile (stride 4) of one frame X (1, C, H, W) zero-padded:
@@ -171,3 +203,37 @@ class WinogradConv(nn.Module):
             out.copy_(cropped)
         else:
             torch._C._nn.leaky_relu(cropped, self.slope, out=out)
+
+
+def _probe(kernels: TileKernels) -> str | None:
+    """None where KERNELS' transforms equal torch's on a small layer (odd sizes, channels
+    not a multiple of the C block, each activation), else how they differ."""
+    gen = torch.Generator().manual_seed(0)
+    with torch.inference_mode():
+        for slope in (0.1, 0.0, None):
+            conv = nn.Conv2d(70, 66, 3, padding=1)
+            nn.init.normal_(conv.weight, generator=gen)
+            assert conv.bias is not None
+            nn.init.normal_(conv.bias, generator=gen)
+            x = torch.randn(2, 70, 9, 11, generator=gen)
+            x = x.contiguous(memory_format=torch.channels_last)
+            ours = WinogradConv(conv, slope=slope, input_shape=(2, 70, 9, 11), kernels=kernels)
+            want = WinogradConv(conv, slope=slope, input_shape=(2, 70, 9, 11))(x)
+            got = ours(x)
+            err = float((got - want).abs().max())
+            if not err <= 1e-4 * (1 + float(want.abs().max())):
+                return f"{kernels.path.name} differs from torch's transforms by {err:.3g}"
+    return None
+
+
+@functools.cache
+def native_tiles() -> TileKernels | str:
+    """The C tile transforms where they build, load and agree with torch's here (checked
+    once per process), else why not (one line, also logged at debug level)."""
+    kernels = tile_kernels()
+    problem = kernels if isinstance(kernels, str) else _probe(kernels)
+    if problem is not None:
+        log.debug("Winograd tile transforms in torch: %s", problem)
+        return problem
+    assert not isinstance(kernels, str)
+    return kernels

@@ -1,0 +1,182 @@
+"""The detector's C kernels: built once per machine with its C compiler, loaded with ctypes.
+
+The Winograd tile transforms (`winograd_tiles.c`) are a few adds per value, so torch's
+batched 6 x 6 products and strided copies spend their time on memory: four passes where
+one does. The C source ships with csc and is compiled on first use with `$CC` (else
+`cc`) as `-O3 -march=native -fopenmp`, into the cache (`$CSC_HOME/native`), under a name
+that hashes the source, the flags, the compiler's version and this CPU's flags: a shared
+cache on a cluster keeps one build per kind of node. The build is written under a
+temporary name and renamed, so processes building at once do not see half a library.
+
+OpenMP: the library's parallel loops run in the process's OpenMP runtime, the one torch
+loaded (the loader shares `libgomp.so.1`), with torch's thread count. Where the library
+would bring a second runtime, it is not used: two thread pools would fight over the cores.
+
+Where there is no compiler, the build fails or the result is wrong (`csc.detect.winograd`
+checks it against the torch path), the detector runs the torch path, which gives the same
+detections; `csc detect --info` says which and why.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from torch import Tensor
+
+from csc.assets.catalogue import home
+from csc.detect.capability import cpu_info
+
+SOURCE = Path(__file__).with_name("winograd_tiles.c")
+FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
+BUILD_TIMEOUT_S = 120
+
+_P, _I, _F = ctypes.c_void_p, ctypes.c_int, ctypes.c_float
+
+
+class NativeError(Exception):
+    """Why the C kernels are not available here (one line)."""
+
+
+@dataclass(frozen=True)
+class TileKernels:
+    """The loaded tile transforms (`winograd_tiles.c`) and where they came from."""
+
+    library: ctypes.CDLL
+    path: Path
+    compiler: str  # the first line of its --version
+
+    def input_tiles(self, image: Tensor, tiles: Tensor, tiles_hw: tuple[int, int]) -> None:
+        """B^T d B of every tile of IMAGE (H, W, C) into TILES (tiles_h, tiles_w, 36 C);
+        both contiguous float32."""
+        height, width, channels = image.shape
+        self.library.csc_winograd_input_tiles(
+            image.data_ptr(), tiles.data_ptr(), height, width, channels, *tiles_hw, _threads()
+        )
+
+    def output_blocks(self, products: Tensor, image: Tensor, slope: float | None) -> None:
+        """A^T m A of PRODUCTS (tiles_h, tiles_w, 36 K) into IMAGE (H, W, K), activated by
+        a leaky ReLU of SLOPE (None: linear); both contiguous float32."""
+        height, width, filters = image.shape
+        tiles_h, tiles_w = products.shape[:2]
+        self.library.csc_winograd_output_blocks(
+            products.data_ptr(),
+            image.data_ptr(),
+            height,
+            width,
+            filters,
+            tiles_h,
+            tiles_w,
+            0.0 if slope is None else slope,
+            int(slope is not None),
+            _threads(),
+        )
+
+
+def _threads() -> int:
+    import torch  # noqa: PLC0415  (torch is loaded already: the tensors are its)
+
+    return torch.get_num_threads()
+
+
+def compiler() -> tuple[str, str]:
+    """The C compiler's path and the first line of its --version; NativeError if none."""
+    name = os.environ.get("CC") or "cc"
+    path = shutil.which(name)
+    if path is None:
+        raise NativeError(f"no C compiler ({name!r} not found; set CC)")
+    try:
+        said = subprocess.run(
+            [path, "--version"], capture_output=True, text=True, timeout=30, check=True
+        )
+    except (OSError, subprocess.SubprocessError) as err:
+        raise NativeError(f"{path} --version failed ({err})") from None
+    lines = said.stdout.strip().splitlines()
+    return path, lines[0] if lines else path
+
+
+def library_path(folder: Path, version: str) -> Path:
+    """Where the build of SOURCE by the compiler of VERSION for this CPU lives in FOLDER."""
+    key = hashlib.sha256()
+    for part in (SOURCE.read_bytes(), " ".join(FLAGS).encode(), version.encode()):
+        key.update(part)
+        key.update(b"\0")
+    key.update(" ".join(sorted(cpu_info().flags)).encode() + platform.machine().encode())
+    return folder / f"{SOURCE.stem}-{key.hexdigest()[:16]}.so"
+
+
+def build(folder: Path) -> tuple[Path, str]:
+    """The library built from SOURCE in FOLDER (built now unless there already) and the
+    compiler's version line; NativeError saying why not."""
+    cc, version = compiler()
+    target = library_path(folder, version)
+    if target.is_file():
+        return target, version
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        done = subprocess.run(
+            [cc, *FLAGS, "-o", str(tmp), str(SOURCE)],
+            capture_output=True,
+            text=True,
+            timeout=BUILD_TIMEOUT_S,
+            check=False,
+        )
+        if done.returncode != 0:
+            first = next((s for s in done.stderr.splitlines() if "error" in s), done.stderr)
+            raise NativeError(f"{Path(cc).name} could not build {SOURCE.name}: {first.strip()}")
+        tmp.replace(target)
+    except OSError as err:
+        raise NativeError(f"cannot build in {folder} ({err.strerror or err})") from None
+    except subprocess.TimeoutExpired:
+        raise NativeError(f"building {SOURCE.name} took over {BUILD_TIMEOUT_S} s") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return target, version
+
+
+def openmp_runtimes() -> set[str]:
+    """The OpenMP runtimes mapped into this process (Linux; empty where unknown)."""
+    try:
+        maps = Path("/proc/self/maps").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return set()
+    names = ("libgomp", "libiomp", "libomp")
+    return {line.split()[-1] for line in maps.splitlines() if any(n in line for n in names)}
+
+
+def load(folder: Path | None = None) -> TileKernels:
+    """The tile kernels, built into FOLDER (default `$CSC_HOME/native`) where needed;
+    NativeError saying why they cannot be used here."""
+    import torch  # noqa: F401, PLC0415  (its OpenMP runtime first)
+
+    path, version = build(home() / "native" if folder is None else folder)
+    before = openmp_runtimes()
+    try:
+        library = ctypes.CDLL(str(path))
+    except OSError as err:
+        raise NativeError(f"cannot load {path} ({err})") from None
+    if len(after := openmp_runtimes()) > max(1, len(before)):
+        raise NativeError(f"{path.name} brings a second OpenMP runtime ({', '.join(after)})")
+    library.csc_winograd_input_tiles.argtypes = [_P, _P, _I, _I, _I, _I, _I, _I]
+    library.csc_winograd_input_tiles.restype = None
+    library.csc_winograd_output_blocks.argtypes = [_P, _P, _I, _I, _I, _I, _I, _F, _I, _I]
+    library.csc_winograd_output_blocks.restype = None
+    return TileKernels(library, path, version)
+
+
+@functools.cache
+def tile_kernels() -> TileKernels | str:
+    """This process's tile kernels (loaded once), or why there are none (one line)."""
+    try:
+        return load()
+    except NativeError as err:
+        return str(err)

@@ -1,0 +1,225 @@
+"""The detector's C kernels (csc.detect.native): built once, checked, and never needed.
+
+The C tile transforms must equal torch's (`WinogradConv._input_tiles`, `_output_blocks`)
+on shapes that do and do not divide into tiles and blocks; the build is cached per source,
+compiler and CPU; and where there is no compiler, or the build fails, or the kernels
+disagree, the detector runs torch's transforms and finds the same persons.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from csc.assets import asset_path
+from csc.config import DetectorConfig
+from csc.detect import load_detector, native, winograd
+from csc.detect.darknet import onednn_available
+from csc.detect.native import NativeError, TileKernels, build, library_path
+from csc.detect.preprocess import read_image
+from csc.detect.winograd import POSITIONS, WinogradConv, native_tiles
+
+NATIVE = native_tiles()
+needs_native = pytest.mark.skipif(
+    isinstance(NATIVE, str), reason=f"no C tile transforms here: {NATIVE}"
+)
+needs_onednn = pytest.mark.skipif(
+    not onednn_available(), reason="oneDNN's packed convolutions do not run here"
+)
+
+
+def _kernels() -> TileKernels:
+    assert isinstance(NATIVE, TileKernels)
+    return NATIVE
+
+
+def _layer(
+    channels: int, filters: int, height: int, width: int, slope: float | None
+) -> WinogradConv:
+    conv = nn.Conv2d(channels, filters, 3, padding=1)
+    return WinogradConv(conv, slope=slope, input_shape=(1, channels, height, width))
+
+
+SHAPES = [(1, 1, 1, 1), (63, 5, 4, 4), (64, 64, 8, 12), (65, 130, 9, 7), (130, 3, 19, 19)]
+
+
+@needs_native
+@pytest.mark.parametrize(("channels", "filters", "height", "width"), SHAPES)
+def test_the_c_input_tiles_equal_torchs(
+    channels: int, filters: int, height: int, width: int
+) -> None:
+    layer = _layer(channels, filters, height, width, 0.1)
+    gen = torch.Generator().manual_seed(channels + height)
+    x = torch.randn(1, channels, height, width, generator=gen)
+    x = x.contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode():
+        want = layer._input_tiles(x)
+        layer.kernels = _kernels()
+        got = layer._native_input_tiles(x[0])
+    assert got.shape == want.shape == (1, POSITIONS * channels, layer.tiles_h, layer.tiles_w)
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6 * float(want.abs().max()))
+
+
+@needs_native
+@pytest.mark.parametrize(("channels", "filters", "height", "width"), SHAPES)
+@pytest.mark.parametrize("slope", [0.1, 0.0, None], ids=["leaky", "relu", "linear"])
+def test_the_c_output_blocks_equal_torchs(
+    channels: int, filters: int, height: int, width: int, slope: float | None
+) -> None:
+    layer = _layer(channels, filters, height, width, slope)
+    gen = torch.Generator().manual_seed(filters + width)
+    products = torch.randn(1, layer.tiles_h, layer.tiles_w, POSITIONS * filters, generator=gen)
+    want = torch.full((height, width, filters), float("nan"))
+    got = torch.full((height, width, filters), float("nan"))
+    with torch.inference_mode():
+        layer._output_blocks(products.permute(0, 3, 1, 2), want)
+        _kernels().output_blocks(products[0], got, slope)
+    assert not bool(got.isnan().any())  # every pixel written, none past the crop
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6 * float(want.abs().max()))
+
+
+@needs_native
+def test_nan_goes_through_the_c_activation() -> None:
+    """A NaN product stays NaN (the comparison y < 0 is false), as in torch's leaky ReLU."""
+    layer = _layer(1, 1, 4, 4, 0.1)
+    products = torch.zeros(1, 1, 1, POSITIONS)
+    products[..., 0] = float("nan")
+    got = torch.zeros(4, 4, 1)
+    _kernels().output_blocks(products[0], got, 0.1)
+    assert bool(got[0, 0].isnan().all())
+    assert layer.tiles_h == layer.tiles_w == 1
+
+
+@pytest.fixture
+def home(tmp_path: Path) -> Iterator[Path]:
+    """An empty folder, and the process's kernels forgotten before and after the test."""
+    native.tile_kernels.cache_clear()
+    winograd.native_tiles.cache_clear()
+    yield tmp_path
+    native.tile_kernels.cache_clear()
+    winograd.native_tiles.cache_clear()
+
+
+def _fake_compiler(folder: Path, stderr: str) -> Path:
+    """A 'compiler' that says its version and fails every build with STDERR."""
+    script = folder / "fakecc"
+    script.write_text(
+        "#!/bin/sh\n"
+        'if [ "$1" = --version ]; then echo "fakecc 1.0"; exit 0; fi\n'
+        f"echo '{stderr}' >&2\nexit 1\n"
+    )
+    script.chmod(script.stat().st_mode | stat.S_IEXEC)
+    return script
+
+
+@needs_native
+def test_the_build_is_made_once_and_cached(home: Path) -> None:
+    first, version = build(home / "native")
+    mtime = first.stat().st_mtime_ns
+    again, _ = build(home / "native")
+    assert again == first and again.stat().st_mtime_ns == mtime  # not rebuilt
+    assert first == library_path(home / "native", version)
+    assert library_path(home / "native", version + " (another)") != first
+    assert [p.name for p in first.parent.iterdir()] == [first.name]  # no temporary left
+
+
+@needs_native
+def test_builds_at_once_give_one_whole_library(home: Path) -> None:
+    got: list[Path] = []
+    threads = [threading.Thread(target=lambda: got.append(build(home / "n")[0])) for _ in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert len(set(got)) == 1
+    assert native.load(home / "n").path == got[0]
+    assert [p.name for p in got[0].parent.iterdir()] == [got[0].name]
+
+
+def test_no_compiler_is_one_line_naming_it(home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CC", str(home / "no-such-cc"))
+    with pytest.raises(NativeError, match=r"^no C compiler \('.*no-such-cc' not found; set CC\)$"):
+        build(home / "native")
+    assert (
+        native.tile_kernels() == f"no C compiler ({str(home / 'no-such-cc')!r} not found; set CC)"
+    )
+
+
+def test_a_failed_build_says_the_compilers_error_and_leaves_nothing(
+    home: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("CC", str(_fake_compiler(home, "fakecc: error: unrecognized -fopenmp")))
+    with pytest.raises(NativeError) as err:
+        build(home / "native")
+    assert str(err.value) == (
+        "fakecc could not build winograd_tiles.c: fakecc: error: unrecognized -fopenmp"
+    )
+    assert list((home / "native").iterdir()) == []
+
+
+def test_an_unwritable_cache_is_one_line(home: Path) -> None:
+    if os.geteuid() == 0:
+        pytest.skip("root writes anywhere")
+    (home / "ro").mkdir(mode=0o500)
+    with pytest.raises(NativeError, match=r"cannot build in .*ro/native"):
+        build(home / "ro" / "native")
+
+
+@needs_onednn
+def test_without_a_compiler_the_detector_finds_the_same_persons(
+    home: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    photo = read_image(asset_path("bus.jpg"))
+    with_c = load_detector(DetectorConfig(input_size=416))
+    monkeypatch.setenv("CC", str(home / "no-such-cc"))
+    native.tile_kernels.cache_clear()
+    winograd.native_tiles.cache_clear()
+    without = load_detector(DetectorConfig(input_size=416))
+    assert without.packed and without.network.tile_kernels is None
+    assert without.network.winograd_layers == (8, 10, 12, 14, 21)
+    assert "(tile transforms in torch: no C compiler (" in without.path
+    (got,) = without.detect([photo])
+    (want,) = with_c.detect([photo])
+    assert len(got) == len(want) == 3
+    np.testing.assert_allclose(got.scores, want.scores, atol=1e-4)
+
+
+@needs_native
+@needs_onednn
+def test_c_transforms_that_disagree_fall_back_to_torchs(
+    home: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The packed network's self-check catches wrong C transforms (forced here, after the
+    kernels' own probe passed): the wide layers stay Winograd, with torch's transforms."""
+    assert isinstance(native_tiles(), TileKernels)
+    monkeypatch.setattr(
+        WinogradConv,
+        "_native_input_tiles",
+        lambda self, frame: torch.zeros(1, POSITIONS * self.channels, self.tiles_h, self.tiles_w),
+    )
+    detector = load_detector(DetectorConfig(input_size=416))
+    assert detector.packed and detector.network.tile_kernels is None
+    assert detector.network.winograd_layers == (8, 10, 12, 14, 21)
+    assert "(tile transforms in torch: the packed network disagrees with eager torch)" in (
+        detector.path
+    )
+
+
+@needs_onednn
+def test_the_torch_transforms_can_be_asked_for() -> None:
+    """`Darknet.pack(native=False)`: the path the CPUs without a compiler take, on any."""
+    detector = load_detector(DetectorConfig(input_size=416))
+    network = detector.network
+    assert network.pack(
+        batch=1, height=416, width=416, dtype=torch.float32, winograd=True, native=False
+    )
+    assert network.tile_kernels is None and network.tiles_problem == "not asked for"
+    assert network.winograd_layers == (8, 10, 12, 14, 21)
