@@ -303,6 +303,8 @@ class ExtractRun:
     summary: str
     out: Path
     cpu_s: float  # user + system seconds of the csc process, all its threads
+    system_s: float  # of which in the kernel
+    page_faults: int  # minor faults: pages first written (csc.extract.allocator)
 
 
 def _rss_mb(pid: int) -> float:
@@ -337,12 +339,14 @@ def run_extract(spec: RealisticSpec, out: Path, input_size: int, device: str) ->
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the reaped child's, added
     cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    system = after.ru_stime - before.ru_stime
+    faults = after.ru_minflt - before.ru_minflt
     text = proc.stdout.read() if proc.stdout else ""
     if proc.returncode != 0:
         raise RuntimeError(f"csc extract failed ({proc.returncode}):\n{text}")
     peak = max(m for _, m in samples)
     first = max((m for t, m in samples if t <= wall / 2), default=0.0)
-    return ExtractRun(wall, peak, first, text.strip().splitlines()[-1], out, cpu)
+    return ExtractRun(wall, peak, first, text.strip().splitlines()[-1], out, cpu, system, faults)
 
 
 def time_startup(input_size: int, device: str) -> float:
@@ -544,6 +548,10 @@ def report(
     print(
         f"    CPU: {run.cpu_s:.1f} s on all threads, {run.cpu_s / total_work:.2f}x the parts'"
         f" one-thread sum; the cores busy {run.cpu_s / run.wall_s / cores:.0%} of the run"
+    )
+    print(
+        f"    of which the kernel {run.system_s:.1f} s; {run.page_faults / 1e6:.2f} M page "
+        "faults (pages written for the first time)"
     )
     print(
         f"  peak RSS {run.peak_mb:.0f} MB, {run.peak_first_half_mb:.0f} MB in the run's "

@@ -14,6 +14,7 @@ fight for them. A drive task sizes the three pools from the resources it was giv
 
 The pools are per process, so the budget is applied per task, before its drive runs
 (`apply_budget`, `apply_torch_budget`); the summary and the manifest report it.
+`apply_budget` also has malloc keep freed buffers (`csc.extract.allocator`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import os
 import sys
 from dataclasses import dataclass
 from typing import Any
+
+from csc.extract.allocator import keep_freed_memory
 
 
 @dataclass(frozen=True)
@@ -180,6 +183,7 @@ def apply_budget(budget: ThreadBudget, *, detecting: bool) -> None:
 
     from csc.bags.video import set_video_decode_threads  # noqa: PLC0415
 
+    keep_freed_memory()  # the drive's buffers are reused, not faulted in again
     if budget.cpus and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, budget.cpus)  # this thread, and the drive's threads it starts
     if not detecting:  # no detector: the video decode and OpenCV have the whole budget
