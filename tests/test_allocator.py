@@ -26,7 +26,7 @@ def test_the_three_tunables_are_set() -> None:
 
     assert tune(mallopt) is True
     assert sorted(calls) == sorted(
-        [(M_MMAP_THRESHOLD, 32 * MIB), (M_TRIM_THRESHOLD, 1024 * MIB), (M_TOP_PAD, 64 * MIB)]
+        [(M_MMAP_THRESHOLD, 32 * MIB), (M_TRIM_THRESHOLD, 1024 * MIB), (M_TOP_PAD, 16 * MIB)]
     )
 
 

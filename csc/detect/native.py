@@ -30,6 +30,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch
 from torch import Tensor
 
 from csc.assets.catalogue import home
@@ -82,8 +83,7 @@ class TileKernels:
 
 
 def _threads() -> int:
-    import torch  # noqa: PLC0415  (torch is loaded already: the tensors are its)
-
+    """torch's thread count in this thread: the kernels' OpenMP team."""
     return torch.get_num_threads()
 
 
@@ -155,9 +155,8 @@ def openmp_runtimes() -> set[str]:
 
 def load(folder: Path | None = None) -> TileKernels:
     """The tile kernels, built into FOLDER (default `$CSC_HOME/native`) where needed;
-    NativeError saying why they cannot be used here."""
-    import torch  # noqa: F401, PLC0415  (its OpenMP runtime first)
-
+    NativeError saying why they cannot be used here. torch, imported with this module, has
+    loaded its OpenMP runtime already: the library's libgomp.so.1 resolves to it."""
     path, version = build(home() / "native" if folder is None else folder)
     before = openmp_runtimes()
     try:

@@ -14,10 +14,12 @@ MALLOC_*_ environment variables, but set where the extraction starts):
 
 * M_MMAP_THRESHOLD 32 MiB (glibc's largest): buffers up to 32 MB come from the heaps;
 * M_TRIM_THRESHOLD 1 GiB: a heap's free top is kept;
-* M_TOP_PAD 64 MiB: a thread's heap grows in large steps and is not deleted when it empties.
+* M_TOP_PAD 16 MiB: a thread's heap grows in larger steps and is not deleted when it
+  empties (without it, 1.9 M faults; 64 MiB gave no fewer than 16, and 60 MB more RSS).
 
-On that drive: 0.33 M faults, 1.2 s of kernel time, about 1.1x faster; peak RSS about 5 %
-higher. Elsewhere (musl, macOS, Windows) malloc is left as it is.
+On that drive: 0.34 M faults and 1.2-2.6 s of kernel time; peak RSS within the noise
+(1444 MB, against 1375-1464 MB untuned). Elsewhere (musl, macOS, Windows) malloc is left
+as it is.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ MIB = 1 << 20
 TUNABLES: tuple[tuple[int, int], ...] = (
     (M_MMAP_THRESHOLD, 32 * MIB),
     (M_TRIM_THRESHOLD, 1024 * MIB),
-    (M_TOP_PAD, 64 * MIB),
+    (M_TOP_PAD, 16 * MIB),
 )
 
 
