@@ -120,7 +120,9 @@ def build(folder: Path) -> tuple[Path, str]:
     target = library_path(folder, version)
     if target.is_file():
         return target, version
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    # unique among the hosts sharing a cache (a cluster's home) and the threads of each
+    writer = f"{platform.node()}.{os.getpid()}.{threading.get_ident()}"
+    tmp = target.with_name(f".{target.name}.{writer}.tmp")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         done = subprocess.run(
