@@ -26,42 +26,43 @@
 #define TILE_PX 6
 #define BLOCK 64 /* channels transformed at a time: a tile's block stays in L1 */
 
-/* v[a] = sum_i B^T[a][i] d[i] for the N channels of six rows D, into V[a * BLOCK + c]. */
-static inline void input_rows(const float *restrict d[TILE_PX], float *restrict v, int n) {
+/* OUT[a][c] = sum_i B^T[a][i] IN[i][c] for N channels: B^T applied along one axis of a
+   tile, six rows of channels in and out (the pointers never overlap). */
+static inline void input_transform(const float *in[TILE_PX], float *out[TILE_PX], int n) {
+#pragma omp simd
     for (int c = 0; c < n; c++) {
-        float d0 = d[0][c], d1 = d[1][c], d2 = d[2][c], d3 = d[3][c], d4 = d[4][c],
-              d5 = d[5][c];
-        v[0 * BLOCK + c] = 4 * d0 - 5 * d2 + d4;
-        v[1 * BLOCK + c] = -4 * (d1 + d2) + d3 + d4;
-        v[2 * BLOCK + c] = 4 * (d1 - d2) - d3 + d4;
-        v[3 * BLOCK + c] = 2 * (d3 - d1) - d2 + d4;
-        v[4 * BLOCK + c] = 2 * (d1 - d3) - d2 + d4;
-        v[5 * BLOCK + c] = 4 * d1 - 5 * d3 + d5;
+        float d0 = in[0][c], d1 = in[1][c], d2 = in[2][c], d3 = in[3][c], d4 = in[4][c],
+              d5 = in[5][c];
+        out[0][c] = 4 * d0 - 5 * d2 + d4;
+        out[1][c] = -4 * (d1 + d2) + d3 + d4;
+        out[2][c] = 4 * (d1 - d2) - d3 + d4;
+        out[3][c] = 2 * (d3 - d1) - d2 + d4;
+        out[4][c] = 2 * (d1 - d3) - d2 + d4;
+        out[5][c] = 4 * d1 - 5 * d3 + d5;
     }
 }
 
 /* B^T d B of one tile's channels C0 .. C0 + N, D its 6 x 6 pixels (a zero block outside the
-   image), into the tile's 36 positions OUT (stride CHANNELS). */
-static inline void input_tile(const float *restrict d[TILE_PX][TILE_PX], float *restrict out,
-                              int channels, int n) {
+   image), into the tile's 36 positions OUT (stride CHANNELS): B^T down each column j
+   (into v[j]), then along each row a of the result. */
+static inline void input_tile(const float *d[TILE_PX][TILE_PX], float *out, int channels,
+                              int n) {
     float v[TILE_PX][TILE_PX * BLOCK]; /* v[j][a * BLOCK + c]: column j after B^T */
+    const float *in[TILE_PX];
+    float *to[TILE_PX];
     for (int j = 0; j < TILE_PX; j++) {
-        const float *column[TILE_PX];
-        for (int i = 0; i < TILE_PX; i++) column[i] = d[i][j];
-        input_rows(column, v[j], n);
+        for (int i = 0; i < TILE_PX; i++) {
+            in[i] = d[i][j];
+            to[i] = &v[j][i * BLOCK];
+        }
+        input_transform(in, to, n);
     }
     for (int a = 0; a < TILE_PX; a++) {
-        float *restrict o = out + (size_t)a * TILE_PX * channels;
-        for (int c = 0; c < n; c++) {
-            float v0 = v[0][a * BLOCK + c], v1 = v[1][a * BLOCK + c], v2 = v[2][a * BLOCK + c];
-            float v3 = v[3][a * BLOCK + c], v4 = v[4][a * BLOCK + c], v5 = v[5][a * BLOCK + c];
-            o[0 * channels + c] = 4 * v0 - 5 * v2 + v4;
-            o[1 * channels + c] = -4 * (v1 + v2) + v3 + v4;
-            o[2 * channels + c] = 4 * (v1 - v2) - v3 + v4;
-            o[3 * channels + c] = 2 * (v3 - v1) - v2 + v4;
-            o[4 * channels + c] = 2 * (v1 - v3) - v2 + v4;
-            o[5 * channels + c] = 4 * v1 - 5 * v3 + v5;
+        for (int j = 0; j < TILE_PX; j++) {
+            in[j] = &v[j][a * BLOCK];
+            to[j] = out + (size_t)(a * TILE_PX + j) * channels;
         }
+        input_transform(in, to, n);
     }
 }
 
