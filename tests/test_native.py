@@ -21,13 +21,13 @@ from torch import nn
 
 from csc.assets import asset_path
 from csc.config import DetectorConfig
-from csc.detect import load_detector, native, winograd
-from csc.detect.darknet import onednn_available
-from csc.detect.native import NativeError, TileKernels, build, library_path
+from csc.detect import darknet, load_detector, native
+from csc.detect.darknet import checked_kernels, onednn_available
+from csc.detect.native import NativeError, NativeKernels, build, library_path
 from csc.detect.preprocess import read_image
-from csc.detect.winograd import POSITIONS, WinogradConv, native_tiles
+from csc.detect.winograd import POSITIONS, WinogradConv
 
-NATIVE = native_tiles()
+NATIVE = checked_kernels()
 needs_native = pytest.mark.skipif(
     isinstance(NATIVE, str), reason=f"no C tile transforms here: {NATIVE}"
 )
@@ -36,8 +36,8 @@ needs_onednn = pytest.mark.skipif(
 )
 
 
-def _kernels() -> TileKernels:
-    assert isinstance(NATIVE, TileKernels)
+def _kernels() -> NativeKernels:
+    assert isinstance(NATIVE, NativeKernels)
     return NATIVE
 
 
@@ -101,11 +101,11 @@ def test_nan_goes_through_the_c_activation() -> None:
 @pytest.fixture
 def home(tmp_path: Path) -> Iterator[Path]:
     """An empty folder, and the process's kernels forgotten before and after the test."""
-    native.tile_kernels.cache_clear()
-    winograd.native_tiles.cache_clear()
+    native.native_kernels.cache_clear()
+    darknet.checked_kernels.cache_clear()
     yield tmp_path
-    native.tile_kernels.cache_clear()
-    winograd.native_tiles.cache_clear()
+    native.native_kernels.cache_clear()
+    darknet.checked_kernels.cache_clear()
 
 
 def _fake_compiler(folder: Path, stderr: str) -> Path:
@@ -149,7 +149,7 @@ def test_no_compiler_is_one_line_naming_it(home: Path, monkeypatch: pytest.Monke
     with pytest.raises(NativeError, match=r"^no C compiler \('.*no-such-cc' not found; set CC\)$"):
         build(home / "native")
     assert (
-        native.tile_kernels() == f"no C compiler ({str(home / 'no-such-cc')!r} not found; set CC)"
+        native.native_kernels() == f"no C compiler ({str(home / 'no-such-cc')!r} not found; set CC)"
     )
 
 
@@ -160,7 +160,8 @@ def test_a_failed_build_says_the_compilers_error_and_leaves_nothing(
     with pytest.raises(NativeError) as err:
         build(home / "native")
     assert str(err.value) == (
-        "fakecc could not build winograd_tiles.c: fakecc: error: unrecognized -fopenmp"
+        "fakecc could not build winograd_tiles.c and conv_pool.c: "
+        "fakecc: error: unrecognized -fopenmp"
     )
     assert list((home / "native").iterdir()) == []
 
@@ -180,12 +181,12 @@ def test_without_a_compiler_the_detector_finds_the_same_persons(
     photo = read_image(asset_path("bus.jpg"))
     with_c = load_detector(DetectorConfig(input_size=416))
     monkeypatch.setenv("CC", str(home / "no-such-cc"))
-    native.tile_kernels.cache_clear()
-    winograd.native_tiles.cache_clear()
+    native.native_kernels.cache_clear()
+    darknet.checked_kernels.cache_clear()
     without = load_detector(DetectorConfig(input_size=416))
-    assert without.packed and without.network.tile_kernels is None
+    assert without.packed and without.network.kernels is None
     assert without.network.winograd_layers == (8, 10, 12, 14, 21)
-    assert "(tile transforms in torch: no C compiler (" in without.path
+    assert ", no C kernels (no C compiler (" in without.path
     (got,) = without.detect([photo])
     (want,) = with_c.detect([photo])
     assert len(got) == len(want) == 3
@@ -199,18 +200,17 @@ def test_c_transforms_that_disagree_fall_back_to_torchs(
 ) -> None:
     """The packed network's self-check catches wrong C transforms (forced here, after the
     kernels' own probe passed): the wide layers stay Winograd, with torch's transforms."""
-    assert isinstance(native_tiles(), TileKernels)
+    assert isinstance(checked_kernels(), NativeKernels)
     monkeypatch.setattr(
         WinogradConv,
         "_native_input_tiles",
         lambda self, frame: torch.zeros(1, POSITIONS * self.channels, self.tiles_h, self.tiles_w),
     )
     detector = load_detector(DetectorConfig(input_size=416))
-    assert detector.packed and detector.network.tile_kernels is None
+    assert detector.packed and detector.network.kernels is None
     assert detector.network.winograd_layers == (8, 10, 12, 14, 21)
-    assert "(tile transforms in torch: the packed network disagrees with eager torch)" in (
-        detector.path
-    )
+    assert ", no C kernels (the packed network disagrees with eager torch)" in detector.path
+    assert detector.network.conv_pool_layers == ()
 
 
 @needs_onednn
@@ -221,5 +221,5 @@ def test_the_torch_transforms_can_be_asked_for() -> None:
     assert network.pack(
         batch=1, height=416, width=416, dtype=torch.float32, winograd=True, native=False
     )
-    assert network.tile_kernels is None and network.tiles_problem == "not asked for"
+    assert network.kernels is None and network.kernels_problem == "not asked for"
     assert network.winograd_layers == (8, 10, 12, 14, 21)

@@ -23,16 +23,15 @@ from csc.assets import asset_path
 from csc.config import DetectorConfig
 from csc.detect import Detector, load_detector
 from csc.detect.cfg import ConvSpec
-from csc.detect.darknet import onednn_available
+from csc.detect.darknet import checked_kernels, onednn_available
 from csc.detect.decode import iou_matrix
-from csc.detect.native import TileKernels
+from csc.detect.native import NativeKernels
 from csc.detect.preprocess import read_image
 from csc.detect.winograd import (
     INPUT_T,
     KERNEL,
     OUTPUT_T,
     WinogradConv,
-    native_tiles,
     tile_bias,
     transformed_kernel,
     winograd_fits,
@@ -41,11 +40,11 @@ from csc.detect.winograd import (
 needs_onednn = pytest.mark.skipif(
     not onednn_available(), reason="oneDNN's packed convolutions do not run here"
 )
-NATIVE = native_tiles()  # the C tile transforms, or why there are none here
+NATIVE = checked_kernels()  # the C tile transforms, or why there are none here
 TRANSFORMS = [
     pytest.param(None, id="torch-transforms"),
     pytest.param(
-        NATIVE if isinstance(NATIVE, TileKernels) else None,
+        NATIVE if isinstance(NATIVE, NativeKernels) else None,
         id="c-transforms",
         marks=pytest.mark.skipif(isinstance(NATIVE, str), reason=f"no C transforms: {NATIVE}"),
     ),
@@ -122,7 +121,7 @@ def test_winograd_is_chosen_for_wide_3x3_stride_1_convolutions_only(
 @pytest.mark.parametrize("slope", [0.1, 0.0, None], ids=["leaky", "relu", "linear"])
 @pytest.mark.parametrize("kernels", TRANSFORMS)
 def test_a_winograd_convolution_equals_the_direct_one(
-    shape: tuple[int, int, int, int, int], slope: float | None, kernels: TileKernels | None
+    shape: tuple[int, int, int, int, int], slope: float | None, kernels: NativeKernels | None
 ) -> None:
     frames, channels, filters, height, width = shape
     gen = torch.Generator().manual_seed(frames * height + width)
@@ -166,12 +165,13 @@ def test_the_detector_finds_the_same_persons_with_and_without_winograd(
 def test_the_path_names_the_winograd_layers(detectors: dict[bool, Detector]) -> None:
     """YOLOv3-tiny has 5 wide 3x3 convolutions (layers 8, 10, 12, 14, 21) and, with the C
     tile transforms, a sixth (layer 6, 64 -> 128)."""
-    if isinstance(NATIVE, TileKernels):
+    if isinstance(NATIVE, NativeKernels):
         assert detectors[True].network.winograd_layers == (6, 8, 10, 12, 14, 21)
-        assert "6 wide 3x3 as Winograd F(4x4, 3x3) (tile transforms in C: " in detectors[True].path
+        assert "6 wide 3x3 as Winograd F(4x4, 3x3), layers 0-1 as one conv" in detectors[True].path
+        assert ", C kernels by " in detectors[True].path
     else:
         assert detectors[True].network.winograd_layers == (8, 10, 12, 14, 21)
-        assert f"(tile transforms in torch: {NATIVE})" in detectors[True].path
+        assert f", no C kernels ({NATIVE})" in detectors[True].path
     assert detectors[False].network.winograd_layers == ()
     assert "Winograd" not in detectors[False].path
 

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import functools
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from csc.detect import conv_pool, winograd
 from csc.detect.capability import packed_conv_problem
 from csc.detect.cfg import (
     ConvSpec,
@@ -32,9 +33,10 @@ from csc.detect.cfg import (
     layer_shapes,
     maxpool_out,
 )
-from csc.detect.native import TileKernels
+from csc.detect.conv_pool import ConvPool, conv_pool_fits
+from csc.detect.native import NativeKernels, native_kernels
 from csc.detect.weights import ConvWeights, DarknetWeights
-from csc.detect.winograd import WinogradConv, native_tiles, winograd_fits
+from csc.detect.winograd import WinogradConv, winograd_fits
 
 log = logging.getLogger(__name__)
 
@@ -235,8 +237,8 @@ class Darknet(nn.Module):
         self.input_dtype = torch.float32
         self.stem = 0  # leading layers run frame by frame in a batch (set by `pack`)
         self.pack_problem: str | None = None  # why `pack` left eager torch on, if it did
-        self.tile_kernels: TileKernels | None = None  # Winograd's C transforms, if used
-        self.tiles_problem: str | None = None  # why Winograd's transforms are torch's
+        self.kernels: NativeKernels | None = None  # csc's C kernels, where `pack` uses them
+        self.kernels_problem: str | None = None  # why it does not, if it does not
 
     def set_memory_format(self, memory_format: torch.memory_format) -> None:
         """Lay the kernels out as the inputs will be (channels_last: NHWC)."""
@@ -268,47 +270,40 @@ class Darknet(nn.Module):
         With HEAD_CLASSES, the convs feeding the yolo layers are also packed computing only
         the channels of those classes (`forward(x, kept_classes=True)`). With WINOGRAD
         (float32 only), the wide 3 x 3 convs run as Winograd F(4x4, 3x3)
-        (`csc.detect.winograd`), with the C tile transforms where NATIVE and they build
-        here; where those fail to build or to agree, torch's transforms, then the direct
-        packed convs are tried. A self-check on a random input must agree with the eager network
-        (float32), else nothing changes; returns whether the packed path is on.
+        (`csc.detect.winograd`). Where NATIVE and csc's C kernels build here
+        (`checked_kernels`), they do the Winograd tile transforms and, in float32, the first
+        conv with its maxpool (`csc.detect.conv_pool`). Each choice is tried in turn, the
+        fastest first: Winograd with the C kernels, Winograd without, direct with the C
+        kernels, direct without. The first whose self-check on a random input agrees with
+        the eager network (float32) is kept; where none does, nothing changes. Returns
+        whether the packed path is on.
         """
         problem = packed_conv_problem(dtype)
         if problem is not None:  # this CPU (or torch) cannot: eager torch, said once
             log.debug("oneDNN packed convolutions unavailable (%s); using eager torch", problem)
             self.pack_problem = problem
             return False
-        attempt = functools.partial(
-            self._pack_checked,
-            batch=batch,
-            height=height,
-            width=width,
-            dtype=dtype,
-            head_classes=head_classes,
-        )
-        if winograd and dtype == torch.float32 and self._pack_winograd(attempt, native=native):
-            return True
-        problem = attempt(winograd=False, kernels=None)
-        if problem is not None:
-            self.pack_problem = problem
-            log.warning("oneDNN packed convolutions not used (%s); using eager torch", problem)
-            return False
-        return True
-
-    def _pack_winograd(self, attempt: Callable[..., str | None], *, native: bool) -> bool:
-        """Pack with Winograd convs by ATTEMPT: the C tile transforms first where NATIVE
-        and available, else (or where they disagree) torch's; whether either worked."""
-        kernels = native_tiles() if native else "not asked for"
-        self.tile_kernels = None
-        self.tiles_problem = kernels if isinstance(kernels, str) else None
-        if not isinstance(kernels, str):
-            if (problem := attempt(winograd=True, kernels=kernels)) is None:
-                self.tile_kernels = kernels
+        kernels = checked_kernels() if native else "not asked for"
+        self.kernels, self.kernels_problem = None, kernels if isinstance(kernels, str) else None
+        choices = _pack_choices(winograd, dtype, None if isinstance(kernels, str) else kernels)
+        for use_winograd, use_kernels in choices:
+            problem = self._pack_checked(
+                batch=batch,
+                height=height,
+                width=width,
+                dtype=dtype,
+                head_classes=head_classes,
+                winograd=use_winograd,
+                kernels=use_kernels,
+            )
+            if problem is None:
+                self.kernels = use_kernels
                 return True
-            self.tiles_problem = problem
-        if (problem := attempt(winograd=True, kernels=None)) is None:
-            return True
-        log.debug("Winograd convolutions not used (%s); direct ones instead", problem)
+            log.debug("packed, Winograd %s, C kernels %s: %s", use_winograd, use_kernels, problem)
+            if use_kernels is not None:
+                self.kernels_problem = problem
+        self.pack_problem = problem
+        log.warning("oneDNN packed convolutions not used (%s); using eager torch", problem)
         return False
 
     def _pack_checked(
@@ -320,7 +315,7 @@ class Darknet(nn.Module):
         dtype: torch.dtype,
         head_classes: Sequence[int] | None,
         winograd: bool,
-        kernels: TileKernels | None,
+        kernels: NativeKernels | None,
     ) -> str | None:
         """Build the packed convs and switch to them if they agree with eager torch; None
         where they do, else why not (one line)."""
@@ -342,14 +337,18 @@ class Darknet(nn.Module):
                     if isinstance(spec, ConvSpec) and isinstance(conv, nn.Conv2d):
                         frames = 1 if index < stem else batch
                         shape = (frames, channels[index], *sizes[index])
-                        packed[str(index)] = _fast_conv(
-                            spec,
-                            conv,
-                            input_shape=shape,
-                            dtype=dtype,
-                            winograd=winograd,
-                            kernels=kernels,
-                        )
+                        if kernels is not None and self._pools_after(index, sizes[index]):
+                            slope = _WINOGRAD_SLOPES[spec.activation]
+                            packed[str(index)] = ConvPool(conv, slope=slope, kernels=kernels)
+                        else:
+                            packed[str(index)] = _fast_conv(
+                                spec,
+                                conv,
+                                input_shape=shape,
+                                dtype=dtype,
+                                winograd=winograd,
+                                kernels=kernels,
+                            )
                         if head_classes is not None and index + 1 in self.head_inputs:
                             pruned[str(index)] = PackedConv(
                                 conv,
@@ -367,6 +366,28 @@ class Darknet(nn.Module):
             return "the packed network disagrees with eager torch"
         self.packed, self.pruned, self.input_dtype, self.stem = packed, pruned, dtype, stem
         return None
+
+    def _pools_after(self, index: int, size: tuple[int, int]) -> bool:
+        """Whether conv INDEX, on a SIZE (height, width) input, and the maxpool after it run
+        as one `ConvPool`: it fits, and no later layer reads the conv's own output."""
+        spec = self.cfg.layers[index]
+        after = self.cfg.layers[index + 1] if index + 1 < len(self.cfg.layers) else None
+        return (
+            isinstance(spec, ConvSpec)
+            and isinstance(after, MaxpoolSpec)
+            and spec.activation in _WINOGRAD_SLOPES
+            and index not in self.referenced
+            and conv_pool_fits(spec, after, *size)
+        )
+
+    def _pooled(self, index: int) -> bool:
+        """Whether maxpool INDEX is done already, by the `ConvPool` of the conv before it."""
+        return isinstance(self.packed.get(str(index - 1)), ConvPool)
+
+    @property
+    def conv_pool_layers(self) -> tuple[int, ...]:
+        """The convs running with the maxpool after them as one `ConvPool` (C kernels)."""
+        return tuple(int(k) for k, m in self.packed.items() if isinstance(m, ConvPool))
 
     @property
     def winograd_layers(self) -> tuple[int, ...]:
@@ -472,7 +493,7 @@ class Darknet(nn.Module):
                 else:
                     x = activate(self.convs[key](x), spec.activation)
             elif isinstance(spec, MaxpoolSpec):
-                x = maxpool(x, spec)
+                x = x if self._pooled(index) else maxpool(x, spec)
             elif isinstance(spec, RouteSpec):
                 parts = [kept[i] for i in spec.layers]
                 if spec.groups > 1:
@@ -489,6 +510,34 @@ class Darknet(nn.Module):
         return x, kept, heads
 
 
+def _pack_choices(
+    winograd: bool, dtype: torch.dtype, kernels: NativeKernels | None
+) -> list[tuple[bool, NativeKernels | None]]:
+    """The (Winograd, C kernels) packings `Darknet.pack` tries, the fastest first: Winograd
+    where asked for, the C kernels where there are some, each in float32 only."""
+    fp32 = dtype == torch.float32
+    with_c = [kernels] if kernels is not None and fp32 else []
+    wide = (True, False) if winograd and fp32 else (False,)
+    return [(w, k) for w in wide for k in (*with_c, None)]
+
+
+@functools.cache
+def checked_kernels() -> NativeKernels | str:
+    """csc's C kernels where they build, load and agree with torch here (its Winograd tile
+    transforms and its conv + maxpool, each on a small layer; once per process), else why
+    not (one line, also logged at debug level)."""
+    kernels = native_kernels()
+    if isinstance(kernels, str):
+        problem: str | None = kernels
+    else:
+        problem = winograd.probe(kernels) or conv_pool.probe(kernels)
+    if problem is not None:
+        log.debug("C kernels not used: %s", problem)
+        return problem
+    assert not isinstance(kernels, str)
+    return kernels
+
+
 def _fast_conv(
     spec: ConvSpec,
     conv: nn.Conv2d,
@@ -496,7 +545,7 @@ def _fast_conv(
     input_shape: tuple[int, int, int, int],
     dtype: torch.dtype,
     winograd: bool,
-    kernels: TileKernels | None,
+    kernels: NativeKernels | None,
 ) -> nn.Module:
     """The packed module of a conv: Winograd F(4x4, 3x3) where WINOGRAD and it pays
     (`winograd_fits`; its tile transforms by KERNELS, else torch), else oneDNN's direct,

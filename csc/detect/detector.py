@@ -128,18 +128,19 @@ class Detector:
             kernels = "eager torch"
         stem = f", first {self.network.stem} layers frame by frame" if self.network.stem else ""
         wide = self.network.winograd_layers
-        winograd = (
-            f", {len(wide)} wide 3x3 as Winograd F(4x4, 3x3) ({self._tiles()})" if wide else ""
-        )
+        winograd = f", {len(wide)} wide 3x3 as Winograd F(4x4, 3x3)" if wide else ""
+        fused = self.network.conv_pool_layers
+        pools = "".join(f", layers {i}-{i + 1} as one conv + maxpool" for i in fused)
         note = f"; {self.bf16_note}" if self.bf16_note else ""
-        return f"{kernels}{winograd}{stem}, {precision}{note}"
+        return f"{kernels}{winograd}{pools}{self._kernels()}{stem}, {precision}{note}"
 
-    def _tiles(self) -> str:
-        """Where the Winograd tile transforms run: in C (which compiler), else torch (why)."""
-        kernels = self.network.tile_kernels
-        if kernels is not None:
-            return f"tile transforms in C: {kernels.compiler}"
-        return f"tile transforms in torch: {self.network.tiles_problem}"
+    def _kernels(self) -> str:
+        """', C kernels by <compiler>' where the network uses csc's C kernels, ', no C kernels
+        (<why>)' where it could have, else ''."""
+        if self.network.kernels is not None:
+            return f", C kernels by {self.network.kernels.compiler}"
+        problem = self.network.kernels_problem
+        return f", no C kernels ({problem})" if problem else ""
 
     def detect(self, frames: Sequence[NDArray[np.uint8]]) -> list[Detections]:
         """Persons (or the configured classes) in each BGR frame, in batches."""

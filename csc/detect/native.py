@@ -1,11 +1,16 @@
 """The detector's C kernels: built once per machine with its C compiler, loaded with ctypes.
 
-The Winograd tile transforms (`winograd_tiles.c`) are a few adds per value, so torch's
-batched 6 x 6 products and strided copies spend their time on memory: four passes where
-one does. The C source ships with csc and is compiled on first use with `$CC` (else
-`cc`) as `-O3 -march=native -fopenmp`, into the cache (`$CSC_HOME/native`), under a name
-that hashes the source, the flags, the compiler's version and this CPU's flags: a shared
-cache on a cluster keeps one build per kind of node. The build is written under a
+Two parts of the network are bound by memory in torch, and take one pass in C:
+
+* the Winograd tile transforms (`winograd_tiles.c`): a few adds per value, where torch's
+  batched 6 x 6 products and strided copies take four passes;
+* the first convolution and the maxpool after it (`conv_pool.c`): oneDNN writes YOLOv3-tiny's
+  24 MB first layer and the maxpool reads it back; in C only the pooled quarter is written.
+
+The C sources ship with csc and are compiled on first use with `$CC` (else `cc`) as
+`-O3 -march=native -fopenmp`, into one library in the cache (`$CSC_HOME/native`), under a
+name that hashes the sources, the flags, the compiler's version and this CPU's flags: a
+shared cache on a cluster keeps one build per kind of node. The build is written under a
 temporary name and renamed, so processes building at once do not see half a library.
 
 OpenMP: the library's parallel loops run in the process's OpenMP runtime, the one torch
@@ -36,7 +41,8 @@ from torch import Tensor
 from csc.assets.catalogue import home
 from csc.detect.capability import cpu_info
 
-SOURCE = Path(__file__).with_name("winograd_tiles.c")
+SOURCES = tuple(Path(__file__).with_name(n) for n in ("winograd_tiles.c", "conv_pool.c"))
+LIBRARY = "csc_kernels"
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c11")
 BUILD_TIMEOUT_S = 120
 
@@ -48,8 +54,8 @@ class NativeError(Exception):
 
 
 @dataclass(frozen=True)
-class TileKernels:
-    """The loaded tile transforms (`winograd_tiles.c`) and where they came from."""
+class NativeKernels:
+    """The loaded kernels (`winograd_tiles.c`, `conv_pool.c`) and where they came from."""
 
     library: ctypes.CDLL
     path: Path
@@ -81,6 +87,34 @@ class TileKernels:
             _threads(),
         )
 
+    def conv_pool(self, image: Tensor, layer: ConvPoolWeights, pooled: Tensor) -> None:
+        """Maxpool 2 x 2 / 2 of the activated 3 x 3 convolution of IMAGE (H, W, C) by LAYER,
+        into POOLED (H / 2, W / 2, K); all contiguous float32."""
+        height, width, channels = image.shape
+        self.library.csc_conv_pool(
+            image.data_ptr(),
+            layer.weight.data_ptr(),
+            layer.bias.data_ptr(),
+            pooled.data_ptr(),
+            height,
+            width,
+            channels,
+            layer.bias.numel(),
+            0.0 if layer.slope is None else layer.slope,
+            int(layer.slope is not None),
+            _threads(),
+        )
+
+
+@dataclass(frozen=True)
+class ConvPoolWeights:
+    """A convolution's WEIGHT as `conv_pool.c` reads it, (3, 3, C, K) contiguous float32,
+    its BIAS (K) and its leaky ReLU SLOPE (0: ReLU; None: linear)."""
+
+    weight: Tensor
+    bias: Tensor
+    slope: float | None
+
 
 def _threads() -> int:
     """torch's thread count in this thread: the kernels' OpenMP team."""
@@ -104,17 +138,18 @@ def compiler() -> tuple[str, str]:
 
 
 def library_path(folder: Path, version: str) -> Path:
-    """Where the build of SOURCE by the compiler of VERSION for this CPU lives in FOLDER."""
+    """Where the build of SOURCES by the compiler of VERSION for this CPU lives in FOLDER."""
     key = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join(FLAGS).encode(), version.encode()):
+    sources = [s.read_bytes() for s in SOURCES]
+    for part in (*sources, " ".join(FLAGS).encode(), version.encode()):
         key.update(part)
         key.update(b"\0")
     key.update(" ".join(sorted(cpu_info().flags)).encode() + platform.machine().encode())
-    return folder / f"{SOURCE.stem}-{key.hexdigest()[:16]}.so"
+    return folder / f"{LIBRARY}-{key.hexdigest()[:16]}.so"
 
 
 def build(folder: Path) -> tuple[Path, str]:
-    """The library built from SOURCE in FOLDER (built now unless there already) and the
+    """The library built from SOURCES in FOLDER (built now unless there already) and the
     compiler's version line; NativeError saying why not."""
     cc, version = compiler()
     target = library_path(folder, version)
@@ -126,7 +161,7 @@ def build(folder: Path) -> tuple[Path, str]:
     try:
         folder.mkdir(parents=True, exist_ok=True)
         done = subprocess.run(
-            [cc, *FLAGS, "-o", str(tmp), str(SOURCE)],
+            [cc, *FLAGS, "-o", str(tmp), *map(str, SOURCES)],
             capture_output=True,
             text=True,
             timeout=BUILD_TIMEOUT_S,
@@ -134,12 +169,13 @@ def build(folder: Path) -> tuple[Path, str]:
         )
         if done.returncode != 0:
             first = next((s for s in done.stderr.splitlines() if "error" in s), done.stderr)
-            raise NativeError(f"{Path(cc).name} could not build {SOURCE.name}: {first.strip()}")
+            names = " and ".join(s.name for s in SOURCES)
+            raise NativeError(f"{Path(cc).name} could not build {names}: {first.strip()}")
         tmp.replace(target)
     except OSError as err:
         raise NativeError(f"cannot build in {folder} ({err.strerror or err})") from None
     except subprocess.TimeoutExpired:
-        raise NativeError(f"building {SOURCE.name} took over {BUILD_TIMEOUT_S} s") from None
+        raise NativeError(f"building {LIBRARY} took over {BUILD_TIMEOUT_S} s") from None
     finally:
         tmp.unlink(missing_ok=True)
     return target, version
@@ -155,8 +191,8 @@ def openmp_runtimes() -> set[str]:
     return {line.split()[-1] for line in maps.splitlines() if any(n in line for n in names)}
 
 
-def load(folder: Path | None = None) -> TileKernels:
-    """The tile kernels, built into FOLDER (default `$CSC_HOME/native`) where needed;
+def load(folder: Path | None = None) -> NativeKernels:
+    """The kernels, built into FOLDER (default `$CSC_HOME/native`) where needed;
     NativeError saying why they cannot be used here. torch, imported with this module, has
     loaded its OpenMP runtime already: the library's libgomp.so.1 resolves to it."""
     path, version = build(home() / "native" if folder is None else folder)
@@ -171,12 +207,14 @@ def load(folder: Path | None = None) -> TileKernels:
     library.csc_winograd_input_tiles.restype = None
     library.csc_winograd_output_blocks.argtypes = [_P, _P, _I, _I, _I, _I, _I, _F, _I, _I]
     library.csc_winograd_output_blocks.restype = None
-    return TileKernels(library, path, version)
+    library.csc_conv_pool.argtypes = [_P, _P, _P, _P, _I, _I, _I, _I, _F, _I, _I]
+    library.csc_conv_pool.restype = None
+    return NativeKernels(library, path, version)
 
 
 @functools.cache
-def tile_kernels() -> TileKernels | str:
-    """This process's tile kernels (loaded once), or why there are none (one line)."""
+def native_kernels() -> NativeKernels | str:
+    """This process's C kernels (loaded once), or why there are none (one line)."""
     try:
         return load()
     except NativeError as err:

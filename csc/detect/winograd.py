@@ -26,17 +26,12 @@ output's range; bfloat16 would round the transformed tiles, so csc uses it in fl
 
 from __future__ import annotations
 
-import functools
-import logging
-
 import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from csc.detect.cfg import ConvSpec
-from csc.detect.native import TileKernels, tile_kernels
-
-log = logging.getLogger(__name__)
+from csc.detect.native import NativeKernels
 
 OUT_PX = 4  # output block per tile: F(4 x 4, 3 x 3)
 TILE_PX = OUT_PX + 2  # input tile
@@ -115,7 +110,7 @@ class WinogradConv(nn.Module):
 
     A batch runs frame by frame into one output: one frame's tiles stay in the caches,
     where a batch's would not (at 608 px, batch 4 was 1.2x slower per frame). KERNELS: the
-    C tile transforms (`native_tiles`), else torch's.
+    C tile transforms (`csc.detect.native`), else torch's.
     """
 
     def __init__(
@@ -124,7 +119,7 @@ class WinogradConv(nn.Module):
         *,
         slope: float | None,
         input_shape: tuple[int, int, int, int],
-        kernels: TileKernels | None = None,
+        kernels: NativeKernels | None = None,
     ) -> None:
         super().__init__()
         self.kernels = kernels
@@ -205,7 +200,7 @@ class WinogradConv(nn.Module):
             torch._C._nn.leaky_relu(cropped, self.slope, out=out)
 
 
-def _probe(kernels: TileKernels) -> str | None:
+def probe(kernels: NativeKernels) -> str | None:
     """None where KERNELS' transforms equal torch's on a small layer (odd sizes, channels
     not a multiple of the C block, each activation), else how they differ."""
     gen = torch.Generator().manual_seed(0)
@@ -224,16 +219,3 @@ def _probe(kernels: TileKernels) -> str | None:
             if not err <= 1e-4 * (1 + float(want.abs().max())):
                 return f"{kernels.path.name} differs from torch's transforms by {err:.3g}"
     return None
-
-
-@functools.cache
-def native_tiles() -> TileKernels | str:
-    """The C tile transforms where they build, load and agree with torch's here (checked
-    once per process), else why not (one line, also logged at debug level)."""
-    kernels = tile_kernels()
-    problem = kernels if isinstance(kernels, str) else _probe(kernels)
-    if problem is not None:
-        log.debug("Winograd tile transforms in torch: %s", problem)
-        return problem
-    assert not isinstance(kernels, str)
-    return kernels
