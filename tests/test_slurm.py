@@ -131,8 +131,11 @@ def drives(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def long_drives(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Long enough that a drive cancelled at its start cannot finish in the seconds SLURM
-    gives the job's processes to end (KillWait, the nanny's own close)."""
-    return _drives(tmp_path_factory.mktemp("long"), 10.0)
+    gives the job's processes to end (KillWait, the nanny's own close). 10 s drives were
+    not: with malloc keeping freed buffers (csc.extract.allocator) a job extracted one in
+    2-3 s after its lock appeared, about KillWait=2, and the cancelled job could finish
+    its drive."""
+    return _drives(tmp_path_factory.mktemp("long"), 30.0)
 
 
 def _config(folder: Path, **cluster: Any) -> Path:
