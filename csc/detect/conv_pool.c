@@ -70,9 +70,9 @@ static inline __attribute__((always_inline)) void window_max(
     }
 }
 
-/* Pooled rows R0 .. R1 of csc_conv_pool (below); inlined for each number of CHANNELS, so
+/* Pooled row R of csc_conv_pool (below); inlined for each number of CHANNELS, so
    that the loops over the patch unroll. */
-static inline __attribute__((always_inline)) void conv_pool_rows(
+static inline __attribute__((always_inline)) void conv_pool_row(
     const float *restrict image, const float *restrict weight, const float *restrict bias,
     float *restrict pooled, int height, int width, int channels, int filters, float slope,
     int activate, int r) {
@@ -110,19 +110,19 @@ void csc_conv_pool(const float *restrict image, const float *restrict weight,
     for (int r = 0; r < height / 2; r++) {
         switch (channels) { /* a constant in each call: the compiler unrolls each */
         case 1:
-            conv_pool_rows(image, weight, bias, pooled, height, width, 1, filters, slope,
+            conv_pool_row(image, weight, bias, pooled, height, width, 1, filters, slope,
                            activate, r);
             break;
         case 2:
-            conv_pool_rows(image, weight, bias, pooled, height, width, 2, filters, slope,
+            conv_pool_row(image, weight, bias, pooled, height, width, 2, filters, slope,
                            activate, r);
             break;
         case 3:
-            conv_pool_rows(image, weight, bias, pooled, height, width, 3, filters, slope,
+            conv_pool_row(image, weight, bias, pooled, height, width, 3, filters, slope,
                            activate, r);
             break;
         default:
-            conv_pool_rows(image, weight, bias, pooled, height, width, 4, filters, slope,
+            conv_pool_row(image, weight, bias, pooled, height, width, 4, filters, slope,
                            activate, r);
             break;
         }

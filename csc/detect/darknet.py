@@ -299,7 +299,10 @@ class Darknet(nn.Module):
             if problem is None:
                 self.kernels = use_kernels
                 return True
-            log.debug("packed, Winograd %s, C kernels %s: %s", use_winograd, use_kernels, problem)
+            with_c = use_kernels is not None
+            log.debug(
+                "packed (Winograd %s, C kernels %s) not used: %s", use_winograd, with_c, problem
+            )
             if use_kernels is not None:
                 self.kernels_problem = problem
         self.pack_problem = problem
