@@ -99,7 +99,7 @@ def test_nan_goes_through_the_c_activation() -> None:
 
 
 @pytest.fixture
-def home(tmp_path: Path) -> Iterator[Path]:
+def fresh(tmp_path: Path) -> Iterator[Path]:
     """An empty folder, and the process's kernels forgotten before and after the test."""
     native.native_kernels.cache_clear()
     darknet.checked_kernels.cache_clear()
@@ -121,66 +121,81 @@ def _fake_compiler(folder: Path, stderr: str) -> Path:
 
 
 @needs_native
-def test_the_build_is_made_once_and_cached(home: Path) -> None:
-    first, version = build(home / "native")
+def test_the_build_is_made_once_and_cached(fresh: Path) -> None:
+    first, version = build(fresh / "native")
     mtime = first.stat().st_mtime_ns
-    again, _ = build(home / "native")
+    again, _ = build(fresh / "native")
     assert again == first and again.stat().st_mtime_ns == mtime  # not rebuilt
-    assert first == library_path(home / "native", version)
-    assert library_path(home / "native", version + " (another)") != first
+    assert first == library_path(fresh / "native", version)
+    assert library_path(fresh / "native", version + " (another)") != first
     assert [p.name for p in first.parent.iterdir()] == [first.name]  # no temporary left
 
 
 @needs_native
-def test_builds_at_once_give_one_whole_library(home: Path) -> None:
+def test_builds_at_once_give_one_whole_library(fresh: Path) -> None:
     got: list[Path] = []
-    threads = [threading.Thread(target=lambda: got.append(build(home / "n")[0])) for _ in range(4)]
+    threads = [threading.Thread(target=lambda: got.append(build(fresh / "n")[0])) for _ in range(4)]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
     assert len(set(got)) == 1
-    assert native.load(home / "n").path == got[0]
+    assert native.load(fresh / "n").path == got[0]
     assert [p.name for p in got[0].parent.iterdir()] == [got[0].name]
 
 
-def test_no_compiler_is_one_line_naming_it(home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("CC", str(home / "no-such-cc"))
+@needs_native
+def test_cc_with_arguments_is_split_as_a_shell_would(
+    fresh: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`CC="cc -DCSC_TEST"` (as `ccache gcc` or `gcc -m64`): the build runs and is named
+    apart from plain cc's, since the arguments change it."""
+    plain, _ = build(fresh / "native")
+    monkeypatch.setenv("CC", "cc -DCSC_TEST")
+    with_args, version = build(fresh / "native")
+    assert version.endswith(" -DCSC_TEST")
+    assert with_args != plain and with_args.is_file()
+    assert native.load(fresh / "native").path == with_args
+
+
+def test_no_compiler_is_one_line_naming_it(fresh: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CC", str(fresh / "no-such-cc"))
     with pytest.raises(NativeError, match=r"^no C compiler \('.*no-such-cc' not found; set CC\)$"):
-        build(home / "native")
+        build(fresh / "native")
     assert (
-        native.native_kernels() == f"no C compiler ({str(home / 'no-such-cc')!r} not found; set CC)"
+        native.native_kernels()
+        == f"no C compiler ({str(fresh / 'no-such-cc')!r} not found; set CC)"
     )
 
 
 def test_a_failed_build_says_the_compilers_error_and_leaves_nothing(
-    home: Path, monkeypatch: pytest.MonkeyPatch
+    fresh: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setenv("CC", str(_fake_compiler(home, "fakecc: error: unrecognized -fopenmp")))
+    monkeypatch.setenv("CC", str(_fake_compiler(fresh, "fakecc: error: unrecognized -fopenmp")))
     with pytest.raises(NativeError) as err:
-        build(home / "native")
+        build(fresh / "native")
     assert str(err.value) == (
         "fakecc could not build winograd_tiles.c and conv_pool.c: "
         "fakecc: error: unrecognized -fopenmp"
     )
-    assert list((home / "native").iterdir()) == []
+    assert list((fresh / "native").iterdir()) == []
 
 
-def test_an_unwritable_cache_is_one_line(home: Path) -> None:
+def test_an_unwritable_cache_is_one_line(fresh: Path) -> None:
     if os.geteuid() == 0:
         pytest.skip("root writes anywhere")
-    (home / "ro").mkdir(mode=0o500)
+    (fresh / "ro").mkdir(mode=0o500)
     with pytest.raises(NativeError, match=r"cannot build in .*ro/native"):
-        build(home / "ro" / "native")
+        build(fresh / "ro" / "native")
 
 
 @needs_onednn
 def test_without_a_compiler_the_detector_finds_the_same_persons(
-    home: Path, monkeypatch: pytest.MonkeyPatch
+    fresh: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     photo = read_image(asset_path("bus.jpg"))
     with_c = load_detector(DetectorConfig(input_size=416))
-    monkeypatch.setenv("CC", str(home / "no-such-cc"))
+    monkeypatch.setenv("CC", str(fresh / "no-such-cc"))
     native.native_kernels.cache_clear()
     darknet.checked_kernels.cache_clear()
     without = load_detector(DetectorConfig(input_size=416))
@@ -196,7 +211,7 @@ def test_without_a_compiler_the_detector_finds_the_same_persons(
 @needs_native
 @needs_onednn
 def test_c_transforms_that_disagree_fall_back_to_torchs(
-    home: Path, monkeypatch: pytest.MonkeyPatch
+    fresh: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The packed network's self-check catches wrong C transforms (forced here, after the
     kernels' own probe passed): the wide layers stay Winograd, with torch's transforms."""

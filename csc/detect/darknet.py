@@ -127,8 +127,8 @@ _FUSED_ACTIVATIONS: dict[str, tuple[str, list[float]]] = {
     "relu": ("relu", []),
     "linear": ("none", []),
 }
-# the activations a Winograd convolution applies itself: leaky ReLU slopes (None: linear)
-_WINOGRAD_SLOPES: dict[str, float | None] = {"leaky": LEAKY_SLOPE, "relu": 0.0, "linear": None}
+# the activations WinogradConv and ConvPool apply themselves: leaky ReLU slopes (None: linear)
+_OWN_SLOPES: dict[str, float | None] = {"leaky": LEAKY_SLOPE, "relu": 0.0, "linear": None}
 
 
 # A batch's first layers run frame by frame while one frame's output is larger than this:
@@ -341,7 +341,7 @@ class Darknet(nn.Module):
                         frames = 1 if index < stem else batch
                         shape = (frames, channels[index], *sizes[index])
                         if kernels is not None and self._pools_after(index, sizes[index]):
-                            slope = _WINOGRAD_SLOPES[spec.activation]
+                            slope = _OWN_SLOPES[spec.activation]
                             packed[str(index)] = ConvPool(conv, slope=slope, kernels=kernels)
                         else:
                             packed[str(index)] = _fast_conv(
@@ -378,7 +378,7 @@ class Darknet(nn.Module):
         return (
             isinstance(spec, ConvSpec)
             and isinstance(after, MaxpoolSpec)
-            and spec.activation in _WINOGRAD_SLOPES
+            and spec.activation in _OWN_SLOPES
             and index not in self.referenced
             and conv_pool_fits(spec, after, *size)
         )
@@ -531,14 +531,13 @@ def checked_kernels() -> NativeKernels | str:
     not (one line, also logged at debug level)."""
     kernels = native_kernels()
     if isinstance(kernels, str):
-        problem: str | None = kernels
+        problem = kernels
+    elif (probed := winograd.probe(kernels) or conv_pool.probe(kernels)) is None:
+        return kernels
     else:
-        problem = winograd.probe(kernels) or conv_pool.probe(kernels)
-    if problem is not None:
-        log.debug("C kernels not used: %s", problem)
-        return problem
-    assert not isinstance(kernels, str)
-    return kernels
+        problem = probed
+    log.debug("C kernels not used: %s", problem)
+    return problem
 
 
 def _fast_conv(
@@ -554,8 +553,8 @@ def _fast_conv(
     (`winograd_fits`; its tile transforms by KERNELS, else torch), else oneDNN's direct,
     fused convolution."""
     native = kernels is not None
-    if winograd and spec.activation in _WINOGRAD_SLOPES and winograd_fits(spec, native=native):
-        slope = _WINOGRAD_SLOPES[spec.activation]
+    if winograd and spec.activation in _OWN_SLOPES and winograd_fits(spec, native=native):
+        slope = _OWN_SLOPES[spec.activation]
         return WinogradConv(conv, slope=slope, input_shape=input_shape, kernels=kernels)
     return PackedConv(conv, spec.activation, input_shape=input_shape, dtype=dtype)
 

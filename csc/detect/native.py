@@ -29,6 +29,7 @@ import functools
 import hashlib
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import threading
@@ -121,20 +122,27 @@ def _threads() -> int:
     return torch.get_num_threads()
 
 
-def compiler() -> tuple[str, str]:
-    """The C compiler's path and the first line of its --version; NativeError if none."""
-    name = os.environ.get("CC") or "cc"
-    path = shutil.which(name)
+def compiler() -> tuple[list[str], str]:
+    """The C compiler's command (`$CC`, split as a shell would: `ccache gcc`, `gcc -m64`;
+    else `cc`) and the first line of its --version, with the command's own arguments (they
+    change the build, so they are in its name); NativeError if there is none."""
+    command = shlex.split(os.environ.get("CC") or "cc") or ["cc"]
+    path = shutil.which(command[0])
     if path is None:
-        raise NativeError(f"no C compiler ({name!r} not found; set CC)")
+        raise NativeError(f"no C compiler ({command[0]!r} not found; set CC)")
     try:
         said = subprocess.run(
-            [path, "--version"], capture_output=True, text=True, timeout=30, check=True
+            [path, *command[1:], "--version"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=True,
         )
     except (OSError, subprocess.SubprocessError) as err:
         raise NativeError(f"{path} --version failed ({err})") from None
     lines = said.stdout.strip().splitlines()
-    return path, lines[0] if lines else path
+    version = " ".join([lines[0] if lines else path, *command[1:]])
+    return [path, *command[1:]], version
 
 
 def library_path(folder: Path, version: str) -> Path:
@@ -161,7 +169,7 @@ def build(folder: Path) -> tuple[Path, str]:
     try:
         folder.mkdir(parents=True, exist_ok=True)
         done = subprocess.run(
-            [cc, *FLAGS, "-o", str(tmp), *map(str, SOURCES)],
+            [*cc, *FLAGS, "-o", str(tmp), *map(str, SOURCES)],
             capture_output=True,
             text=True,
             timeout=BUILD_TIMEOUT_S,
@@ -170,7 +178,7 @@ def build(folder: Path) -> tuple[Path, str]:
         if done.returncode != 0:
             first = next((s for s in done.stderr.splitlines() if "error" in s), done.stderr)
             names = " and ".join(s.name for s in SOURCES)
-            raise NativeError(f"{Path(cc).name} could not build {names}: {first.strip()}")
+            raise NativeError(f"{Path(cc[0]).name} could not build {names}: {first.strip()}")
         tmp.replace(target)
     except OSError as err:
         raise NativeError(f"cannot build in {folder} ({err.strerror or err})") from None

@@ -142,13 +142,10 @@ class WinogradConv(nn.Module):
         out = torch.empty(x.shape[0], self.height, self.width, self.filters)  # NHWC
         for frame in range(x.shape[0]):
             if self.kernels is None:
-                tiles = self._input_tiles(x[frame : frame + 1])
-            else:
-                tiles = self._native_input_tiles(x[frame])
-            products = self._products(tiles)
-            if self.kernels is None:
+                products = self._products(self._input_tiles(x[frame : frame + 1]))
                 self._output_blocks(products, out[frame])
             else:
+                products = self._products(self._native_input_tiles(x[frame]))
                 blocks = products[0].permute(1, 2, 0)  # no copy: the products are NHWC
                 self.kernels.output_blocks(blocks.contiguous(), out[frame], self.slope)
         return out.permute(0, 3, 1, 2)
