@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
-from csc import __version__
+from csc import __version__, collector
 from csc import config as config_mod
 from csc.errors import CscError
 
@@ -300,6 +300,7 @@ def detect(
 
 @app.command()
 @user_errors
+@collector.during_start_up  # the start-up's long-lived objects are not walked (csc.collector)
 def extract(
     paths: Annotated[list[Path], typer.Argument(help="Bags or folders (searched recursively).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="One subfolder per drive.")] = Path(

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import sys
 from collections.abc import Sequence
 
 import numpy as np
@@ -97,7 +98,9 @@ def tracing() -> bool:
     into views, so the ONNX export of that pool was the identity (raw heads off by up to
     10 on real frames); dynamo breaks the graph there.
     """
-    return torch._C._is_tracing() or torch.onnx.is_in_onnx_export() or torch.compiler.is_compiling()
+    # an export imports torch.onnx: not imported, none runs (importing it costs 0.03-0.17 s)
+    exporting = "torch.onnx" in sys.modules and torch.onnx.is_in_onnx_export()
+    return torch._C._is_tracing() or exporting or torch.compiler.is_compiling()
 
 
 # Elementwise maxima of strided views: on channels_last (NHWC) tensors they read memory

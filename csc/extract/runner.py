@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, ParamSpec, TypeVar
 
-from csc import tables, workspace
+from csc import collector, tables, workspace
 from csc.bags import find_drives
 from csc.bags.drive import drive_name
 from csc.config import ClusterConfig, Config, DetectorConfig
@@ -137,7 +137,8 @@ class LoadingDetector:
 
     Importing torch and loading the weights take about 2 s on one core, during which the
     reader has already begun decoding. `detect` waits for the load; `ready` gives the
-    detector or raises the load's error (a drive without frames still reports it).
+    detector or raises the load's error (a drive without frames still reports it). The end
+    of the load ends the start-up: the cyclic collector is settled (`csc.collector`).
     """
 
     def __init__(self, load: Callable[[], FrameDetector]) -> None:
@@ -148,9 +149,13 @@ class LoadingDetector:
 
     def _load(self, load: Callable[[], FrameDetector]) -> None:
         try:
-            self._loaded.set_result(load())
+            detector = load()
         except BaseException as err:  # handed to whoever waits for the detector
+            collector.settle()
             self._loaded.set_exception(err)
+            return
+        collector.settle()  # the start-up is over: torch imported, the weights loaded
+        self._loaded.set_result(detector)
 
     def wait(self) -> None:
         """Wait until the load has ended, loaded or not."""
@@ -290,6 +295,8 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
     budget = thread_budget(options.threads_per_drive)
     apply_budget(budget, detecting=config.extract.detect)
     loading = _loading_detector(options, config.detector, budget) if config.extract.detect else None
+    if loading is None:
+        collector.settle()
     scan_stage = _scan_stage(options, config)
     try:
         out = extract_drive(
