@@ -13,8 +13,8 @@ detector loaded, or the drive opened without one) and, at the latest, when the c
 returns. `settle` first moves every object alive then into the collector's permanent
 generation (`gc.freeze`), which it no longer walks; objects made later are collected as
 usual; the few cycles of garbage the start-up made stay until the process ends (the
-collections above found 0-175 objects to free). Where `pause` was not called (a program calling `csc.extract.extract`), `settle`
-leaves the collector alone.
+collections above found 0-175 objects to free). Where `pause` was not called (a program
+calling `csc.extract.extract`), `settle` leaves the collector alone.
 """
 
 from __future__ import annotations

@@ -51,8 +51,8 @@ def test_budget_sources_outside_a_cluster() -> None:
     ("threads", "workers", "torch", "opencv", "video"),
     [
         (1, 1, 1, 1, 1),
-        (2, 2, 1, 1, 2),
-        (3, 2, 1, 1, 2),
+        (2, 2, 1, 1, 1),
+        (3, 2, 1, 1, 1),
         (4, 2, 1, 2, 2),
         (8, 2, 2, 4, 4),
         (16, 2, 4, 8, 8),
@@ -62,7 +62,7 @@ def test_budget_splits_between_detector_and_video_decode(
     threads: int, workers: int, torch: int, opencv: int, video: int
 ) -> None:
     """torch and the video decode threads run at once: torch within its share, the video's frame
-    threads (above the detector's priority) at least two from two threads on."""
+    threads (above the detector's priority) half the budget, at least one."""
     budget = ThreadBudget(threads, "--threads-per-drive")
     got = (budget.detector_workers, budget.detector_threads, budget.opencv_threads)
     assert got == (workers, torch, opencv)
@@ -71,6 +71,15 @@ def test_budget_splits_between_detector_and_video_decode(
     split = f": detector {workers} x {torch}, video decode {video}" if threads > 1 else ""
     noun = "thread" if threads == 1 else "threads"
     assert budget.describe() == f"{threads} {noun} per drive (--threads-per-drive{split})"
+
+
+@pytest.mark.parametrize(("threads", "video"), [(1, 1), (2, 2), (3, 2), (4, 2), (8, 4)])
+def test_beside_a_gpu_detector_the_video_decode_has_two_threads_from_two_on(
+    threads: int, video: int
+) -> None:
+    """The decode is then the critical path: two frame threads shorten it."""
+    budget = ThreadBudget(threads, "--threads-per-drive", detector_on_gpu=True)
+    assert budget.video_threads == video
 
 
 class Cluster:

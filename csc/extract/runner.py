@@ -217,9 +217,17 @@ def _manifest(
     )
 
 
+def _on_gpu(config: Config) -> bool:
+    """Whether the drive's detector runs on a GPU (the video decode then gets more threads)."""
+    return config.extract.detect and config.detector.device == "cuda"
+
+
 def _result_from(task: DriveTask, data: Manifest, status: str) -> DriveResult:
     counts, recorded = data.counts, data.threads
-    budget = None if recorded is None else ThreadBudget(recorded.per_drive, recorded.source)
+    budget = None
+    if recorded is not None:
+        on_gpu = _on_gpu(task.config)
+        budget = ThreadBudget(recorded.per_drive, recorded.source, detector_on_gpu=on_gpu)
     return DriveResult(
         drive=drive_name(task.path),
         path=str(task.path),
@@ -292,7 +300,7 @@ def _extract_locked(task: DriveTask, reporter: Reporter) -> DriveResult:
     if not options.force and (current := workspace.is_current(task.folder, key)):
         return _result_from(task, current, SKIPPED)
     reporter(0.0)
-    budget = thread_budget(options.threads_per_drive)
+    budget = replace(thread_budget(options.threads_per_drive), detector_on_gpu=_on_gpu(config))
     apply_budget(budget, detecting=config.extract.detect)
     loading = _loading_detector(options, config.detector, budget) if config.extract.detect else None
     if loading is None:

@@ -40,6 +40,7 @@ class ThreadBudget:
     threads: int
     source: str
     cpus: tuple[int, ...] = ()
+    detector_on_gpu: bool = False
 
     @property
     def opencv_threads(self) -> int:
@@ -49,14 +50,20 @@ class ThreadBudget:
 
     @property
     def video_threads(self) -> int:
-        """FFmpeg's frame threads for the video: half the budget, but two from two threads on.
+        """FFmpeg's frame threads for the video: half the budget, at least one, beside a CPU
+        detector; beside a GPU detector, half the budget but two from two threads on.
 
-        They run at the reader's priority, above the detector's, so on two cores they take
-        the detector's core only while the decode is behind; one thread would leave the
-        whole decode of every frame as one chain (the 5-minute drive of `python -m bench
-        realistic`: 2-7 % faster with two, in 4 pairs of runs).
+        On two cores one decode thread leaves the other core to the detector workers, and
+        both decode threads' own work goes: frame threading costs about 10 % more CPU than
+        one thread (15.5 against 14.1 s on the 1.5-minute drive of `python -m bench
+        realistic`), and one thread was faster in 8 of 9 alternating pairs of runs there
+        (AVX-512 EPYC, 608 px: 21.4 against 22.3 s in the latest 3). The decode is then one
+        chain (14 s of that drive's 21), off the critical path while the detector works
+        on the CPU; beside a GPU detector it is the critical path, and two threads shorten it.
         """
-        return min(self.threads, max(2, self.threads // 2))
+        if self.detector_on_gpu:
+            return min(self.threads, max(2, self.threads // 2))
+        return max(1, self.threads // 2)
 
     @property
     def detector_workers(self) -> int:
