@@ -56,10 +56,11 @@ class ThreadBudget:
         On two cores one decode thread leaves the other core to the detector workers, and
         both decode threads' own work goes: frame threading costs about 10 % more CPU than
         one thread (15.5 against 14.1 s on the 1.5-minute drive of `python -m bench
-        realistic`), and one thread was faster in 8 of 9 alternating pairs of runs there
-        (AVX-512 EPYC, 608 px: 21.4 against 22.3 s in the latest 3). The decode is then one
-        chain (14 s of that drive's 21), off the critical path while the detector works
-        on the CPU; beside a GPU detector it is the critical path, and two threads shorten it.
+        realistic`), and one thread was faster in 9 of 12 alternating pairs of runs there
+        (AVX-512 EPYC, 608 px; 21.4 against 22.3 s in 3 pairs on a quiet host). The decode
+        is then one chain (14 s of that drive's 21), off the critical path while the detector
+        works on the CPU; beside a GPU detector it is the critical path, and two threads
+        shorten it.
         """
         if self.detector_on_gpu:
             return min(self.threads, max(2, self.threads // 2))
