@@ -350,14 +350,21 @@ def run_extract(spec: RealisticSpec, out: Path, input_size: int, device: str) ->
 
 
 def time_startup(input_size: int, device: str) -> float:
-    """Seconds a fresh process takes to import csc's CLI and load YOLOv3-tiny (one thread),
-    as `csc extract` does before its first frame."""
+    """Seconds a fresh process takes to import what `csc extract` imports before its first
+    frame (the CLI, the extraction's modules: pyarrow, pandas, PyAV, rosbags, scipy, shapely,
+    OpenCV; torch) and load YOLOv3-tiny (one thread), with the cyclic collector paused as
+    `csc extract` pauses it (`csc.collector`). The other parts run in this warm process, so
+    their imports are counted here."""
     import subprocess  # noqa: PLC0415
     import sys  # noqa: PLC0415
 
     code = (
+        "import gc; gc.disable()\n"
         "import torch; torch.set_num_threads(1)\n"
+        "import cv2\n"
         "from csc.cli import app\n"
+        "from csc.extract import ExtractOptions, extract_drives\n"
+        "from csc.extract.progress import make_view\n"
         "from csc.config import DetectorConfig\n"
         "from csc.detect import load_detector\n"
         f"load_detector(DetectorConfig(input_size={input_size}, device={device!r}))\n"
