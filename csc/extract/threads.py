@@ -53,12 +53,13 @@ class ThreadBudget:
         """FFmpeg's frame threads for the video: half the budget, at least one, beside a CPU
         detector; beside a GPU detector, half the budget but two from two threads on.
 
-        On two cores one decode thread leaves the other core to the detector workers, and
-        both decode threads' own work goes: frame threading costs about 10 % more CPU than
-        one thread (15.5 against 14.1 s on the 1.5-minute drive of `python -m bench
-        realistic`), and one thread was faster in 9 of 12 alternating pairs of runs there
-        (AVX-512 EPYC, 608 px; 21.4 against 22.3 s in 3 pairs on a quiet host). The decode
-        is then one chain (14 s of that drive's 21), off the critical path while the detector
+        On two cores one decode thread leaves the other core to the detector workers and
+        saves frame threading's own work: two threads took about 10 % more CPU than one
+        (15.5 against 14.1 s on the 1.5-minute drive of `python -m bench realistic`). One
+        thread was faster in 9 of 12 alternating pairs of runs there (AVX-512 EPYC, 608 px;
+        21.4 against 22.3 s in 3 pairs on a quiet host); with the detector and OpenCV held
+        to AVX2 on that CPU, 3 pairs showed no difference beyond the noise. The decode is
+        then one chain (14 s of that drive's 21), off the critical path while the detector
         works on the CPU; beside a GPU detector it is the critical path, and two threads
         shorten it.
         """
