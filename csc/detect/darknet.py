@@ -534,11 +534,11 @@ def checked_kernels() -> NativeKernels | str:
     not (one line, also logged at debug level)."""
     kernels = native_kernels()
     if isinstance(kernels, str):
-        problem = kernels
-    elif (probed := winograd.probe(kernels) or conv_pool.probe(kernels)) is None:
-        return kernels
+        problem: str | None = kernels
     else:
-        problem = probed
+        problem = winograd.probe(kernels) or conv_pool.probe(kernels)
+    if problem is None:
+        return kernels
     log.debug("C kernels not used: %s", problem)
     return problem
 
